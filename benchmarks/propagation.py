@@ -1,0 +1,140 @@
+"""Propagation speed against raw MuJoCo, side by side in one run (a benchmark, not a test).
+
+    python benchmarks/propagation.py [--scenarios Narrow Shapes RandHugeMedium] [--repeats 5] [--steps 2000]
+
+For each scenario it times, in interleaved repeats, MuJoCo physics steps per second of:
+- ``raw mj_step (maze)``: a bare Python loop of ``mujoco.mj_step`` on the full AntMaze model;
+- ``raw mj_step (no walls)``: the same loop on the wall-free Ant model that propagation uses;
+- ``propagate``: :meth:`PlanningWrapper.propagate` (snapshot restore, sub-step collision and flip
+  checks, goal checks, a snapshot recorded per env step), in edges of 64 actions;
+- ``gym step``: the ``env.step`` loop of the registered environment;
+- ``mujoco.rollout``: MuJoCo's native open-loop rollout on the maze model (no checks), for reference.
+Reports medians and the ratios of each to raw ``mj_step`` on the maze model, and writes
+``runs/benchmarks/propagation.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+import ditree_gym  # noqa: F401
+from ditree_gym.envs.dynamics import SNAPSHOT_SPEC, smooth_random_actions
+from ditree_gym.envs.planning import PlanningWrapper
+from ditree_gym.params import FRAME_SKIP
+
+EDGE = 64  # the paper's prediction horizon: propagation is called in edges of this length
+
+
+# Every method runs the same edges: EDGE actions each, every edge from the start snapshot, as a
+# planner grows edges from tree nodes. Rates are MuJoCo steps per second.
+
+def _raw_loop(model, data, start, edges) -> float:
+    t0 = time.perf_counter()
+    for edge in edges:
+        mujoco.mj_setState(model, data, start, SNAPSHOT_SPEC)
+        for a in edge:
+            data.ctrl[:] = a
+            for _ in range(FRAME_SKIP):
+                mujoco.mj_step(model, data)
+    return edges.shape[0] * edges.shape[1] * FRAME_SKIP / (time.perf_counter() - t0)
+
+
+def _propagate(env, start, edges) -> float:
+    t0 = time.perf_counter()
+    steps = sum(len(env.propagate(start, edge, stop_at_goal=False)) for edge in edges)
+    return steps * FRAME_SKIP / (time.perf_counter() - t0)
+
+
+def _gym_loop(env, start, edges) -> float:
+    t0 = time.perf_counter()
+    for edge in edges:
+        env.set_state(start)
+        for a in edge:
+            env.step(a)
+    return edges.shape[0] * edges.shape[1] * FRAME_SKIP / (time.perf_counter() - t0)
+
+
+def _rollout(model, data, start, edges) -> float:
+    controls = np.repeat(edges, FRAME_SKIP, axis=1)
+    full = np.empty(mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+    mujoco.mj_setState(model, data, start, SNAPSHOT_SPEC)
+    mujoco.mj_getState(model, data, full, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    t0 = time.perf_counter()
+    mujoco.rollout.rollout(model, data, full[None], controls)  # the batch of edges in one call, one thread
+    return controls.shape[0] * controls.shape[1] / (time.perf_counter() - t0)
+
+
+def bench(name: str, repeats: int, steps: int) -> dict:
+    env = PlanningWrapper(gym.make(f"DiTreeAntMaze-{name}", terminate_on_collision=False))
+    env.reset(seed=0)
+    start = env.get_state()
+    # Small smooth torques keep the ant upright and clear of walls within an edge, so every method
+    # simulates the same steps and propagation is never cut short by a collision.
+    rng = np.random.default_rng(0)
+    edges = np.stack([smooth_random_actions(rng, EDGE, amplitude=0.4) for _ in range(max(1, steps // EDGE))])
+    for k, edge in enumerate(edges):
+        check = env.propagate(start, edge, stop_at_goal=False)
+        if not check.valid:
+            raise RuntimeError(f"{name}: benchmark edge {k} hit {check.status} at step {check.event_step}; pick other actions")
+    maze_model, maze_data = env.base.model, mujoco.MjData(env.base.model)
+    free_model, free_data = env.dynamics.model, mujoco.MjData(env.dynamics.model)
+    runs: dict[str, list[float]] = {k: [] for k in
+                                    ("raw mj_step (maze)", "raw mj_step (no walls)", "propagate", "gym step", "mujoco.rollout")}
+    for _ in range(repeats):  # interleaved, so that machine noise hits every method alike
+        runs["raw mj_step (maze)"].append(_raw_loop(maze_model, maze_data, start, edges))
+        runs["raw mj_step (no walls)"].append(_raw_loop(free_model, free_data, start, edges))
+        runs["propagate"].append(_propagate(env, start, edges))
+        runs["gym step"].append(_gym_loop(env, start, edges))
+        runs["mujoco.rollout"].append(_rollout(maze_model, maze_data, start, edges))
+    medians = {k: statistics.median(v) for k, v in runs.items()}
+    base = medians["raw mj_step (maze)"]
+    return {
+        "scenario": name,
+        "wall_geoms": int(sum(1 for g in range(maze_model.ngeom) if (mujoco.mj_id2name(maze_model, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith("block_"))),
+        "mj_steps_per_s_median": {k: round(v) for k, v in medians.items()},
+        "ratio_to_raw_maze": {k: round(v / base, 3) for k, v in medians.items()},
+        "ratio_propagate_to_raw_no_walls": round(medians["propagate"] / medians["raw mj_step (no walls)"], 3),
+        "repeats": repeats,
+        "env_steps": int(edges.shape[0] * edges.shape[1]),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenarios", nargs="+", default=["Narrow", "Shapes", "RandHugeMedium"])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=2000, help="env steps per timing (x5 MuJoCo steps)")
+    parser.add_argument("--out", default="runs/benchmarks/propagation.json")
+    args = parser.parse_args(argv)
+    results = []
+    for name in args.scenarios:
+        r = bench(name, args.repeats, args.steps)
+        results.append(r)
+        print(f"\n{name} ({r['wall_geoms']} wall geoms), MuJoCo steps/s, median of {args.repeats}:")
+        for k, v in r["mj_steps_per_s_median"].items():
+            print(f"  {k:<24} {v:>8,d}   x{r['ratio_to_raw_maze'][k]:.2f} of raw mj_step on the maze model")
+        print(f"  propagate / raw mj_step on the wall-free model: x{r['ratio_propagate_to_raw_no_walls']:.2f}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".propagation.")
+    with os.fdopen(fd, "w") as fh:
+        json.dump({"python": sys.version.split()[0], "mujoco": mujoco.__version__, "results": results}, fh, indent=2)
+    os.replace(tmp, out)
+    print(f"\nwrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""Command line: ``ditree-gym scenarios`` and ``ditree-gym rollout`` (``python -m ditree_gym`` works too)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _write_json(path: Path, payload) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(payload, fh, indent=2)
+    os.replace(tmp, path)
+
+
+def cmd_scenarios(args) -> int:
+    from ditree_gym.envs.scenarios import load_scenarios, scenario_summary
+    from ditree_gym.params import COLLISION_RADIUS, MAZE_SCALE, SUCCESS_RADIUS
+
+    rows = [scenario_summary(s) for s in load_scenarios().values()]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    head = (f"{'id':<30} {'map':<15} {'size':>7} {'start':>9} {'goal':>9} {'straight':>9} {'geodesic':>9} "
+            f"{'to region':>9}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        size = f"{r['rows']}x{r['cols']}"
+        geo, region = (("unreach.", "unreach.") if r["geodesic_lower_bound"] is None
+                       else (f"{r['geodesic_lower_bound']:.2f}", f"{r['geodesic_to_goal_region']:.2f}"))
+        print(f"{'DiTreeAntMaze-' + r['name']:<30} {r['maze']:<15} {size:>7} {str(r['start_cell']):>9} "
+              f"{str(r['goal_cell']):>9} {r['straight_line']:>9.2f} {geo:>9} {region:>9}")
+    print(f"\nLengths in maze units (cell = {MAZE_SCALE:g}). geodesic: shortest path of the centre among walls inflated "
+          f"by the {COLLISION_RADIUS:g} collision radius, start to goal point; to region: the same to the goal's "
+          f"{SUCCESS_RADIUS:g}-unit success disk, below which no successful trajectory can go.")
+    return 0
+
+
+def cmd_rollout(args) -> int:
+    import gymnasium as gym
+
+    import ditree_gym  # noqa: F401  (registers the environments)
+    from ditree_gym.envs.dynamics import smooth_random_actions
+    from ditree_gym.envs.planning import PlanningWrapper
+    from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.render import plot_trajectories, write_rollout_video
+
+    scenario = get_scenario(args.scenario)
+    out = Path(args.out)
+    env = PlanningWrapper(gym.make(f"DiTreeAntMaze-{scenario.name}"))
+    env.reset(seed=args.seed)
+    start = env.get_state()
+    actions = smooth_random_actions(np.random.default_rng(args.seed), args.steps)
+    t0 = time.perf_counter()
+    result = env.propagate(start, actions)
+    wall = time.perf_counter() - t0
+    snapshots = np.concatenate([start[None], result.snapshots])
+    xy = env.qpos(snapshots)[:, :2]
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out / "rollout.npz", snapshots=snapshots, actions=result.actions)
+    plot_trajectories(scenario, {"rollout": xy}, highlight="rollout",
+                      title=f"{scenario.name}: {len(result)} steps, {result.status}", path=out / "trajectory.png")
+    write_rollout_video(out / "rollout_top.mp4", scenario, snapshots, camera="top")
+    write_rollout_video(out / "rollout_follow.mp4", scenario, snapshots, camera="follow")
+    summary = {
+        "scenario": scenario.name, "seed": args.seed, "steps": len(result), "status": result.status,
+        "length": env.path_length(xy), "propagation_seconds": wall,
+        "files": ["rollout.npz", "trajectory.png", "rollout_top.mp4", "rollout_follow.mp4"],
+    }
+    _write_json(out / "summary.json", summary)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ditree-gym", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("scenarios", help="list the benchmark scenarios with map size, straight-line distance and geodesic lower bound")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_scenarios)
+    p = sub.add_parser("rollout", help="roll the ant out in a scenario and write a video and a figure")
+    p.add_argument("--scenario", default="Shapes2", help="scenario name, e.g. Shapes2 (see `ditree-gym scenarios`)")
+    p.add_argument("--steps", type=int, default=200, help="env steps of 0.05 s (default 200)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/rollout", help="output folder")
+    p.set_defaults(func=cmd_rollout)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "steps", 1) < 1:
+        print("ditree-gym: error: --steps must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        return args.func(args)
+    except (KeyError, ValueError) as err:
+        print(f"ditree-gym: error: {err.args[0] if err.args else err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

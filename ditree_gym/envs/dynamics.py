@@ -1,0 +1,231 @@
+"""State propagation: run Ant actions through MuJoCo's true dynamics, fast, from any snapshot.
+
+A *snapshot* is MuJoCo's integration state (``mjSTATE_INTEGRATION``: time, qpos, qvel, act,
+solver warm-start, ctrl, applied forces, ...) as one float64 vector. The warm-start is part of
+it on purpose: MuJoCo's solver starts from the previous step's accelerations, and restoring
+positions and velocities alone changes later states in the last bits (measured: 7e-6 after 200
+steps), which would break bit-for-bit replay.
+
+Propagation runs in a model of the Ant *without* maze walls. That is exact for every valid state:
+the collision disk (``params.COLLISION_RADIUS``) exceeds the ant's reach plus MuJoCo's contact
+margin, so a state whose disk is clear of the walls can have no wall contact, and the disk is
+checked at every physics sub-step, i.e. at every state at which MuJoCo detects contacts. The
+maze's walls then only cost time (about 2x on the largest maze); ``tests/test_planning.py``
+shows identical states against the full maze model.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ditree_gym.envs.validity import COLLISION, FLIP, VALID, StateValidity
+from ditree_gym.params import FRAME_SKIP
+
+SNAPSHOT_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+ACTION_DIM = 8
+
+#: Env steps simulated between two vectorised validity checks. The check costs about as much for
+#: 16 steps as for 1, and a collision found inside a chunk truncates the result exactly where it
+#: happened (the steps after it are simulated and thrown away), so the chunk only trades waste
+#: after a collision against per-check overhead.
+CHECK_CHUNK = 16
+
+#: Names of :class:`Propagation` statuses.
+STATUS_NAMES = {VALID: "running", COLLISION: "collision", FLIP: "flip", 3: "goal"}
+GOAL = 3
+
+
+def ant_xml_path() -> str:
+    """Path of the standard Gymnasium MuJoCo Ant model, the robot of every AntMaze environment."""
+    import gymnasium.envs.mujoco.ant_v5 as ant_v5
+
+    return os.path.join(os.path.dirname(ant_v5.__file__), "assets", "ant.xml")
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Where qpos, qvel, the warm-start and time sit inside a snapshot vector of ``size`` floats."""
+
+    size: int
+    time: int
+    qpos: slice
+    qvel: slice
+    warmstart: slice
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> "StateLayout":
+        def offset(bit) -> int:
+            # Components are concatenated in the order of their bits.
+            below = sum(int(b) for b in mujoco.mjtState.__members__.values()
+                        if int(b) < int(bit) and int(b) & int(SNAPSHOT_SPEC) and bin(int(b)).count("1") == 1)
+            return mujoco.mj_stateSize(model, below) if below else 0
+
+        q0, v0, w0 = (offset(mujoco.mjtState.mjSTATE_QPOS), offset(mujoco.mjtState.mjSTATE_QVEL),
+                      offset(mujoco.mjtState.mjSTATE_WARMSTART))
+        return cls(
+            size=mujoco.mj_stateSize(model, SNAPSHOT_SPEC),
+            time=offset(mujoco.mjtState.mjSTATE_TIME),
+            qpos=slice(q0, q0 + model.nq),
+            qvel=slice(v0, v0 + model.nv),
+            warmstart=slice(w0, w0 + model.nv),
+        )
+
+
+@dataclass
+class Propagation:
+    """What one action sequence did.
+
+    ``snapshots``: (n, S) the state after each executed action (n <= number of actions given);
+    ``actions``: (n, 8) the actions executed; ``status``: ``"running"`` (every action executed, no
+    event), ``"goal"``, ``"collision"`` or ``"flip"``; ``event_step``: index in ``snapshots`` of the
+    step where the goal was reached or the collision happened (-1 for ``"running"``). A goal
+    trajectory ends at its goal step; a colliding one ends at the step whose physics sub-steps
+    collided, so ``snapshots[:event_step]`` is its valid prefix.
+    """
+
+    snapshots: np.ndarray
+    actions: np.ndarray
+    status: str
+    event_step: int
+    layout: StateLayout
+
+    @property
+    def qpos(self) -> np.ndarray:
+        """(n, 15): torso xyz (units), torso quaternion (w, x, y, z), 8 joint angles (rad)."""
+        return self.snapshots[:, self.layout.qpos]
+
+    @property
+    def qvel(self) -> np.ndarray:
+        """(n, 14): torso linear (units/s) and angular (rad/s) velocity, 8 joint rates (rad/s)."""
+        return self.snapshots[:, self.layout.qvel]
+
+    @property
+    def xy(self) -> np.ndarray:
+        """(n, 2) torso centre, maze units, world."""
+        return self.snapshots[:, self.layout.qpos.start : self.layout.qpos.start + 2]
+
+    @property
+    def valid(self) -> bool:
+        return self.status in ("running", "goal")
+
+    @property
+    def valid_snapshots(self) -> np.ndarray:
+        """The states before the first collision: all of them unless the status is a collision or flip."""
+        return self.snapshots if self.valid else self.snapshots[: self.event_step]
+
+    def __len__(self) -> int:
+        return len(self.snapshots)
+
+
+@functools.lru_cache(maxsize=1)
+def _wall_free_model() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(ant_xml_path())
+
+
+class AntDynamics:
+    """The Ant's true dynamics for propagation, in a model without maze walls (see module docstring).
+
+    One instance owns one ``MjData``; it is not thread-safe, give each thread its own.
+    """
+
+    def __init__(self, frame_skip: int = FRAME_SKIP, model: mujoco.MjModel | None = None):
+        if int(frame_skip) != frame_skip or frame_skip < 1:
+            raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
+        self.frame_skip = int(frame_skip)
+        self.model = model if model is not None else _wall_free_model()
+        self.data = mujoco.MjData(self.model)
+        self.layout = StateLayout.of(self.model)
+
+    # ----- snapshots ---------------------------------------------------------------------------
+    def check_snapshot(self, snapshot) -> np.ndarray:
+        s = np.asarray(snapshot, dtype=np.float64)
+        if s.shape != (self.layout.size,):
+            raise ValueError(f"a snapshot is a ({self.layout.size},) float vector (mjSTATE_INTEGRATION), got shape {s.shape}")
+        if not np.all(np.isfinite(s)):
+            raise ValueError("snapshot contains NaN or inf")
+        return s
+
+    def check_actions(self, actions) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != self.model.nu:
+            raise ValueError(f"actions must have shape (T, {self.model.nu}), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions contain NaN or inf")
+        return a
+
+    # ----- propagation -------------------------------------------------------------------------
+    def propagate(self, snapshot, actions, validity: StateValidity, stop_at_goal: bool = True) -> Propagation:
+        """Execute ``actions`` (T, 8), torques in [-1, 1] (MuJoCo clamps beyond), from ``snapshot`` (S,).
+
+        Stops at the first collision or flip (checked at every physics sub-step) and, if
+        ``stop_at_goal``, at the first step whose state is within the goal radius.
+        """
+        s0 = self.check_snapshot(snapshot)
+        acts = self.check_actions(actions)
+        model, data, fs = self.model, self.data, self.frame_skip
+        mujoco.mj_setState(model, data, s0, SNAPSHOT_SPEC)
+        out = np.empty((len(acts), self.layout.size))
+        sub = np.empty((CHECK_CHUNK * fs, 7))
+        q = data.qpos
+        for start in range(0, len(acts), CHECK_CHUNK):
+            stop = min(start + CHECK_CHUNK, len(acts))
+            for t in range(start, stop):
+                data.ctrl[:] = acts[t]
+                base = (t - start) * fs
+                for k in range(fs):
+                    mujoco.mj_step(model, data)
+                    sub[base + k] = q[:7]
+                mujoco.mj_getState(model, data, out[t], SNAPSHOT_SPEC)
+            n = stop - start
+            codes = validity.classify(sub[: n * fs]).reshape(n, fs).max(axis=1)
+            bad = np.flatnonzero(codes != VALID)
+            if stop_at_goal:
+                xy = out[start:stop, self.layout.qpos.start : self.layout.qpos.start + 2]
+                goal = np.flatnonzero(validity.at_goal(xy))
+            else:
+                goal = np.empty(0, dtype=np.int64)
+            if bad.size and (not goal.size or bad[0] <= goal[0]):
+                t = start + int(bad[0])
+                status = STATUS_NAMES[int(codes[bad[0]])]
+                return Propagation(out[: t + 1], acts[: t + 1], status, t, self.layout)
+            if goal.size:
+                t = start + int(goal[0])
+                return Propagation(out[: t + 1], acts[: t + 1], "goal", t, self.layout)
+        return Propagation(out, acts, "running", -1, self.layout)
+
+    def propagate_batch(self, snapshots, actions, validity: StateValidity, stop_at_goal: bool = True) -> list[Propagation]:
+        """:meth:`propagate` for a batch: ``snapshots`` (B, S), ``actions`` (B, T, 8) -> B results."""
+        s = np.asarray(snapshots, dtype=np.float64)
+        a = np.asarray(actions, dtype=np.float64)
+        if s.ndim != 2 or a.ndim != 3 or len(s) != len(a):
+            raise ValueError(f"expected snapshots (B, S) and actions (B, T, 8) with the same B, got {s.shape} and {a.shape}")
+        return [self.propagate(si, ai, validity, stop_at_goal) for si, ai in zip(s, a)]
+
+
+def smooth_random_actions(rng: np.random.Generator, steps: int, amplitude: float = 0.6, knot_every: int = 10) -> np.ndarray:
+    """(steps, 8) torques interpolated linearly between uniform random knots every ``knot_every`` steps.
+
+    A slowly varying signal makes the ant wriggle and drift rather than flip, which gives long
+    collision-free rollouts for demonstrations and tests.
+    """
+    knots = rng.uniform(-amplitude, amplitude, size=(steps // knot_every + 2, ACTION_DIM))
+    t = np.arange(steps) / knot_every
+    return np.stack([np.interp(t, np.arange(len(knots)), knots[:, j]) for j in range(ACTION_DIM)], axis=1)
+
+
+def step_in_place(model: mujoco.MjModel, data: mujoco.MjData, action, frame_skip: int, validity: StateValidity) -> int:
+    """One env step of the full model in place: VALID, COLLISION or FLIP over its physics sub-steps.
+
+    The gym environment uses this so that it judges collisions exactly as :meth:`AntDynamics.propagate` does.
+    """
+    data.ctrl[:] = action
+    sub = np.empty((frame_skip, 7))
+    for k in range(frame_skip):
+        mujoco.mj_step(model, data)
+        sub[k] = data.qpos[:7]
+    return int(validity.classify(sub).max())

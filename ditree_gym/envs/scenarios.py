@@ -1,0 +1,178 @@
+"""Scenarios: a maze plus start and goal cells. The 15 benchmark scenarios are rows of ``envs/scenarios.csv``.
+
+A :class:`Scenario` is the one object every layer passes around (environment, planners,
+figures, studies); custom scenarios are built with :func:`make_scenario` from any map
+:class:`~ditree_gym.envs.maze.MazeMap.parse` accepts.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ditree_gym._resources import data_dir
+from ditree_gym.envs.maze import Cell, MapLike, MazeError, MazeMap
+from ditree_gym.params import COLLISION_RADIUS, MAZE_SCALE, SUCCESS_RADIUS
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A planning problem: ``maze``, ``start_cell`` and ``goal_cell`` as (row, col), row 0 at the top."""
+
+    name: str
+    maze: MazeMap
+    start_cell: Cell
+    goal_cell: Cell
+    paper_name: str = ""
+
+    def __post_init__(self):
+        for label in ("start_cell", "goal_cell"):
+            cell = getattr(self, label)
+            try:
+                r, c = (int(v) for v in cell)
+            except (TypeError, ValueError):
+                raise MazeError(f"scenario {self.name!r}: {label} must be a (row, col) pair of integers, got {cell!r}") from None
+            if (r, c) != tuple(cell):
+                raise MazeError(f"scenario {self.name!r}: {label} must hold integers, got {cell!r}")
+            h, w = self.maze.shape
+            if not (0 <= r < h and 0 <= c < w):
+                raise MazeError(f"scenario {self.name!r}: {label} {(r, c)} is outside the {h} x {w} map")
+            if self.maze.walls[r, c]:
+                raise MazeError(f"scenario {self.name!r}: {label} {(r, c)} is a wall cell")
+            object.__setattr__(self, label, (r, c))
+        if self.start_cell == self.goal_cell:
+            raise MazeError(f"scenario {self.name!r}: start and goal are the same cell {self.start_cell}")
+        if self.maze.shortest_cell_path(self.start_cell, self.goal_cell) is None:
+            raise MazeError(f"scenario {self.name!r}: goal {self.goal_cell} cannot be reached from start {self.start_cell}")
+
+    @property
+    def start_xy(self) -> np.ndarray:
+        """Start cell centre, (2,), maze units, world."""
+        return self.maze.cell_to_xy(self.start_cell)
+
+    @property
+    def goal_xy(self) -> np.ndarray:
+        """Goal cell centre, (2,), maze units, world."""
+        return self.maze.cell_to_xy(self.goal_cell)
+
+    @property
+    def straight_line_distance(self) -> float:
+        """Euclidean start-to-goal distance, maze units."""
+        return float(np.linalg.norm(self.goal_xy - self.start_xy))
+
+    def geodesic_lower_bound(self, radius: float = COLLISION_RADIUS) -> float:
+        """Shortest path length of the robot's centre among walls inflated by ``radius``, maze units.
+
+        No collision-free trajectory of a disk of that radius is shorter; every reported length
+        is compared with it. Cached per scenario and radius.
+        """
+        return _geodesic_cached(self, float(radius))[0]
+
+    def geodesic_path(self, radius: float = COLLISION_RADIUS) -> np.ndarray:
+        """Waypoints of that shortest path, (K, 2), maze units, world."""
+        return _geodesic_cached(self, float(radius))[1].copy()
+
+    def __repr__(self) -> str:
+        h, w = self.maze.shape
+        return f"Scenario({self.name!r}, maze={self.maze.name!r} {h}x{w}, start={self.start_cell}, goal={self.goal_cell})"
+
+
+@functools.lru_cache(maxsize=None)
+def _geodesic_cached(scenario: Scenario, radius: float) -> tuple[float, np.ndarray]:
+    from ditree_gym.envs.geodesic import geodesic_path
+
+    length, path = geodesic_path(scenario.maze.walls, scenario.start_xy, scenario.goal_xy, radius=radius, scale=scenario.maze.scale)
+    path.setflags(write=False)
+    return float(length), path
+
+
+def make_scenario(
+    maze_map: MapLike,
+    start_cell: Cell,
+    goal_cell: Cell,
+    *,
+    name: str = "Custom",
+    scale: float = MAZE_SCALE,
+) -> Scenario:
+    """A custom scenario. ``maze_map``: list of lists, (H, W) array of 0/1, CSV path or MazeMap.
+
+    Raises :class:`~ditree_gym.envs.maze.MazeError` naming the problem: ragged or non-binary
+    map, map not closed by walls, start or goal in a wall or outside the map, start equal to goal,
+    goal not reachable from the start.
+    """
+    return Scenario(name, MazeMap.parse(maze_map, scale=scale), start_cell, goal_cell, paper_name=name)
+
+
+_COLUMNS = ("env_name", "paper_name", "maze", "start_row", "start_col", "goal_row", "goal_col")
+
+
+@functools.lru_cache(maxsize=1)
+def load_scenarios() -> dict[str, Scenario]:
+    """The benchmark scenarios of ``envs/scenarios.csv``, by name, in table order."""
+    folder = data_dir("envs")
+    table = folder / "scenarios.csv"
+    mazes: dict[str, MazeMap] = {}
+    scenarios: dict[str, Scenario] = {}
+    with table.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = set(_COLUMNS) - set(reader.fieldnames or ())
+        if missing:
+            raise MazeError(f"{table}: missing columns {sorted(missing)}")
+        for line, row in enumerate(reader, start=2):
+            name = row["env_name"].strip()
+            if name in scenarios:
+                raise MazeError(f"{table}:{line}: scenario {name!r} appears twice")
+            maze_name = row["maze"].strip()
+            if maze_name not in mazes:
+                mazes[maze_name] = MazeMap.parse(folder / "mazes" / f"{maze_name}.csv", name=maze_name)
+            try:
+                start = (int(row["start_row"]), int(row["start_col"]))
+                goal = (int(row["goal_row"]), int(row["goal_col"]))
+            except ValueError as err:
+                raise MazeError(f"{table}:{line}: start/goal cells must be integers ({err})") from None
+            scenarios[name] = Scenario(name, mazes[maze_name], start, goal, paper_name=row["paper_name"].strip())
+    return scenarios
+
+
+def get_scenario(scenario: "str | Scenario") -> Scenario:
+    """A benchmark scenario by name (``"Shapes2"``; the ``"DiTreeAntMaze-"`` prefix is accepted too)."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    if not isinstance(scenario, str):
+        raise TypeError(f"expected a scenario name or a Scenario, got {type(scenario).__name__}")
+    table = load_scenarios()
+    key = scenario.removeprefix("DiTreeAntMaze-")
+    if key not in table:
+        close = [n for n in table if n.lower() == key.lower()]
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise KeyError(f"unknown scenario {scenario!r}{hint} Known: {', '.join(table)}")
+    return table[key]
+
+
+def scenario_summary(scenario: Scenario) -> dict:
+    """One row of facts for listings: name, map size, cells, distances (maze units).
+
+    ``geodesic_lower_bound`` runs to the goal *point*. A trajectory already succeeds within
+    ``SUCCESS_RADIUS`` of it. With 4-unit cells, a 1.2 disk and a 1.8 radius, the segment from the
+    goal cell's centre to any collision-free point within 1.8 of it is itself collision-free (wall
+    faces lie 2 away, wall corners 2.83), so by the triangle inequality no successful trajectory is
+    shorter than ``geodesic_to_goal_region`` = the bound minus the success radius.
+    """
+    h, w = scenario.maze.shape
+    bound = scenario.geodesic_lower_bound()
+    finite = math.isfinite(bound)
+    return {
+        "name": scenario.name,
+        "maze": scenario.maze.name,
+        "rows": h,
+        "cols": w,
+        "start_cell": scenario.start_cell,
+        "goal_cell": scenario.goal_cell,
+        "straight_line": round(scenario.straight_line_distance, 3),
+        "geodesic_lower_bound": round(bound, 3) if finite else None,
+        "geodesic_to_goal_region": round(max(0.0, bound - SUCCESS_RADIUS), 3) if finite else None,
+    }

@@ -1,0 +1,45 @@
+"""The wheel carries the scenario data and presets, and an installed (non-editable) package finds them."""
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    out = tmp_path_factory.mktemp("wheel")
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(ROOT)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    (path,) = out.glob("ditree_gym-*.whl")
+    return path
+
+
+def test_wheel_contains_the_data(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    assert "ditree_gym/_data/envs/scenarios.csv" in names
+    assert "ditree_gym/_data/envs/mazes/shapes.csv" in names
+    assert "ditree_gym/_data/planners/README.md" in names
+    assert not any(n.startswith(("tests/", "envs/", "planners/")) for n in names)
+
+
+def test_installed_wheel_finds_its_data(wheel, tmp_path):
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import ditree_gym, gymnasium as gym; "
+        "from ditree_gym._resources import data_dir; "
+        "assert ditree_gym.__file__.startswith(sys.argv[1]), ditree_gym.__file__; "
+        "assert str(data_dir('envs')).startswith(sys.argv[1]); "
+        "assert str(data_dir('planners')).startswith(sys.argv[1]); "
+        "assert len(ditree_gym.load_scenarios()) == 15; "
+        "env = gym.make('DiTreeAntMaze-Shapes2'); env.reset(seed=0); print('ok')"
+    )
+    proc = subprocess.run([sys.executable, "-c", code, str(site)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "ok"
