@@ -16,13 +16,9 @@ Reports medians and the ratios of each to raw ``mj_step`` on the maze model, and
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import statistics
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import mujoco
@@ -30,6 +26,7 @@ import mujoco.rollout
 import numpy as np
 
 import ditree_gym  # noqa: F401
+from ditree_gym._io import write_json
 from ditree_gym.envs.dynamics import SNAPSHOT_SPEC, smooth_random_actions
 from ditree_gym.envs.planning import PlanningWrapper
 from ditree_gym.params import FRAME_SKIP
@@ -126,12 +123,7 @@ def main(argv=None) -> int:
         for k, v in r["mj_steps_per_s_median"].items():
             print(f"  {k:<24} {v:>8,d}   x{r['ratio_to_raw_maze'][k]:.2f} of raw mj_step on the maze model")
         print(f"  propagate / raw mj_step on the wall-free model: x{r['ratio_propagate_to_raw_no_walls']:.2f}")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".propagation.")
-    with os.fdopen(fd, "w") as fh:
-        json.dump({"python": sys.version.split()[0], "mujoco": mujoco.__version__, "results": results}, fh, indent=2)
-    os.replace(tmp, out)
+    out = write_json(args.out, {"python": sys.version.split()[0], "mujoco": mujoco.__version__, "results": results})
     print(f"\nwrote {out}")
     return 0
 

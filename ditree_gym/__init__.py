@@ -9,6 +9,13 @@
 
 __version__ = "0.1.0"
 
+import os as _os
+
+# Offscreen rendering on headless machines: MuJoCo picks its OpenGL backend when it is first
+# imported, so the default has to be in place before any submodule imports it.
+if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+    _os.environ["MUJOCO_GL"] = "egl"
+
 from ditree_gym.envs import MazeError, MazeMap, Scenario, get_scenario, load_scenarios, make_scenario
 from ditree_gym.envs.registration import ENV_REVISION, register_all
 

@@ -4,21 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-
-def _write_json(path: Path, payload) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        json.dump(payload, fh, indent=2)
-    os.replace(tmp, path)
+from ditree_gym._io import atomic_path, write_json
 
 
 def cmd_scenarios(args) -> int:
@@ -66,7 +58,8 @@ def cmd_rollout(args) -> int:
     snapshots = np.concatenate([start[None], result.snapshots])
     xy = env.qpos(snapshots)[:, :2]
     out.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out / "rollout.npz", snapshots=snapshots, actions=result.actions)
+    with atomic_path(out / "rollout.npz") as tmp:
+        np.savez_compressed(tmp, snapshots=snapshots, actions=result.actions)
     plot_trajectories(scenario, {"rollout": xy}, highlight="rollout",
                       title=f"{scenario.name}: {len(result)} steps, {result.status}", path=out / "trajectory.png")
     write_rollout_video(out / "rollout_top.mp4", scenario, snapshots, camera="top")
@@ -76,7 +69,7 @@ def cmd_rollout(args) -> int:
         "length": env.path_length(xy), "propagation_seconds": wall,
         "files": ["rollout.npz", "trajectory.png", "rollout_top.mp4", "rollout_follow.mp4"],
     }
-    _write_json(out / "summary.json", summary)
+    write_json(out / "summary.json", summary)
     print(json.dumps(summary, indent=2))
     return 0
 

@@ -1,34 +1,24 @@
 """Offscreen videos (MuJoCo + imageio) and 2-D maze figures (matplotlib) of trajectories.
 
 Videos are rendered by the gym environment itself (``render_mode="rgb_array"``); on a headless
-machine set ``MUJOCO_GL=egl`` (done here when no display is configured). Figures draw the maze
+machine MuJoCo needs ``MUJOCO_GL=egl``, which ``import ditree_gym`` sets when no display is
+configured and the variable is unset. Figures draw the maze
 from its map, in the style of the paper's: walls dark, start green, goal red with its success
 radius, candidate trajectories thin in colour and a highlighted one bold.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
-
+from ditree_gym._io import atomic_path
 from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.params import FRAME_SKIP
 
 VIDEO_FPS = round(1 / (0.01 * FRAME_SKIP))  # real time: one frame per env step of 0.05 s
-
-
-def _atomic_target(path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
 
 
 def render_snapshots(env, snapshots, every: int = 1) -> list[np.ndarray]:
@@ -62,14 +52,10 @@ def write_video(path, frames: Iterable[np.ndarray], fps: float = VIDEO_FPS) -> P
     frames = list(frames)
     if not frames:
         raise ValueError("no frames to write")
-    tmp = _atomic_target(path)
-    try:
+    with atomic_path(path) as tmp:
         with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=8, format="FFMPEG") as writer:
             for frame in frames:
                 writer.append_data(np.asarray(frame, dtype=np.uint8))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -182,11 +168,6 @@ def plot_trajectories(
         ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
     fig.tight_layout()
     if path is not None:
-        path = Path(path)
-        tmp = _atomic_target(path)
-        try:
-            fig.savefig(tmp, dpi=150, format=path.suffix.lstrip(".") or "png")
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=150, format=Path(path).suffix.lstrip(".") or "png")
     return fig

@@ -45,28 +45,28 @@ def test_make_reset_step_render(name):
     env.close()
 
 
-@pytest.mark.parametrize("name", SCENARIO_NAMES)
-def test_gymnasium_check_env(name):
+def _gymnasium_check(env):
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make(f"DiTreeAntMaze-{name}")
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        # Velocities are unbounded, so the Box bounds are infinite as in gymnasium's own Ant: the
-        # checker's remark on that is expected, any other warning fails the test.
-        warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is .*infinity")
-        check_env(env.unwrapped, skip_render_check=True)
-    env.close()
+    # Velocities are unbounded, so the Box bounds are infinite as in gymnasium's own Ant: the
+    # checker's remark on that is expected, any other warning fails the test.
+    warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is .*infinity")
+    check_env(env, skip_render_check=True)
 
 
-@pytest.mark.parametrize("name", SCENARIO_NAMES)
-def test_stable_baselines3_check_env(name):
+def _sb3_check(env):
     from stable_baselines3.common.env_checker import check_env
 
+    check_env(env, warn=True)
+
+
+@pytest.mark.parametrize("checker", [_gymnasium_check, _sb3_check], ids=["gymnasium", "stable-baselines3"])
+@pytest.mark.parametrize("name", SCENARIO_NAMES)
+def test_check_env(name, checker):
     env = gym.make(f"DiTreeAntMaze-{name}")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(env.unwrapped, warn=True)
+        checker(env.unwrapped)
     env.close()
 
 

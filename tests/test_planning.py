@@ -41,6 +41,18 @@ def test_restore_in_the_middle_of_a_long_rollout_is_bit_exact():
     assert np.array_equal(np.array(again), states)
 
 
+def test_snapshot_layout_matches_mujoco():
+    env = make("Narrow")
+    for a in smooth_random_actions(np.random.default_rng(2), 20):
+        env.step(a)
+    snap, data, layout = env.get_state(), env.unwrapped.data, env.dynamics.layout
+    assert snap.shape == (layout.size,)
+    assert snap[layout.time] == data.time > 0
+    assert np.array_equal(snap[layout.qpos], data.qpos) and np.array_equal(env.qpos(snap), data.qpos)
+    assert np.array_equal(snap[layout.qvel], data.qvel) and np.array_equal(env.qvel(snap), data.qvel)
+    assert np.array_equal(snap[layout.warmstart], data.qacc_warmstart)
+
+
 def test_the_solver_warm_start_is_part_of_the_snapshot():
     env = make("Narrow")
     actions = smooth_random_actions(np.random.default_rng(1), 300)

@@ -120,7 +120,6 @@ class DiTreeAntMazeEnv(AntMazeEnv):
             raise ValueError(f"AntMaze builds mazes at scale {self.maze.maze_size_scaling}, the scenario uses {self.scenario.maze.scale}")
         self.position_noise_range = 0.0  # noise is ours (in units), not the parent's (in cells)
         self.layout = StateLayout.of(self.model)
-        self._frame_skip = FRAME_SKIP
         self.goal = self.scenario.goal_xy.copy()
         self.reset_pos = self.scenario.start_xy.copy()
         # EzPickle: gym's copy/pickle machinery re-creates the env from these arguments.
@@ -169,7 +168,7 @@ class DiTreeAntMazeEnv(AntMazeEnv):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self.model.nu,):
             raise ValueError(f"action must have shape ({self.model.nu},), got {a.shape}")
-        code = step_in_place(self.model, self.data, a, self._frame_skip, self.validity)
+        code = step_in_place(self.model, self.data, a, self.ant_env.frame_skip, self.validity)
         obs = self._get_obs(self.ant_env._get_obs())
         info = self._info(obs["achieved_goal"], code)
         reward = float(self.compute_reward(obs["achieved_goal"], self.goal, info))

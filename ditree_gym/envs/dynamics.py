@@ -35,9 +35,8 @@ ACTION_DIM = 8
 #: after a collision against per-check overhead.
 CHECK_CHUNK = 16
 
-#: Names of :class:`Propagation` statuses.
-STATUS_NAMES = {VALID: "running", COLLISION: "collision", FLIP: "flip", 3: "goal"}
-GOAL = 3
+#: :class:`Propagation` status of each validity code (a goal is the fourth status, ``"goal"``).
+STATUS_NAMES = {VALID: "running", COLLISION: "collision", FLIP: "flip"}
 
 
 def ant_xml_path() -> str:
