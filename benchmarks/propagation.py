@@ -80,11 +80,16 @@ def bench(name: str, repeats: int, steps: int) -> dict:
     # Small smooth torques keep the ant upright and clear of walls within an edge, so every method
     # simulates the same steps and propagation is never cut short by a collision.
     rng = np.random.default_rng(0)
-    edges = np.stack([smooth_random_actions(rng, EDGE, amplitude=0.4) for _ in range(max(1, steps // EDGE))])
-    for k, edge in enumerate(edges):
-        check = env.propagate(start, edge, stop_at_goal=False)
-        if not check.valid:
-            raise RuntimeError(f"{name}: benchmark edge {k} hit {check.status} at step {check.event_step}; pick other actions")
+    wanted, edges = max(1, steps // EDGE), []
+    for _ in range(20 * wanted):  # keep only edges that stay valid (rejection sampling)
+        edge = smooth_random_actions(rng, EDGE, amplitude=0.4)
+        if env.propagate(start, edge, stop_at_goal=False).valid:
+            edges.append(edge)
+            if len(edges) == wanted:
+                break
+    else:
+        raise RuntimeError(f"{name}: could not draw {wanted} collision-free benchmark edges")
+    edges = np.stack(edges)
     maze_model, maze_data = env.base.model, mujoco.MjData(env.base.model)
     free_model, free_data = env.dynamics.model, mujoco.MjData(env.dynamics.model)
     runs: dict[str, list[float]] = {k: [] for k in
