@@ -7,7 +7,7 @@ TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: run test benchmark scenarios
+.PHONY: run test benchmark scenarios expert dataset navigator-eval
 
 $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -27,3 +27,18 @@ scenarios: $(STAMP)
 
 benchmark: $(STAMP)
 	$(VENV)/bin/python benchmarks/propagation.py
+
+# The training chain (see README, "Training chain"). Each is one command that reproduces a shipped
+# artifact or regenerable data; none is needed to use the package.
+# Two phases (about 37 + 22 minutes here), then the phase-2 checkpoint chosen on held-out seeds
+# (1.6M steps) is exported as the shipped artifact; see ditree_gym/assets/expert/expert.json.
+expert: $(STAMP)
+	$(VENV)/bin/python -m ditree_gym.expert.train --seed 0 --steps 4000000 --vec dummy --out runs/expert/seed0 --eval-every 200000 --eval-episodes 30 --checkpoint-every 400000 --max-minutes 45
+	$(VENV)/bin/python -m ditree_gym.expert.train --seed 0 --steps 2000000 --vec dummy --out runs/expert/seed0_ft --init-from runs/expert/seed0/best --flip-penalty 200 --speed-cap 1.3 --lr 1e-4 --eval-every 200000 --eval-episodes 100 --checkpoint-every 200000 --max-minutes 22
+	$(VENV)/bin/python -m ditree_gym.expert.train --export runs/expert/seed0_ft/checkpoints/ppo_ant_goal_1600000_steps.zip runs/expert/seed0_ft/checkpoints/ppo_ant_goal_vecnormalize_1600000_steps.pkl runs/expert/seed0_ft/eval_history.json --ship ditree_gym/assets/expert
+
+navigator-eval: $(STAMP)
+	$(VENV)/bin/python -m ditree_gym.datasets.evaluate --pairs 100 --seed 2026 --out runs/eval/navigator.json
+
+dataset: $(STAMP)
+	$(VENV)/bin/python -m ditree_gym.datasets.record --transitions 1000000 --workers 2 --out runs/dataset --card docs/dataset_card.md

@@ -38,35 +38,43 @@ def cmd_scenarios(args) -> int:
 
 
 def cmd_rollout(args) -> int:
-    import gymnasium as gym
-
-    import ditree_gym  # noqa: F401  (registers the environments)
     from ditree_gym.envs.dynamics import smooth_random_actions
-    from ditree_gym.envs.planning import PlanningWrapper
+    from ditree_gym.envs.planning import replay
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.render import plot_trajectories, write_rollout_video
 
     scenario = get_scenario(args.scenario)
     out = Path(args.out)
-    env = PlanningWrapper(gym.make(f"DiTreeAntMaze-{scenario.name}"))
-    env.reset(seed=args.seed)
-    start = env.get_state()
-    actions = smooth_random_actions(np.random.default_rng(args.seed), args.steps)
+    rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
-    result = env.propagate(start, actions)
-    wall = time.perf_counter() - t0
-    snapshots = np.concatenate([start[None], result.snapshots])
-    xy = env.qpos(snapshots)[:, :2]
+    if args.policy == "navigator":
+        # The expert walking the breadth-first cell route (the dataset's navigator, without its noise).
+        from ditree_gym.datasets.episodes import navigate
+        from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
+        from ditree_gym.expert import ExpertPolicy
+
+        env = DiTreeAntMazeEnv(scenario, terminate_on_collision=False)
+        env.reset(seed=args.seed)
+        episode = navigate(scenario.maze, scenario.start_cell, scenario.goal_cell, ExpertPolicy.load(), rng,
+                           max_steps=args.steps, noise=False, random_yaw=False, env=env)
+        actions = episode.actions
+    else:
+        actions = smooth_random_actions(rng, args.steps)
+    drive_seconds = time.perf_counter() - t0
+    # What is reported is the replay of those actions from the start in a fresh environment.
+    result = replay(scenario, actions, seed=args.seed)
+    xy = result.xy
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "rollout.npz") as tmp:
-        np.savez_compressed(tmp, snapshots=snapshots, actions=result.actions)
-    plot_trajectories(scenario, {"rollout": xy}, highlight="rollout",
-                      title=f"{scenario.name}: {len(result)} steps, {result.status}", path=out / "trajectory.png")
-    write_rollout_video(out / "rollout_top.mp4", scenario, snapshots, camera="top")
-    write_rollout_video(out / "rollout_follow.mp4", scenario, snapshots, camera="follow")
+        np.savez_compressed(tmp, snapshots=result.snapshots, actions=result.actions)
+    plot_trajectories(scenario, {args.policy: xy}, highlight=args.policy,
+                      title=f"{scenario.name}: {len(result.actions)} steps, {result.status}", path=out / "trajectory.png")
+    write_rollout_video(out / "rollout_top.mp4", scenario, result.snapshots, camera="top")
+    write_rollout_video(out / "rollout_follow.mp4", scenario, result.snapshots, camera="follow")
     summary = {
-        "scenario": scenario.name, "seed": args.seed, "steps": len(result), "status": result.status,
-        "length": env.path_length(xy), "propagation_seconds": wall,
+        "scenario": scenario.name, "policy": args.policy, "seed": args.seed, "steps": len(result.actions),
+        "status": result.status, "length": result.length,
+        "geodesic_lower_bound": scenario.geodesic_lower_bound(), "drive_seconds": drive_seconds,
         "files": ["rollout.npz", "trajectory.png", "rollout_top.mp4", "rollout_follow.mp4"],
     }
     write_json(out / "summary.json", summary)
@@ -82,7 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_scenarios)
     p = sub.add_parser("rollout", help="roll the ant out in a scenario and write a video and a figure")
     p.add_argument("--scenario", default="Shapes2", help="scenario name, e.g. Shapes2 (see `ditree-gym scenarios`)")
-    p.add_argument("--steps", type=int, default=200, help="env steps of 0.05 s (default 200)")
+    p.add_argument("--policy", choices=["navigator", "random"], default="navigator",
+                   help="navigator: the shipped expert walking the BFS cell route to the goal; random: smooth random torques")
+    p.add_argument("--steps", type=int, default=2000, help="at most this many env steps of 0.05 s (default 2000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/rollout", help="output folder")
     p.set_defaults(func=cmd_rollout)

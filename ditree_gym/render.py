@@ -72,32 +72,12 @@ def write_rollout_video(path, scenario: "Scenario | str", snapshots, camera: str
         env.close()
 
 
-def replay_snapshots(scenario: "Scenario | str", actions, seed: int = 0) -> np.ndarray:
-    """Execute ``actions`` (T, 8) in a fresh environment of ``scenario`` from its start state and return
-    the visited states, (n + 1, S) including the start; stops early when the episode terminates."""
-    from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
-
-    acts = np.asarray(actions, dtype=np.float64)
-    if acts.ndim != 2 or acts.shape[1] != 8:
-        raise ValueError(f"actions must have shape (T, 8), got {acts.shape}")
-    env = DiTreeAntMazeEnv(scenario)
-    try:
-        env.reset(seed=seed)
-        states = [env.get_snapshot()]
-        for a in acts:
-            _, _, terminated, _, _ = env.step(a)
-            states.append(env.get_snapshot())
-            if terminated:
-                break
-        return np.array(states)
-    finally:
-        env.close()
-
-
 def write_actions_video(path, scenario: "Scenario | str", actions, camera: str = "top", every: int = 1,
                         width: int = 480, height: int = 480) -> Path:
     """Replay ``actions`` (T, 8) from the scenario's start in a fresh environment and write the mp4."""
-    return write_rollout_video(path, scenario, replay_snapshots(scenario, actions), camera, every, width, height)
+    from ditree_gym.envs.planning import replay
+
+    return write_rollout_video(path, scenario, replay(scenario, actions).snapshots, camera, every, width, height)
 
 
 def plot_maze(ax, scenario: Scenario, show_cells: bool = False) -> None:

@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from conftest import SCENARIO_NAMES
 from ditree_gym.cli import main
@@ -26,11 +27,12 @@ def test_scenarios_json_is_consistent(capsys):
     assert (narrow["rows"], narrow["cols"]) == (6, 11)
 
 
-def test_rollout_writes_video_figure_and_arrays(tmp_path):
+@pytest.mark.parametrize("policy", ["navigator", "random"])
+def test_rollout_writes_video_figure_and_arrays(tmp_path, policy):
     out = tmp_path / "roll"
-    assert main(["rollout", "--scenario", "Narrow", "--steps", "12", "--out", str(out)]) == 0
+    assert main(["rollout", "--scenario", "Narrow", "--policy", policy, "--steps", "12", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["steps"] == 12 and summary["status"] == "running"
+    assert summary["steps"] == 12 and summary["status"] == "running" and summary["policy"] == policy
     for name in summary["files"]:
         assert (out / name).stat().st_size > 1000
     arrays = np.load(out / "rollout.npz")

@@ -25,6 +25,7 @@ def test_wheel_contains_the_data(wheel):
     assert "ditree_gym/_data/envs/scenarios.csv" in names
     assert "ditree_gym/_data/envs/mazes/shapes.csv" in names
     assert "ditree_gym/_data/planners/README.md" in names
+    assert "ditree_gym/assets/expert/policy.pt" in names and "ditree_gym/assets/expert/expert.json" in names
     assert not any(n.startswith(("tests/", "envs/", "planners/")) for n in names)
 
 
@@ -38,7 +39,9 @@ def test_installed_wheel_finds_its_data(wheel, tmp_path):
         "assert str(data_dir('envs')).startswith(sys.argv[1]); "
         "assert str(data_dir('planners')).startswith(sys.argv[1]); "
         "assert len(ditree_gym.load_scenarios()) == 15; "
-        "env = gym.make('DiTreeAntMaze-Shapes2'); env.reset(seed=0); print('ok')"
+        "env = gym.make('DiTreeAntMaze-Shapes2'); env.reset(seed=0); "
+        "from ditree_gym.expert import ExpertPolicy; import ditree_gym.expert.policy as p; "
+        "assert p.__file__.startswith(sys.argv[1]); ExpertPolicy.load(); print('ok')"
     )
     proc = subprocess.run([sys.executable, "-c", code, str(site)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -53,6 +53,13 @@ def test_snapshot_layout_matches_mujoco():
     assert np.array_equal(snap[layout.warmstart], data.qacc_warmstart)
 
 
+def test_initial_snapshot_equals_the_reset_state():
+    env = make("Shapes2")
+    assert np.array_equal(env.dynamics.initial_snapshot(env.scenario.start_xy), env.get_state())
+    turned = env.qpos(env.dynamics.initial_snapshot(env.scenario.start_xy, yaw=np.pi / 2))
+    assert np.allclose(turned[3:7], [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
+
+
 def test_the_solver_warm_start_is_part_of_the_snapshot():
     env = make("Narrow")
     actions = smooth_random_actions(np.random.default_rng(1), 300)
@@ -195,3 +202,18 @@ def test_local_map_bounds_and_length():
     assert np.all(lo < env.scenario.start_xy) and np.all(env.scenario.start_xy < hi)
     assert env.path_length(np.array([[0, 0], [3, 4], [3, 5]])) == pytest.approx(6.0)
     assert env.geodesic_lower_bound >= env.scenario.straight_line_distance
+
+
+def test_replay_in_a_fresh_environment():
+    from ditree_gym.envs.planning import replay
+
+    env = make("Narrow")
+    start = env.get_state()
+    result = env.propagate(start, smooth_random_actions(np.random.default_rng(4), 200))
+    again = replay("Narrow", result.actions)
+    # The fresh full-model environment visits exactly the propagated states and ends the same way.
+    assert np.array_equal(again.snapshots[0], start) and np.array_equal(again.snapshots[1:], result.snapshots)
+    assert again.status == ("running" if result.status == "running" else result.status)
+    assert again.length == pytest.approx(env.path_length(np.vstack([env.qpos(start)[:2], result.xy])))
+    with pytest.raises(ValueError, match=r"\(T, 8\)"):
+        replay("Narrow", np.zeros((3, 4)))

@@ -28,14 +28,10 @@ def test_video_of_a_state_sequence(tmp_path, rollout, camera):
 
 
 def test_video_of_an_action_sequence(tmp_path, rollout):
-    from ditree_gym.render import replay_snapshots, write_actions_video
+    from ditree_gym.render import write_actions_video
 
-    states = replay_snapshots("Narrow", rollout.actions)
-    assert np.array_equal(states[1:], rollout.snapshots)  # the replay visits the propagated states
     path = write_actions_video(tmp_path / "actions.mp4", "Narrow", rollout.actions, width=64, height=64)
     assert len(list(iio.imiter(path))) == len(rollout) + 1
-    with pytest.raises(ValueError, match=r"\(T, 8\)"):
-        replay_snapshots("Narrow", np.zeros((3, 4)))
 
 
 def test_top_camera_sees_the_whole_maze_and_follow_camera_moves(rollout):

@@ -126,6 +126,18 @@ def _wall_free_model() -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(ant_xml_path())
 
 
+@functools.lru_cache(maxsize=1)
+def ant_layout() -> StateLayout:
+    """The snapshot layout of the Ant (the same in every maze: walls add no state)."""
+    return StateLayout.of(_wall_free_model())
+
+
+def snapshot_xy(snapshots) -> np.ndarray:
+    """Torso xy of snapshots (..., S) -> (..., 2), maze units, world."""
+    q = ant_layout().qpos
+    return np.asarray(snapshots)[..., q.start : q.start + 2]
+
+
 class AntDynamics:
     """The Ant's true dynamics for propagation, in a model without maze walls (see module docstring).
 
@@ -138,7 +150,7 @@ class AntDynamics:
         self.frame_skip = int(frame_skip)
         self.model = model if model is not None else _wall_free_model()
         self.data = mujoco.MjData(self.model)
-        self.layout = StateLayout.of(self.model)
+        self.layout = ant_layout() if model is None else StateLayout.of(self.model)
 
     # ----- snapshots ---------------------------------------------------------------------------
     def check_snapshot(self, snapshot) -> np.ndarray:
@@ -156,6 +168,20 @@ class AntDynamics:
         if not np.all(np.isfinite(a)):
             raise ValueError("actions contain NaN or inf")
         return a
+
+    def initial_snapshot(self, xy, yaw: float = 0.0) -> np.ndarray:
+        """The AntMaze reset state at ``xy`` (2,), world: standing at rest, joints at zero, heading ``yaw`` rad.
+
+        With ``yaw=0`` this equals the gym environment's snapshot after ``reset`` at that start.
+        """
+        model, data = self.model, self.data
+        mujoco.mj_resetData(model, data)
+        data.qpos[:2] = np.asarray(xy, dtype=float).reshape(2)
+        data.qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+        mujoco.mj_forward(model, data)
+        out = np.empty(self.layout.size)
+        mujoco.mj_getState(model, data, out, SNAPSHOT_SPEC)
+        return out
 
     # ----- propagation -------------------------------------------------------------------------
     def propagate(self, snapshot, actions, validity: StateValidity, stop_at_goal: bool = True) -> Propagation:

@@ -11,12 +11,14 @@ propagation model (walls left out, exact for valid states: see :mod:`ditree_gym.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gymnasium as gym
 import numpy as np
 
 from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
-from ditree_gym.envs.dynamics import AntDynamics, Propagation
-from ditree_gym.envs.scenarios import Scenario
+from ditree_gym.envs.dynamics import AntDynamics, Propagation, snapshot_xy
+from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.envs.validity import StateValidity, torso_yaw
 from ditree_gym.metrics import path_length
 from ditree_gym.params import LOCAL_MAP_RESOLUTION, LOCAL_MAP_SIZE
@@ -109,3 +111,50 @@ class PlanningWrapper(gym.Wrapper):
     def path_length(xy) -> float:
         """Sum of xy distances between consecutive states. ``xy``: (T, 2), maze units."""
         return path_length(xy)
+
+
+@dataclass
+class Replay:
+    """An action sequence executed from a scenario's start in a fresh environment.
+
+    ``snapshots``: (n + 1, S) states, the start included; ``actions``: (n, 8) the actions executed
+    (the replay stops when the episode terminates); ``status``: ``"goal"``, ``"collision"``,
+    ``"flip"`` or ``"running"`` (all actions executed, goal not reached); ``length``: xy path length
+    of the executed states, maze units.
+    """
+
+    snapshots: np.ndarray
+    actions: np.ndarray
+    status: str
+    length: float
+
+    @property
+    def success(self) -> bool:
+        return self.status == "goal"
+
+    @property
+    def xy(self) -> np.ndarray:
+        """(n + 1, 2) torso centre of the executed states, maze units, world."""
+        return snapshot_xy(self.snapshots)
+
+
+def replay(scenario: "Scenario | str", actions, seed: int = 0) -> Replay:
+    """Execute ``actions`` (T, 8) in a fresh gym environment of ``scenario`` (full maze model, walls
+    physical) from its exact start. This is the check every reported success passes."""
+    acts = np.asarray(actions, dtype=np.float64)
+    if acts.ndim != 2 or acts.shape[1] != 8:
+        raise ValueError(f"actions must have shape (T, 8), got {acts.shape}")
+    env = DiTreeAntMazeEnv(get_scenario(scenario))
+    try:
+        env.reset(seed=seed)
+        states, status = [env.get_snapshot()], "running"
+        for a in acts:
+            _, _, terminated, _, info = env.step(a)
+            states.append(env.get_snapshot())
+            if terminated:
+                status = "goal" if info["success"] else ("flip" if info["flip"] else "collision")
+                break
+        snapshots = np.array(states)
+        return Replay(snapshots, acts[: len(states) - 1], status, path_length(snapshot_xy(snapshots)))
+    finally:
+        env.close()
