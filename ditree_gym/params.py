@@ -35,6 +35,9 @@ FLIP_UP_Z: float = 0.0
 #: planners, datasets and the gym environment all share this value.
 FRAME_SKIP: int = 5
 
+#: Simulated seconds per action: ant.xml's 0.01 s MuJoCo step times ``FRAME_SKIP``.
+CONTROL_DT: float = 0.01 * FRAME_SKIP
+
 #: Local occupancy map around the robot: the paper's 20 x 20 cells. At 0.5 units per cell the map
 #: covers 10 x 10 units (2.5 maze cells), so a wall within 5 units ahead is visible, about 4 s of
 #: walking at the ant's 1.1-1.2 units/s, and a wall face is sampled by 8 map cells.

@@ -16,9 +16,9 @@ import numpy as np
 
 from ditree_gym._io import atomic_path
 from ditree_gym.envs.scenarios import Scenario
-from ditree_gym.params import FRAME_SKIP
+from ditree_gym.params import CONTROL_DT
 
-VIDEO_FPS = round(1 / (0.01 * FRAME_SKIP))  # real time: one frame per env step of 0.05 s
+VIDEO_FPS = round(1 / CONTROL_DT)  # real time: one frame per env step
 
 
 def render_snapshots(env, snapshots, every: int = 1) -> list[np.ndarray]:

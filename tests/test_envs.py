@@ -9,13 +9,15 @@ import pytest
 from conftest import SCENARIO_NAMES
 from ditree_gym.envs.maze import MazeError
 from ditree_gym.envs.validity import torso_up_z
-from ditree_gym.params import MAX_EPISODE_STEPS, SUCCESS_RADIUS
+from ditree_gym.params import CONTROL_DT, MAX_EPISODE_STEPS, SUCCESS_RADIUS
 
 
 def test_every_scenario_is_registered_once():
     ids = [i for i in gym.registry if i.startswith("DiTreeAntMaze-")]
     assert sorted(ids) == sorted([f"DiTreeAntMaze-{n}" for n in SCENARIO_NAMES] + ["DiTreeAntMaze-Custom"])
     assert gym.spec("DiTreeAntMaze-Shapes2").max_episode_steps == MAX_EPISODE_STEPS
+    env = gym.make("DiTreeAntMaze-Shapes2").unwrapped
+    assert env.ant_env.dt == pytest.approx(CONTROL_DT) and env.metadata["render_fps"] == round(1 / CONTROL_DT)
 
 
 def test_make_prints_no_warning():

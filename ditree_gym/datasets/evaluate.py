@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from ditree_gym._io import write_json
+from ditree_gym.params import CONTROL_DT
 
 #: Seeds of evaluation mazes live in their own stream, apart from any dataset seed.
 EVAL_STREAM = 7_777_777
@@ -46,12 +47,12 @@ def evaluate(pairs: int, seed: int, noise: bool, expert_path: str | None = None,
             route = maze.shortest_cell_path(start, goal)
             if len(route) > min_cells or len(maze.free_cells()) <= min_cells + 1:
                 break
-        limit = int((30 + 6 * len(route)) / 0.05)
+        limit = int((30 + 6 * len(route)) / CONTROL_DT)
         t0 = time.perf_counter()
         ep = navigate(maze, start, goal, policy, rng, max_steps=limit, noise=noise)
         length = float(np.linalg.norm(np.diff(ep.xy, axis=0), axis=1).sum())
         rows.append({"maze": list(maze.shape), "start": list(start), "goal": list(goal), "route_cells": len(route),
-                     "status": ep.status, "steps": len(ep), "length": length, "speed": length / (len(ep) * 0.05),
+                     "status": ep.status, "steps": len(ep), "length": length, "speed": length / (len(ep) * CONTROL_DT),
                      "invalid_steps": int(ep.invalid.sum()), "wall_s": time.perf_counter() - t0,
                      # The map of a failure, so that it can be looked at again (1 = wall).
                      **({"walls": ["".join(str(v) for v in row) for row in maze.walls.astype(int)]}

@@ -13,7 +13,7 @@ from ditree_gym.envs.maze import MapLike
 from ditree_gym.envs.registration import ENV_REVISION
 from ditree_gym.envs.scenarios import Scenario, get_scenario, make_scenario
 from ditree_gym.envs.validity import COLLISION, FLIP, VALID, StateValidity
-from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, FRAME_SKIP, MAZE_HEIGHT, SUCCESS_RADIUS
+from ditree_gym.params import COLLISION_RADIUS, CONTROL_DT, FLIP_UP_Z, FRAME_SKIP, MAZE_HEIGHT, SUCCESS_RADIUS
 
 # gymnasium-robotics prints a notice about its Adroit environments to stderr on import; it does not
 # concern AntMaze, and `import ditree_gym` must stay silent.
@@ -68,7 +68,7 @@ class DiTreeAntMazeEnv(AntMazeEnv):
     :class:`~ditree_gym.envs.planning.PlanningWrapper` (snapshots, fast propagation, local maps).
     """
 
-    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": round(1 / (0.01 * FRAME_SKIP)),
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": round(1 / CONTROL_DT),
                 "revision": ENV_REVISION}
 
     def __init__(
