@@ -56,6 +56,10 @@ class StateLayout:
     qvel: slice
     warmstart: slice
 
+    def xy(self, snapshots) -> np.ndarray:
+        """Torso xy of snapshots (..., S) -> (..., 2), maze units, world (a view)."""
+        return np.asarray(snapshots)[..., self.qpos.start : self.qpos.start + 2]
+
     @classmethod
     def of(cls, model: mujoco.MjModel) -> "StateLayout":
         def offset(bit) -> int:
@@ -106,7 +110,7 @@ class Propagation:
     @property
     def xy(self) -> np.ndarray:
         """(n, 2) torso centre, maze units, world."""
-        return self.snapshots[:, self.layout.qpos.start : self.layout.qpos.start + 2]
+        return self.layout.xy(self.snapshots)
 
     @property
     def valid(self) -> bool:
@@ -134,8 +138,7 @@ def ant_layout() -> StateLayout:
 
 def snapshot_xy(snapshots) -> np.ndarray:
     """Torso xy of snapshots (..., S) -> (..., 2), maze units, world."""
-    q = ant_layout().qpos
-    return np.asarray(snapshots)[..., q.start : q.start + 2]
+    return ant_layout().xy(snapshots)
 
 
 class AntDynamics:
@@ -210,7 +213,7 @@ class AntDynamics:
             codes = validity.classify(sub[: n * fs]).reshape(n, fs).max(axis=1)
             bad = np.flatnonzero(codes != VALID)
             if stop_at_goal:
-                xy = out[start:stop, self.layout.qpos.start : self.layout.qpos.start + 2]
+                xy = self.layout.xy(out[start:stop])
                 goal = np.flatnonzero(validity.at_goal(xy))
             else:
                 goal = np.empty(0, dtype=np.int64)
