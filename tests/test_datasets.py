@@ -89,6 +89,19 @@ def test_string_pulling_and_pure_pursuit():
         MazeNavigator(corridor, _Towards(), np.random.default_rng(1)).plan(corridor.cell_to_xy((1, 1)), (0, 0))
 
 
+def test_detours_never_aim_at_a_walled_off_pocket():
+    import dataclasses
+
+    from ditree_gym.datasets.navigator import NavigatorConfig
+
+    # Row 1 is the corridor; cell (3, 2) is free but sealed off, two cells from the route.
+    pocket = MazeMap.parse([[1] * 6, [1, 0, 0, 0, 0, 1], [1, 1, 1, 1, 1, 1], [1, 1, 0, 1, 1, 1], [1] * 6])
+    always = dataclasses.replace(NavigatorConfig(), detour_prob=1.0)
+    for seed in range(20):
+        route = MazeNavigator(pocket, _Towards(), np.random.default_rng(seed), always).plan(pocket.cell_to_xy((1, 1)), (1, 4))
+        assert np.all(pocket.xy_to_cell(route)[:, 0] == 1)  # every waypoint stays in the corridor
+
+
 def test_a_stalled_ant_gets_a_kick_of_noise():
     hall = np.ones((5, 7), dtype=int)
     hall[1:-1, 1:-1] = 0

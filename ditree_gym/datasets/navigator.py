@@ -85,7 +85,9 @@ class MazeNavigator:
             pivot = cells[int(self.rng.integers(1, len(cells) - 1))]
             near = [tuple(c) for c in maze.free_cells() if abs(c[0] - pivot[0]) + abs(c[1] - pivot[1]) <= 2]
             detour = near[int(self.rng.integers(len(near)))]
-            cells = maze.shortest_cell_path(start_cell, detour) + maze.shortest_cell_path(detour, goal_cell)[1:]
+            there, back = maze.shortest_cell_path(start_cell, detour), maze.shortest_cell_path(detour, goal_cell)
+            if there is not None and back is not None:  # a free pocket walled off from the route is skipped
+                cells = there + back[1:]
         points = maze.cell_to_xy(np.array(cells[1:], dtype=float).reshape(-1, 2))
         points[:-1] += self.rng.uniform(-cfg.waypoint_jitter, cfg.waypoint_jitter, size=points[:-1].shape)
         self.route = self._string_pull(np.vstack([xy, points]))
