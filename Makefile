@@ -7,7 +7,7 @@ TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: run test benchmark scenarios expert dataset navigator-eval
+.PHONY: run test benchmark benchmark-planner scenarios expert dataset navigator-eval sampler sampler-eval
 
 $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/ditree-gym rollout --scenario Shapes2 --out runs/rollout
+	$(VENV)/bin/ditree-gym plan --scenario Shapes2 --agent baseline --budget 120 --out runs/plan
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q
@@ -27,6 +27,10 @@ scenarios: $(STAMP)
 
 benchmark: $(STAMP)
 	$(VENV)/bin/python benchmarks/propagation.py
+
+# Baseline DiTree on 15 scenarios x 3 seeds at 120 s each (two runs side by side: about 45 min at most).
+benchmark-planner: $(STAMP)
+	$(VENV)/bin/python benchmarks/planner.py --workers 2 --out runs/benchmarks/planner
 
 # The training chain (see README, "Training chain"). Each is one command that reproduces a shipped
 # artifact or regenerable data; none is needed to use the package.
@@ -42,3 +46,13 @@ navigator-eval: $(STAMP)
 
 dataset: $(STAMP)
 	$(VENV)/bin/python -m ditree_gym.datasets.record --transitions 1000000 --workers 2 --out runs/dataset --card docs/dataset_card.md
+
+# Flow-matching sampler on the demonstrations (about 26,000 steps of batch 256, under an hour on
+# 2 threads; resumable from runs/sampler/train_state.pt), then the warm start's least-squares fits.
+sampler: $(STAMP)
+	$(VENV)/bin/python -m ditree_gym.sampler.train --out runs/sampler --steps 26000 --minutes 58 --export ditree_gym/assets/sampler
+	$(VENV)/bin/python -m ditree_gym.sampler.steering --export ditree_gym/assets/sampler
+
+# The sampler alone as a receding-horizon policy (open floor, corridor mazes, RS sweep, latency).
+sampler-eval: $(STAMP)
+	$(VENV)/bin/python -m ditree_gym.sampler.evaluate --episodes 100 --out runs/sampler_eval --card docs/sampler_card.md

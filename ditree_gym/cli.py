@@ -1,4 +1,4 @@
-"""Command line: ``ditree-gym scenarios`` and ``ditree-gym rollout`` (``python -m ditree_gym`` works too)."""
+"""Command line: ``ditree-gym scenarios``, ``ditree-gym rollout`` and ``ditree-gym plan`` (``python -m ditree_gym`` works too)."""
 
 from __future__ import annotations
 
@@ -82,6 +82,38 @@ def cmd_rollout(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.planners import AGENTS, hgraph_names, make_agent
+    from ditree_gym.planners.artifacts import result_row, write_artifacts
+
+    scenarios = [get_scenario(name) for name in args.scenario]  # unknown names fail before any planning
+    overrides = {"progress": not args.no_progress}
+    if args.proposer is not None:
+        overrides["proposer"] = args.proposer
+    if args.seed is not None:
+        if (args.agent in AGENTS and AGENTS[args.agent].pool) or args.agent in hgraph_names():
+            raise ValueError(f"--seed applies to single-run agents; {args.agent!r} takes its seeds from its preset in planners/")
+        overrides["seed"] = args.seed
+    agent = make_agent(args.agent, **overrides)
+    budget = {}
+    if args.budget is not None or args.iterations is not None:
+        budget = {"budget": args.budget, "iterations": args.iterations}
+    results = agent.study(scenarios, out=args.out, **budget)
+    by_name = {s.name: s for s in scenarios}
+    pools = getattr(agent, "pool_results", {})  # an H-Graph agent's pools, by scenario
+    rows = []
+    for name, res in results.items():
+        write_artifacts(by_name[name], res, args.out, video=not args.no_video, video_every=args.video_every,
+                        name=agent.name, pool=pools.get(name))
+        rows.append(result_row(name, res))
+    print(json.dumps({"agent": args.agent, "out": str(args.out), "results": rows}, indent=2))
+    if len(results) < len(args.scenario) or any(r["interrupted"] for r in rows):
+        print(f"ditree-gym: interrupted; finished runs are kept in {args.out} (rerun to resume)", file=sys.stderr)
+        return 130
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ditree-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -96,6 +128,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/rollout", help="output folder")
     p.set_defaults(func=cmd_rollout)
+    p = sub.add_parser("plan", help="plan with an agent (baseline, seed-only, dgb-only, factorial, rs-sweep, rrt, "
+                                    "hgraph-factorial, hgraph-rs); writes results, tree figures and a video of the "
+                                    "replayed trajectory (H-Graph agents: also the fused result, its figure and video)")
+    p.add_argument("--scenario", nargs="+", default=["Shapes2"], help="one or more scenario names (default Shapes2)")
+    p.add_argument("--agent", default="baseline", help="agent preset in planners/ (default baseline)")
+    p.add_argument("--budget", type=float, default=None, help="wall-clock seconds per path (default: the preset's)")
+    p.add_argument("--iterations", type=int, default=None, help="edges per path; with it a seed fixes the run bit for bit")
+    p.add_argument("--seed", type=int, default=None, help="seed of a single-run agent (pools take theirs from the preset)")
+    p.add_argument("--proposer", default=None, help="uniform: classical uniform controls; flow: the learned sampler "
+                                                    "(default: the preset's, flow for the DiTree agents)")
+    p.add_argument("--out", default="runs/plan", help="output folder; a rerun resumes, skipping finished runs")
+    p.add_argument("--no-video", action="store_true", help="skip rendering the video")
+    p.add_argument("--video-every", type=int, default=1, help="render every n-th state (default 1: real time)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_plan)
     return parser
 
 
@@ -104,11 +151,19 @@ def main(argv=None) -> int:
     if getattr(args, "steps", 1) < 1:
         print("ditree-gym: error: --steps must be at least 1", file=sys.stderr)
         return 2
+    if getattr(args, "video_every", 1) < 1:
+        print("ditree-gym: error: --video-every must be at least 1", file=sys.stderr)
+        return 2
+    from ditree_gym.planners.proposer import ProposerUnavailable
+
     try:
         return args.func(args)
-    except (KeyError, ValueError) as err:
+    except (KeyError, ValueError, ProposerUnavailable) as err:
         print(f"ditree-gym: error: {err.args[0] if err.args else err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("ditree-gym: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ def test_wheel_contains_the_data(wheel):
     assert "ditree_gym/_data/envs/mazes/shapes.csv" in names
     assert "ditree_gym/_data/planners/README.md" in names
     assert "ditree_gym/assets/expert/policy.pt" in names and "ditree_gym/assets/expert/expert.json" in names
+    assert {f"ditree_gym/assets/sampler/{f}" for f in ("flow.pt", "flow.json", "steering.npz")} <= names
+    assert "ditree_gym/_data/planners/baseline.toml" in names and "ditree_gym/_data/planners/hgraph-rs.toml" in names
     assert not any(n.startswith(("tests/", "envs/", "planners/")) for n in names)
 
 
@@ -41,7 +43,10 @@ def test_installed_wheel_finds_its_data(wheel, tmp_path):
         "assert len(ditree_gym.load_scenarios()) == 15; "
         "env = gym.make('DiTreeAntMaze-Shapes2'); env.reset(seed=0); "
         "from ditree_gym.expert import ExpertPolicy; import ditree_gym.expert.policy as p; "
-        "assert p.__file__.startswith(sys.argv[1]); ExpertPolicy.load(); print('ok')"
+        "assert p.__file__.startswith(sys.argv[1]); ExpertPolicy.load(); "
+        "from ditree_gym.sampler import FlowSampler; import ditree_gym.sampler.sampler as fs; "
+        "assert fs.__file__.startswith(sys.argv[1]); assert FlowSampler.load().steering is not None; "
+        "from ditree_gym.planners import make_agent; make_agent('baseline'); print('ok')"
     )
     proc = subprocess.run([sys.executable, "-c", code, str(site)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

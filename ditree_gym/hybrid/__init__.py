@@ -1,0 +1,31 @@
+"""H-Graph hybridization: fuse a pool of planned trajectories into one shorter executable trajectory.
+
+    from ditree_gym.hybrid import hybridize
+    result = hybridize(pool, "Shapes2")            # pool: objects with actions, snapshots, xy, success
+    result.length, result.gain_vs_best_pct, result.fallback
+    result.save("runs/hgraph/shapes2")             # .npz + .json
+
+Modules: :mod:`~ditree_gym.hybrid.pool` (the input protocol, cleaning, pool files),
+:mod:`~ditree_gym.hybrid.graph` (the H-Graph, bridge candidates by radius or by DP alignment, the
+lazy shortest-route search, the geometric :func:`hybridize_xy`), :mod:`~ditree_gym.hybrid.bridges`
+(kinodynamic verification: replay, re-tracking, the pluggable tracker), :mod:`~ditree_gym.hybrid.core`
+(:func:`hybridize`, :class:`HybridConfig`), :mod:`~ditree_gym.hybrid.result` (:class:`HybridResult`),
+:mod:`~ditree_gym.hybrid.params` (tuning constants), :mod:`~ditree_gym.hybrid.agent` (the H-Graph
+agents, also ``ditree_gym.planners.make_agent("hgraph-rs")``), :mod:`~ditree_gym.hybrid.plots` (the
+paper-style figure and the files ``ditree-gym plan`` writes for a fused result).
+"""
+
+from ditree_gym.hybrid.bridges import ExecutedRoute, ExpertTracker, KinodynamicVerifier, RouteFollower, Tracker
+from ditree_gym.hybrid.core import HybridConfig, hybridize
+from ditree_gym.hybrid.graph import (STRATEGIES, Bridge, FusedRoute, GeometricResult, HGraph, RouteVerifier,
+                                     SearchOutcome, Segment, Verdict, align, alignment_bridges, hybridize_xy,
+                                     radius_bridges)
+from ditree_gym.hybrid.pool import Candidate, CandidateLike, PoolError, PreparedPool, load_pool, prepare_pool, save_pool
+from ditree_gym.hybrid.result import HybridResult, gain_pct
+
+__all__ = [
+    "STRATEGIES", "Bridge", "Candidate", "CandidateLike", "ExecutedRoute", "ExpertTracker", "FusedRoute",
+    "GeometricResult", "HGraph", "HybridConfig", "HybridResult", "KinodynamicVerifier", "PoolError", "PreparedPool",
+    "RouteFollower", "RouteVerifier", "SearchOutcome", "Segment", "Tracker", "Verdict", "align", "alignment_bridges",
+    "gain_pct", "hybridize", "hybridize_xy", "load_pool", "prepare_pool", "radius_bridges", "save_pool",
+]

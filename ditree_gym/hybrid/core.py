@@ -1,0 +1,185 @@
+"""``hybridize``: fuse a pool of successful trajectories into one shorter, executable trajectory.
+
+    result = hybridize(pool, "Shapes2", baseline_length=63.9)
+    replay("Shapes2", result.actions).status == "goal"          # always (or result.status says why not)
+
+Steps: clean the pool (:func:`~ditree_gym.hybrid.pool.prepare_pool`), build the H-Graph of the
+candidates' xy states (:class:`~ditree_gym.hybrid.graph.HGraph`), search it lazily with the
+kinodynamic verifier (:class:`~ditree_gym.hybrid.bridges.KinodynamicVerifier`: only the bridges on
+the current shortest route are simulated), replay the fused actions in a fresh full-maze
+environment and report that replay's length. The result is never worse than the best candidate:
+when no fused route survives, when the search budget runs out, when the shortest route uses no
+bridge, or when the fused replay is not shorter, the best candidate is returned unchanged with
+``fallback=True`` and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ditree_gym.envs.dynamics import ant_layout, snapshot_xy
+from ditree_gym.envs.planning import replay
+from ditree_gym.envs.scenarios import Scenario, get_scenario
+from ditree_gym.envs.validity import StateValidity
+from ditree_gym.hybrid import params as P
+from ditree_gym.hybrid.bridges import ExpertTracker, KinodynamicVerifier, Tracker
+from ditree_gym.hybrid.graph import STRATEGIES, HGraph
+from ditree_gym.hybrid.pool import prepare_pool
+from ditree_gym.hybrid.result import HybridResult
+from ditree_gym.metrics import path_length
+
+
+@dataclass(frozen=True)
+class HybridConfig:
+    """Parameters of :func:`hybridize`; defaults and their reasons are in :mod:`ditree_gym.hybrid.params`.
+
+    ``delta`` None means ``DELTA_CELLS`` x the scenario's maze scale (0.12 at scale 4).
+    ``bridge_steps`` (the bridge local planner's budget) is ``ceil(bridge_budget_fraction * edge_steps)``.
+    ``verify_replay``: replay the output in a fresh full-maze environment and report that replay
+    (True: the contract; False skips the ~1 ms/step replay and reports the verifier's own states,
+    which are identical by construction).
+    """
+
+    strategy: str = "radius"
+    delta: float | None = None
+    edge_steps: int = P.EDGE_STEPS
+    bridge_budget_fraction: float = P.BRIDGE_BUDGET_FRACTION
+    drift_tolerance: float = P.DRIFT_TOLERANCE
+    bridge_drift_tolerance: float = P.BRIDGE_DRIFT_TOLERANCE
+    min_track_speed: float = P.MIN_TRACK_SPEED
+    grace_steps: int = P.TRACK_GRACE_STEPS
+    bridge_penalty: float = P.BRIDGE_PENALTY
+    gap_cost_deltas: float = P.ALIGNMENT_GAP_COST_DELTAS
+    reject_window: int = P.REJECT_WINDOW
+    max_rounds: int = P.MAX_ROUNDS
+    verify_replay: bool = True
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"unknown bridge strategy {self.strategy!r}; choose one of {STRATEGIES}")
+        if not (0 < self.bridge_budget_fraction <= 1):
+            raise ValueError(f"bridge_budget_fraction must lie in (0, 1], got {self.bridge_budget_fraction}")
+        if self.edge_steps < 1 or self.max_rounds < 0 or self.reject_window < 0:
+            raise ValueError("edge_steps must be >= 1, max_rounds and reject_window >= 0")
+
+    @property
+    def bridge_steps(self) -> int:
+        return max(1, math.ceil(self.bridge_budget_fraction * self.edge_steps - 1e-9))
+
+    def delta_for(self, scenario: Scenario) -> float:
+        return float(self.delta) if self.delta is not None else P.DELTA_CELLS * scenario.maze.scale
+
+
+def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = None, *,
+              baseline_length: float | None = None, tracker: Tracker | None = None,
+              validity: StateValidity | None = None, **overrides) -> HybridResult:
+    """H-Graph hybridization of ``pool`` in ``scenario``; see the module docstring.
+
+    Args:
+        pool: sequence of candidates (:class:`~ditree_gym.hybrid.pool.CandidateLike`); unsuccessful
+            ones are dropped and listed in ``result.dropped``.
+        scenario: a :class:`Scenario` or a benchmark scenario name.
+        config: :class:`HybridConfig`; keyword ``overrides`` replace its fields (``strategy="alignment"``).
+        baseline_length: the baseline run's length, for ``gain_vs_baseline_pct`` (None: undefined).
+        tracker: the :class:`~ditree_gym.hybrid.bridges.Tracker` that re-tracks routes after a
+            bridge (default: the shipped expert with pure pursuit).
+        validity: collision/flip/goal tests (default: the scenario's, with the project's radii).
+
+    Raises:
+        PoolError: empty pool, no successful candidate, malformed candidates, different starts.
+    """
+    t0 = time.perf_counter()
+    cfg = config or HybridConfig()
+    if overrides:
+        cfg = replace(cfg, **overrides)
+    scen = get_scenario(scenario)
+    validity = validity or StateValidity(scen.maze, scen.goal_xy)
+    prepared = prepare_pool(pool, validity)
+    cands = prepared.candidates
+    lengths = prepared.lengths
+    best = prepared.best_index
+    delta = cfg.delta_for(scen)
+    base = dict(scenario=scen.name, strategy=cfg.strategy, delta=delta, bridge_steps=cfg.bridge_steps,
+                n_candidates=prepared.n_input, n_successful=len(cands),
+                dropped=[list(d) for d in prepared.dropped], candidate_lengths=[float(x) for x in lengths],
+                labels=[c.label for c in cands], best_individual=float(lengths[best]),
+                pool_mean=float(lengths.mean()), baseline_length=None if baseline_length is None else float(baseline_length))
+
+    excluded = [0.0]  # seconds spent loading the tracker's model: a one-off cost, not hybridization time
+
+    def finish(actions, snapshots, fallback_reason: str, source: str, route: list, stats: dict) -> HybridResult:
+        t_search = time.perf_counter() - t0 - excluded[0]
+        t1 = time.perf_counter()
+        if cfg.verify_replay:
+            rep = replay(scen, actions)
+            snaps, status, length = rep.snapshots, rep.status, rep.length
+            q = ant_layout().qpos  # the replay must reproduce the states the verifier executed
+            err = float(np.abs(snaps[:, q] - snapshots[:, q]).max()) if snaps.shape == snapshots.shape else float("inf")
+        else:
+            snaps, status, length, err = snapshots, "goal", path_length(snapshot_xy(snapshots)), None
+        return HybridResult(actions=np.asarray(actions, dtype=np.float64), snapshots=snaps, length=float(length),
+                            status=status, fallback=bool(fallback_reason), fallback_reason=fallback_reason,
+                            source=source, route=route, time_s=t_search, replay_time_s=time.perf_counter() - t1,
+                            replay_state_error=err, **base, **stats)
+
+    def best_candidate(reason: str, stats: dict) -> HybridResult:
+        c = cands[best]
+        route = [{"candidate": best, "label": c.label, "start": 0, "stop": len(c.actions)}]
+        return finish(c.actions, c.snapshots, reason, c.label, route, stats)
+
+    if len(cands) == 1:
+        why = "the pool has a single successful candidate" + (f" ({len(prepared.dropped)} dropped)" if prepared.dropped else "")
+        return best_candidate(why, {})
+
+    graph = HGraph([c.xy for c in cands], delta=delta, strategy=cfg.strategy,
+                   gap_cost=cfg.gap_cost_deltas * delta, bridge_penalty=cfg.bridge_penalty)
+    stats = dict(candidate_bridges=graph.n_candidate_bridges)
+    if graph.n_candidate_bridges == 0:
+        return best_candidate(f"no two candidates come within delta = {delta:g} of each other", stats)
+
+    tracker = tracker if tracker is not None else ExpertTracker()
+    if isinstance(tracker, ExpertTracker):
+        t_load = time.perf_counter()
+        tracker.policy  # noqa: B018  (loads the shipped expert once per process)
+        excluded[0] = time.perf_counter() - t_load
+    verifier = KinodynamicVerifier(cands, validity, bridge_steps=cfg.bridge_steps, tracker=tracker,
+                                   drift_tolerance=cfg.drift_tolerance, bridge_drift_tolerance=cfg.bridge_drift_tolerance,
+                                   min_track_speed=cfg.min_track_speed, grace_steps=cfg.grace_steps, seed=cfg.seed)
+    outcome = graph.search(verifier, max_rounds=cfg.max_rounds, reject_window=cfg.reject_window)
+    stats.update(bridges_verified=outcome.bridges_verified, bridges_rejected=outcome.bridges_rejected,
+                 bridges_removed=outcome.bridges_removed, rounds=outcome.rounds,
+                 graph_length=None if outcome.route is None else float(outcome.route.length),
+                 rejection_reasons=outcome.reasons[:50])
+
+    def stats_sim() -> dict:
+        return dict(stats, simulated_steps=verifier.simulated_steps)
+
+    if outcome.status == "budget":
+        return best_candidate(f"verification budget exhausted: {outcome.rounds} bridged routes failed "
+                              f"({outcome.bridges_rejected} bridges rejected)", stats_sim())
+    if outcome.status != "ok" or outcome.route is None:
+        return best_candidate("no route through the H-Graph survived verification", stats_sim())
+    route = outcome.route
+    if not route.bridges:
+        why = "the shortest route through the H-Graph uses no bridge"
+        if outcome.bridges_rejected:
+            why += f" once {outcome.bridges_rejected} failed bridges were removed"
+        return best_candidate(why, stats_sim())
+
+    executed = outcome.verdict.payload
+    used = route.segments[: executed.segments_used]
+    described = [dict(d, steps=n) for d, n in zip(route.describe([c.label for c in cands]), executed.segment_steps)]
+    described = described[: len(used)]
+    result = finish(executed.actions, executed.snapshots, "", "hgraph", described, stats_sim())
+    if result.status != "goal":
+        return best_candidate(f"the fused actions replayed in a fresh environment ended in {result.status!r} "
+                              f"(verifier and replay disagree by up to {result.replay_state_error:.3g} in qpos)", stats_sim())
+    if result.length >= lengths[best]:
+        return best_candidate(f"the fused trajectory ({result.length:.2f} units executed, {route.length:.2f} on the graph) "
+                              f"is not shorter than the best candidate ({lengths[best]:.2f})", stats_sim())
+    return result

@@ -1,0 +1,84 @@
+"""Tuning constants of H-Graph hybridization, each with the reason for its value.
+
+Units: lengths are AntMaze units, times are env steps of ``ditree_gym.params.CONTROL_DT`` (0.05 s).
+Every one of them is a field of :class:`ditree_gym.hybrid.HybridConfig`, so a study can vary it.
+"""
+
+from __future__ import annotations
+
+from ditree_gym.params import MAZE_SCALE
+
+#: Bridge neighbourhood as a fraction of the maze scale: the paper's delta = 0.03 x s, so that it is
+#: a fixed fraction of a cell (0.12 units at s = 4) rather than a fixed distance.
+DELTA_CELLS: float = 0.03
+DELTA: float = DELTA_CELLS * MAZE_SCALE  # 0.12 units
+
+#: The per-edge budget of the planner, in env steps: an RRT edge executes one prediction horizon
+#: of 64 actions (DiTree's edges and the paper's horizon). The paper gives the bridge local planner
+#: 10 % of it; we read the budget as simulated steps, not wall-clock seconds, so that a result
+#: does not depend on the machine's load. 0.1 x 64 = 6.4 -> 7 steps, 0.35 s, about 0.4 units of walking.
+EDGE_STEPS: int = 64
+BRIDGE_BUDGET_FRACTION: float = 0.1
+
+#: How far (units) the torso may stray from the route it re-tracks after a bridge, outside the
+#: bridge window. Both the candidate's torso path and the tracker's sway by 0.2-0.3 units while
+#: walking, independently, so steady tracking measured up to 0.56 units from the candidate's xy
+#: (14 bridges on a crossing expert pool, after the turn-in). 0.8 is the play a 4-unit corridor
+#: leaves the 1.2 disk on either side of its centre line: the executed path stays in the candidate's
+#: corridor, so its collision-free neighbourhood and its length carry over. Collisions themselves
+#: are always checked exactly; this only stops tracking that has lost the route.
+DRIFT_TOLERANCE: float = 0.8
+
+#: The same during the bridge window (the first ``bridge_steps`` steps after a bridge). There the
+#: robot still carries the source candidate's velocity and heading: where two candidates cross at
+#: about 50 degrees the ant swung out 0.38-0.63 units within those 7 steps (same 14 bridges).
+#: 1.2 = 1.5 x the steady tolerance; a bridge that needs more than that is not a local connection.
+BRIDGE_DRIFT_TOLERANCE: float = 1.2
+
+#: Pure-pursuit look-ahead of the re-tracking controller, units: the maze navigator's measured
+#: best (0.8: on 30 random-maze navigations 0.5 / 0.8 / 2.5 reached 22 / 25 / 11 goals).
+TRACK_LOOKAHEAD: float = 0.8
+
+#: Step budget of a re-tracked segment: ``bridge_steps + length / (MIN_TRACK_SPEED * CONTROL_DT)
+#: + TRACK_GRACE_STEPS``. The expert walks 1.2-1.4 units/s; a third of that still counts as
+#: following the route, slower means it is stuck (turning on the spot, wedged against the route).
+MIN_TRACK_SPEED: float = 0.4
+TRACK_GRACE_STEPS: int = 20
+
+#: The expert has rest points (the navigator measured 2 of 100 noise-free runs frozen beside their
+#: carrot): when the torso moved less than ``STALL_DISTANCE`` in ``STALL_STEPS`` steps, Gaussian
+#: action noise of ``STALL_NOISE`` is added for ``STALL_STEPS`` steps (the navigator's values).
+STALL_STEPS: int = 20
+STALL_DISTANCE: float = 0.05
+STALL_NOISE: float = 0.1
+
+#: Added to the weight of every bridge edge: a bridge must save at least this much length to be
+#: taken. Geometrically a bridge is free, kinodynamically it is not: it hands the rest of the route
+#: from exact replay to re-tracking, which turns and sways on its own (on a crossing expert pool the
+#: re-tracked part executed 0.6 units longer than its graph length), and the start of every pool is
+#: a cluster of near-identical states (the ant at rest) where hopping between candidates saves
+#: hundredths of a unit. One delta (0.12 at scale 4) makes the search ignore savings below the
+#: neighbourhood size itself; reported graph lengths never include it.
+BRIDGE_PENALTY: float = DELTA
+
+#: Gap cost of the dynamic-programming alignment (``strategy="alignment"``), as a multiple of delta.
+#: Matching two states costs their distance, skipping one costs this: a pair closer than twice the
+#: gap cost is matched rather than skipped, so 1.0 x delta aligns exactly the pairs that could be
+#: bridges (d <= delta) and leaves the detours of one path unmatched against the other.
+ALIGNMENT_GAP_COST_DELTAS: float = 1.0
+
+#: When a bridge fails verification, the bridges between the same two candidates within this many
+#: states of both of its ends go with it. Neighbouring states are 0.05 s apart (about 0.06 units at
+#: walking speed, half of delta), so those bridges are the same connection shifted by a step and
+#: fail for the same reason; without this the lazy search walks through them one simulation at a
+#: time. 2 states removes about the 5 x 5 block around the failure, under a quarter unit each way.
+REJECT_WINDOW: int = 2
+
+#: Most bridged routes simulated per hybridization before giving up and keeping the best candidate.
+#: A round costs one shortest-path search and at most one re-tracked segment (a few hundred steps,
+#: well under a second); 200 rounds bounds a pathological pool to a few minutes.
+MAX_ROUNDS: int = 200
+
+#: Tolerance (qpos/qvel units) within which all candidates must share the start state: they are
+#: replayed from one start, and every planner run starts from the scenario's exact reset state.
+START_TOLERANCE: float = 1e-6

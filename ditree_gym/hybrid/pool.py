@@ -1,0 +1,269 @@
+"""The input of H-Graph hybridization: a pool of candidate trajectories, whoever planned them.
+
+A candidate is any object with
+
+* ``actions``: (T, 8) the torques executed, in order, from the start;
+* ``snapshots``: (T + 1, S) the state after each action, the start state first
+  (``mjSTATE_INTEGRATION`` vectors, see :mod:`ditree_gym.envs.dynamics`);
+* ``xy``: (T + 1, 2) torso xy of those states, maze units, world;
+* ``success``: whether the trajectory reached the goal without collision;
+* optionally ``label`` (a string naming it, e.g. ``"seed=42 dgb=0.85"``).
+
+The planners' results provide these attributes; :class:`Candidate` is the module's own small
+implementation (tests, pools read from disk). The H-Graph never asks where a candidate came from.
+
+Pools are cleaned by :func:`prepare_pool`: unsuccessful candidates are dropped (and listed, with the
+reason, in the result), so are candidates marked successful whose last state is not in the goal
+region of the scenario. An empty pool, or one with nothing successful left, raises
+:class:`PoolError`, as does malformed data (wrong shapes, NaN, candidates that do not share the
+start state).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Protocol, runtime_checkable
+
+import numpy as np
+
+from ditree_gym._io import atomic_path, write_json
+from ditree_gym.envs.dynamics import ACTION_DIM, ant_layout, snapshot_xy
+from ditree_gym.hybrid.params import START_TOLERANCE
+from ditree_gym.metrics import path_length
+
+
+class PoolError(ValueError):
+    """A pool that cannot be hybridized: empty, nothing successful, or malformed candidates."""
+
+
+@runtime_checkable
+class CandidateLike(Protocol):
+    """What the H-Graph needs of a candidate (see the module docstring)."""
+
+    actions: Any
+    snapshots: Any
+    xy: Any
+    success: bool
+
+
+@dataclass
+class Candidate:
+    """One candidate trajectory. ``xy`` defaults to the torso xy of ``snapshots``.
+
+    For purely geometric use (:func:`ditree_gym.hybrid.hybridize_xy`) only ``xy`` matters; the
+    kinodynamic path needs ``actions`` and ``snapshots``.
+    """
+
+    actions: np.ndarray
+    snapshots: np.ndarray
+    xy: np.ndarray | None = None
+    success: bool = True
+    label: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.actions = np.asarray(self.actions, dtype=np.float64)
+        self.snapshots = np.asarray(self.snapshots, dtype=np.float64)
+        self.xy = snapshot_xy(self.snapshots).copy() if self.xy is None else np.asarray(self.xy, dtype=np.float64)
+
+    @property
+    def length(self) -> float:
+        """Sum of xy distances between consecutive states, maze units (the paper's length)."""
+        return path_length(self.xy)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    # ----- files ----------------------------------------------------------------------------
+    def save(self, path) -> Path:
+        """Write ``<path>.npz`` (actions, snapshots, xy) and the ``<path>.json`` sidecar, atomically.
+
+        ``path`` may carry either suffix or none; returns the json path.
+        """
+        base = _stem(path)
+        with atomic_path(base.with_suffix(".npz")) as tmp:
+            np.savez_compressed(tmp, actions=self.actions, snapshots=self.snapshots, xy=self.xy)
+        return write_json(base.with_suffix(".json"), {
+            "kind": "ditree_gym.hybrid.Candidate", "label": self.label, "success": bool(self.success),
+            "steps": int(len(self.actions)), "length": float(self.length), "arrays": base.with_suffix(".npz").name,
+            "meta": self.meta})
+
+    @classmethod
+    def load(cls, path) -> "Candidate":
+        """Read a candidate written by :meth:`save` (or any npz with ``actions`` and ``snapshots``).
+
+        The json sidecar is optional: without it the label is the file stem and the candidate is
+        taken as successful (:func:`prepare_pool` still checks that it ends at the goal).
+        """
+        base = _stem(path)
+        npz = base.with_suffix(".npz")
+        if not npz.is_file():
+            raise PoolError(f"candidate arrays not found: {npz}")
+        side = base.with_suffix(".json")
+        info = json.loads(side.read_text()) if side.is_file() else {}
+        with np.load(npz) as data:
+            missing = {"actions", "snapshots"} - set(data.files)
+            if missing:
+                raise PoolError(f"{npz}: missing arrays {sorted(missing)} (has {data.files})")
+            arrays = {k: data[k] for k in ("actions", "snapshots", "xy") if k in data.files}
+        meta = info.get("meta") or ({"params": info["params"]} if "params" in info else {})  # a planner's sidecar
+        return cls(arrays["actions"], arrays["snapshots"], arrays.get("xy"), bool(info.get("success", True)),
+                   str(info.get("label", base.name)), dict(meta))
+
+
+def _stem(path) -> Path:
+    p = Path(path)
+    return p.with_suffix("") if p.suffix in (".npz", ".json") else p
+
+
+def save_pool(folder, candidates: Iterable, meta: dict | None = None) -> Path:
+    """Write each candidate as ``folder/candidate_<i>.npz`` + ``.json`` and a ``folder/pool.json`` index."""
+    folder = Path(folder)
+    names = []
+    for i, c in enumerate(candidates):
+        cand = as_candidate(c, i)
+        cand.save(folder / f"candidate_{i:03d}")
+        names.append(f"candidate_{i:03d}")
+    return write_json(folder / "pool.json", {"kind": "ditree_gym.hybrid.pool", "candidates": names, "meta": meta or {}})
+
+
+def load_pool(folder) -> list[Candidate]:
+    """The candidates of a pool folder, in order.
+
+    Those listed in ``pool.json`` (written by :func:`save_pool`), else those of a planner study's
+    ``summary.json`` (its ``results[*].label``), else every ``*.npz`` whose sidecar is not a saved
+    hybridization result. Each candidate is read by :meth:`Candidate.load`.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise PoolError(f"pool folder not found: {folder}")
+    index, summary = folder / "pool.json", folder / "summary.json"
+    if index.is_file():
+        names = json.loads(index.read_text()).get("candidates", [])
+    elif summary.is_file() and "results" in (meta := json.loads(summary.read_text())):
+        names = [r["label"] for r in meta["results"]]
+    else:
+        names = [p.stem for p in sorted(folder.glob("*.npz")) if not _is_hybrid_result(p.with_suffix(".json"))]
+    if not names:
+        raise PoolError(f"pool folder {folder} holds no candidates (*.npz)")
+    return [Candidate.load(folder / n) for n in names]
+
+
+def _is_hybrid_result(sidecar: Path) -> bool:
+    try:
+        return json.loads(sidecar.read_text()).get("format") == "ditree_gym.hybrid.HybridResult"
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+# ----- validation ------------------------------------------------------------------------------
+
+def _label(obj, index: int) -> str:
+    label = getattr(obj, "label", None)
+    return str(label) if label not in (None, "") else f"candidate {index}"
+
+
+def as_candidate(obj, index: int = 0, geometric: bool = False) -> Candidate:
+    """Check a :class:`CandidateLike` and convert it to a :class:`Candidate` (arrays as float64).
+
+    ``geometric``: only ``xy`` is required and checked (``success`` defaults to True), and a bare
+    (T + 1, 2) array is accepted as an xy-only candidate.
+    """
+    label = _label(obj, index)
+    if geometric and not hasattr(obj, "xy"):
+        obj = _XYOnly(np.asarray(obj, dtype=np.float64))
+    elif not all(hasattr(obj, name) for name in ("actions", "snapshots", "xy")):
+        raise PoolError(f"{label}: not a candidate (needs actions, snapshots, xy and success attributes), "
+                        f"got {type(obj).__name__}")
+    xy = np.asarray(obj.xy, dtype=np.float64)
+    if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 2:
+        raise PoolError(f"{label}: xy must have shape (T + 1, 2) with T >= 1, got {xy.shape}")
+    if not np.all(np.isfinite(xy)):
+        raise PoolError(f"{label}: xy contains NaN or inf")
+    success = bool(getattr(obj, "success", True))
+    meta = dict(getattr(obj, "meta", None) or {})
+    if geometric:
+        return Candidate(np.zeros((len(xy) - 1, ACTION_DIM)), np.zeros((len(xy), 0)), xy, success, label, meta)
+    actions = np.asarray(obj.actions, dtype=np.float64)
+    snapshots = np.asarray(obj.snapshots, dtype=np.float64)
+    size = ant_layout().size
+    if actions.ndim != 2 or actions.shape[1] != ACTION_DIM:
+        raise PoolError(f"{label}: actions must have shape (T, {ACTION_DIM}), got {actions.shape}")
+    if snapshots.shape != (len(actions) + 1, size):
+        raise PoolError(f"{label}: snapshots must have shape (T + 1, {size}) = ({len(actions) + 1}, {size}) for "
+                        f"{len(actions)} actions, got {snapshots.shape}")
+    if xy.shape != (len(actions) + 1, 2):
+        raise PoolError(f"{label}: xy must have shape ({len(actions) + 1}, 2), got {xy.shape}")
+    if not (np.all(np.isfinite(actions)) and np.all(np.isfinite(snapshots))):
+        raise PoolError(f"{label}: actions or snapshots contain NaN or inf")
+    if not np.allclose(xy, snapshot_xy(snapshots), atol=1e-9):
+        raise PoolError(f"{label}: xy is not the torso xy of its snapshots")
+    return Candidate(actions, snapshots, xy, success, label, meta)
+
+
+@dataclass
+class _XYOnly:
+    xy: np.ndarray
+
+
+@dataclass
+class PreparedPool:
+    """A cleaned pool: the successful ``candidates`` and what was ``dropped`` (label, reason)."""
+
+    candidates: list[Candidate]
+    dropped: list[tuple[str, str]]
+    n_input: int
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return np.array([c.length for c in self.candidates])
+
+    @property
+    def best_index(self) -> int:
+        return int(np.argmin(self.lengths))
+
+    @property
+    def best(self) -> Candidate:
+        return self.candidates[self.best_index]
+
+
+def prepare_pool(pool, validity=None, geometric: bool = False) -> PreparedPool:
+    """Validate and clean a pool (a sequence of :class:`CandidateLike`).
+
+    Drops candidates with ``success`` False (without checking their data) and, when ``validity`` (a
+    :class:`~ditree_gym.envs.validity.StateValidity`) is given, candidates whose last state is not
+    in its goal region. Raises :class:`PoolError` for an empty pool, a pool without any successful
+    candidate, malformed candidates, or (kinodynamic use) candidates that do not share the start state.
+    """
+    if pool is None:
+        raise PoolError("the pool is None: hybridization needs a sequence of candidates")
+    items = list(pool)
+    if not items:
+        raise PoolError("the pool is empty: hybridization needs at least one successful candidate")
+    kept, dropped = [], []
+    for i, obj in enumerate(items):
+        if not bool(getattr(obj, "success", True)):  # dropped unread: a failed run's data is never used
+            dropped.append((_label(obj, i), "not successful"))
+            continue
+        cand = as_candidate(obj, i, geometric=geometric)
+        if validity is not None and not bool(validity.at_goal(cand.xy[-1])):
+            d = float(np.linalg.norm(cand.xy[-1] - validity.goal_xy))
+            dropped.append((cand.label, f"marked successful but its last state is {d:.2f} units from the goal "
+                                        f"(success radius {validity.success_radius})"))
+            continue
+        kept.append(cand)
+    if not kept:
+        reasons = "; ".join(f"{label}: {why}" for label, why in dropped)
+        raise PoolError(f"no successful candidate in a pool of {len(items)} ({reasons})")
+    if not geometric:
+        layout = ant_layout()
+        ref = kept[0].snapshots[0]
+        for c in kept[1:]:
+            s = c.snapshots[0]
+            gap = max(np.abs(s[layout.qpos] - ref[layout.qpos]).max(), np.abs(s[layout.qvel] - ref[layout.qvel]).max())
+            if gap > START_TOLERANCE:
+                raise PoolError(f"{c.label} starts from a different state than {kept[0].label} (max qpos/qvel "
+                                f"difference {gap:.3g}): all candidates of a pool must start from the same state")
+    return PreparedPool(kept, dropped, len(items))

@@ -1,0 +1,423 @@
+"""Planner agents: the paper's configurations of DiTree (and the classical RRT peer) behind one interface.
+
+Every agent is a list of *candidates* (seed, DGB, RS) planned with the same proposer factory and
+budget; the shared work (resolving the problem, planning each candidate, saving and resuming,
+progress bars, Ctrl-C, acting) lives in :class:`Agent`, and each subclass only says which candidates
+it runs::
+
+    agent = make_agent("factorial", proposer="uniform")      # parameters from planners/factorial.toml
+    pool = agent.plan("Shapes2", budget=120, out="runs/factorial")
+    pool.best.length, pool.statistics()
+
+Single-run agents (:class:`Baseline`, :class:`ClassicalRRT`) return a
+:class:`~ditree_gym.planners.results.PlanResult`; pool agents (:class:`SeedOnly`, :class:`DGBOnly`,
+:class:`Factorial`, :class:`RSSweep`) a :class:`~ditree_gym.planners.results.PoolResult` with every
+candidate. After planning, an agent acts like a stable-baselines3 model: :meth:`Agent.predict` returns
+the planned actions in order (a pool's shortest successful candidate), so
+``stable_baselines3.common.evaluation.evaluate_policy(agent, env)`` replays the plan.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from ditree_gym.envs.scenarios import Scenario, get_scenario
+from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, SUCCESS_RADIUS
+from ditree_gym.planners.params import EDGE_BATCH, EDGE_STEPS
+from ditree_gym.planners.presets import PresetError, list_presets, load_preset
+from ditree_gym.planners.proposer import DEFAULT_PROPOSER, UNIFORM, ProposerFactory, check_proposer, proposer_factory
+from ditree_gym.planners.results import PlanResult, PoolResult, candidate_label, result_exists
+from ditree_gym.planners.rrt import Budget, KinodynamicRRT, check_seed, check_unit_interval
+
+#: The paper's values (Experimental Design).
+PAPER_SEEDS = (42, 142, 242, 342, 442)
+PAPER_DGBS = (0.15, 0.5, 0.85)
+PAPER_RS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+#: Parameters a saved candidate must share with the agent's for a study to reuse it.
+_RESUME_KEYS = ("agent", "scenario", "seed", "dgb", "rs", "proposer", "budget_seconds", "budget_iterations",
+                "edge_steps", "batch")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One planner run of an agent: ``seed``, ``dgb`` in [0, 1], ``rs`` in [0, 1] (None: no RS, the classical peer)."""
+
+    seed: int
+    dgb: float
+    rs: float | None
+
+    def __post_init__(self):
+        object.__setattr__(self, "seed", check_seed(self.seed))
+        object.__setattr__(self, "dgb", check_unit_interval("DGB", self.dgb))
+        if self.rs is not None:
+            object.__setattr__(self, "rs", check_unit_interval("RS", self.rs))
+
+    @property
+    def label(self) -> str:
+        return candidate_label({"seed": self.seed, "dgb": self.dgb, "rs": self.rs})
+
+
+def resolve_problem(problem) -> Scenario:
+    """A :class:`Scenario` from a scenario, a scenario name or a ``DiTreeAntMaze`` gym environment."""
+    if isinstance(problem, Scenario):
+        return problem
+    if isinstance(problem, str):
+        return get_scenario(problem)
+    if isinstance(problem, gym.Env):
+        from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
+
+        base = problem.unwrapped
+        if not isinstance(base, DiTreeAntMazeEnv):
+            raise TypeError(f"can only plan in a DiTreeAntMaze environment, got {type(base).__name__}")
+        v = base.validity
+        if (v.collision_radius, v.success_radius, v.flip_up_z, base.position_noise) != (COLLISION_RADIUS, SUCCESS_RADIUS, FLIP_UP_Z, 0.0):
+            raise ValueError("planners use the benchmark's collision radius, success radius and flip test with exact "
+                             "start and goal; this environment was made with other values (collision_radius, "
+                             "success_radius, flip_up_z or position_noise)")
+        return base.scenario
+    raise TypeError(f"expected a scenario, a scenario name or a DiTreeAntMaze environment, got {type(problem).__name__}")
+
+
+def _as_tuple(label: str, values) -> tuple:
+    if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+        raise ValueError(f"{label} must be a list of values, got {values!r}")
+    values = tuple(values)
+    if not values:
+        raise ValueError(f"{label} must not be empty")
+    return values
+
+
+class Agent(ABC):
+    """Base of all planner agents (see the module docstring).
+
+    Common arguments: ``proposer`` (``"flow"``: the learned sampler, ``"uniform"``: uniform controls,
+    or a factory ``make_proposer(rs) -> ActionProposer``); ``budget`` (seconds per candidate) and/or
+    ``iterations`` (edges per candidate), the default budget of :meth:`plan`; ``edge_steps`` and
+    ``batch`` (see :class:`~ditree_gym.planners.rrt.KinodynamicRRT`); ``progress`` (tqdm bars: True,
+    False, or None for "when stderr is a terminal").
+    """
+
+    #: Registry name, as the command line and the preset file spell it.
+    name: ClassVar[str]
+    #: Whether :meth:`plan` returns a :class:`PoolResult` (every candidate) instead of one :class:`PlanResult`.
+    pool: ClassVar[bool] = False
+    default_proposer: ClassVar[str] = DEFAULT_PROPOSER
+
+    def __init__(self, *, proposer: "str | ProposerFactory | None" = None, budget: float | None = None,
+                 iterations: int | None = None, edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH,
+                 progress: bool | None = None):
+        self.proposer_name, self.make_proposer = proposer_factory(self.default_proposer if proposer is None else proposer)
+        self.budget = None if budget is None and iterations is None else Budget.of(budget, iterations)
+        self.edge_steps, self.batch = edge_steps, batch
+        self.progress = progress
+        self.result: PlanResult | PoolResult | None = None
+        self._cursor: np.ndarray | None = None
+        self.candidates()  # validates the parameters now
+
+    # ----- what a subclass says ------------------------------------------------------------------
+    @abstractmethod
+    def candidates(self) -> list[Candidate]:
+        """The runs of this agent, in order."""
+
+    def reference(self) -> str | None:
+        """Label of the candidate that is the study's single-run reference (the paper's baseline), if any."""
+        labels = [c.label for c in self.candidates()]
+        ref = Candidate(42, 0.85, 1.0).label
+        return ref if ref in labels else None
+
+    def config(self) -> dict:
+        """What identifies this agent's runs (recorded with every result)."""
+        return {"agent": self.name, "proposer": self.proposer_name,
+                "candidates": [c.label for c in self.candidates()],
+                "budget": None if self.budget is None else self.budget.as_dict(),
+                "edge_steps": self.edge_steps, "batch": self.batch}
+
+    # ----- planning --------------------------------------------------------------------------------
+    def plan(self, problem, budget: "Budget | float | None" = None, *, iterations: int | None = None,
+             out=None, progress: bool | None = None) -> "PlanResult | PoolResult":
+        """Plan every candidate on ``problem`` (scenario, name or DiTreeAntMaze env).
+
+        ``budget``/``iterations`` per candidate (default: the agent's). With ``out``, each candidate is
+        saved as it finishes to ``out/<scenario>/<label>.{npz,json}`` and one already there (planned
+        with the same parameters) is loaded instead of replanned; a pool also writes
+        ``out/<scenario>/summary.json``. Ctrl-C stops a pool cleanly: the finished candidates are kept
+        and the result says ``interrupted``.
+        """
+        from tqdm.auto import tqdm
+
+        scenario = resolve_problem(problem)
+        budget = self._budget(budget, iterations)
+        folder = None if out is None else Path(out) / scenario.name
+        cands = self.candidates()
+        show = self.progress if progress is None else progress
+        results, interrupted = [], False
+        bar = tqdm(cands, desc=f"{self.name} {scenario.name}", unit="run", disable=(None if show is None else not show),
+                   leave=False)
+        try:
+            for cand in bar:
+                bar.set_postfix_str(cand.label)
+                results.append(self._plan_candidate(scenario, cand, budget, folder))
+        except KeyboardInterrupt:
+            if not self.pool:
+                raise
+            interrupted = True
+        finally:
+            bar.close()
+        if not self.pool:
+            self.result = results[0]
+        else:
+            self.result = PoolResult(self.name, scenario.name, results, interrupted=interrupted, reference=self.reference())
+            if folder is not None:
+                from ditree_gym._io import write_json
+
+                write_json(folder / "summary.json", dict(self.result.summary(), config=self.config()))
+        self._cursor = None
+        return self.result
+
+    def study(self, scenarios: Iterable, out=None, budget: "Budget | float | None" = None, *,
+              iterations: int | None = None, progress: bool | None = None) -> dict:
+        """:meth:`plan` on each scenario in turn (a progress bar per scenario and per candidate).
+
+        Returns ``{scenario name: result}``; Ctrl-C stops after saving what finished.
+        """
+        from tqdm.auto import tqdm
+
+        problems = [resolve_problem(s) for s in scenarios]
+        show = self.progress if progress is None else progress
+        out_results = {}
+        bar = tqdm(problems, desc=f"{self.name} scenarios", unit="scenario", disable=(None if show is None else not show))
+        try:
+            for sc in bar:
+                bar.set_postfix_str(sc.name)
+                res = self.plan(sc, budget, iterations=iterations, out=out, progress=progress)
+                out_results[sc.name] = res
+                if isinstance(res, PoolResult) and res.interrupted:
+                    break
+        except KeyboardInterrupt:
+            pass
+        finally:
+            bar.close()
+        return out_results
+
+    def _budget(self, budget, iterations) -> Budget:
+        if budget is None and iterations is None:
+            if self.budget is None:
+                raise ValueError(f"no planning budget for agent {self.name!r}: give budget (seconds) and/or iterations")
+            return self.budget
+        return Budget.of(budget, iterations)
+
+    def _params(self, scenario: Scenario, cand: Candidate, budget: Budget) -> dict:
+        return {"agent": self.name, "scenario": scenario.name, "seed": cand.seed, "dgb": cand.dgb, "rs": cand.rs,
+                "proposer": self.proposer_name, "budget_seconds": budget.seconds, "budget_iterations": budget.iterations,
+                "edge_steps": self.edge_steps, "batch": self.batch}
+
+    def _plan_candidate(self, scenario: Scenario, cand: Candidate, budget: Budget, folder: Path | None) -> PlanResult:
+        stem = None if folder is None else folder / cand.label
+        wanted = self._params(scenario, cand, budget)
+        if stem is not None and result_exists(stem):
+            done = PlanResult.load(stem)
+            differ = {k: (done.params.get(k), wanted[k]) for k in _RESUME_KEYS if done.params.get(k) != wanted[k]}
+            if differ:
+                detail = ", ".join(f"{k}: saved {a!r}, now {b!r}" for k, (a, b) in differ.items())
+                raise ValueError(f"{stem}.json was planned with other parameters ({detail}); use another output folder "
+                                 f"or remove it")
+            return done
+        proposer = self.make_proposer(1.0 if cand.rs is None else cand.rs)
+        check_proposer(proposer)
+        record = {k: wanted[k] for k in ("agent", "rs", "proposer")}
+        planner = KinodynamicRRT(scenario, proposer, dgb=cand.dgb, seed=cand.seed, edge_steps=self.edge_steps,
+                                 batch=self.batch, record=record)
+        result = planner.plan(budget)
+        if stem is not None:
+            result.save(stem)
+        return result
+
+    # ----- acting (stable-baselines3 style) ----------------------------------------------------------
+    @property
+    def planned_actions(self) -> np.ndarray:
+        """(n, 8) the actions :meth:`predict` plays: the last plan's trajectory (a pool's best candidate)."""
+        if self.result is None:
+            raise RuntimeError(f"agent {self.name!r} has not planned yet: call plan() first")
+        res = self.result
+        if isinstance(res, PoolResult):
+            res = res.best or (res.candidates[0] if res.candidates else None)
+            if res is None:
+                return np.zeros((0, 8))
+        return res.actions
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """The next planned action, stable-baselines3's ``predict`` signature.
+
+        ``observation``: the env's observation (a dict, or an array; batched for a VecEnv). The
+        action index is carried in ``state`` (returned; pass it back) or, when ``state`` is None, kept
+        by the agent; ``episode_start`` (per env) restarts the plan. Once the plan is exhausted the
+        actions are zero torques. Returns ``(actions, state)``: actions (8,) or (n_envs, 8) float64
+        (the exact values planned, so the replay is bit-identical), state (n_envs,) the next index.
+        """
+        del deterministic  # the plan is deterministic
+        actions = self.planned_actions
+        obs = observation.get("observation") if isinstance(observation, dict) else observation
+        obs = np.asarray(obs)
+        batched = obs.ndim >= 2
+        n = obs.shape[0] if batched else 1
+        if state is not None:
+            cursor = np.array(state, dtype=np.int64).reshape(n)
+        elif self._cursor is not None and len(self._cursor) == n:
+            cursor = self._cursor.copy()
+        else:
+            cursor = np.zeros(n, dtype=np.int64)
+        if episode_start is not None:
+            cursor[np.asarray(episode_start, dtype=bool).reshape(n)] = 0
+        out = np.zeros((n, actions.shape[1] if actions.ndim == 2 else 8))
+        ok = cursor < len(actions)
+        out[ok] = actions[cursor[ok]]
+        cursor = cursor + 1
+        self._cursor = cursor
+        return (out if batched else out[0]), cursor
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(proposer={self.proposer_name!r}, candidates={[c.label for c in self.candidates()]})"
+
+
+class Baseline(Agent):
+    """One DiTree run at the paper's default: seed 42, DGB 0.85, RS 1 (generation from noise, no warm start)."""
+
+    name = "baseline"
+
+    def __init__(self, seed: int = 42, dgb: float = 0.85, rs: float = 1.0, **kwargs):
+        self.seed, self.dgb, self.rs = seed, dgb, rs
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[Candidate]:
+        return [Candidate(self.seed, self.dgb, self.rs)]
+
+    def reference(self) -> str | None:
+        return self.candidates()[0].label
+
+
+class ClassicalRRT(Agent):
+    """The classical peer: kinodynamic RRT with uniformly sampled piecewise-constant controls (no RS)."""
+
+    name = "rrt"
+    default_proposer = UNIFORM
+
+    def __init__(self, seed: int = 42, dgb: float = 0.05, **kwargs):
+        self.seed, self.dgb = seed, dgb
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[Candidate]:
+        return [Candidate(self.seed, self.dgb, None)]
+
+    def reference(self) -> str | None:
+        return self.candidates()[0].label
+
+
+class SeedOnly(Agent):
+    """Pool: the paper's five seeds at DGB 0.85 (RS 1)."""
+
+    name = "seed-only"
+    pool = True
+
+    def __init__(self, seeds=PAPER_SEEDS, dgb: float = 0.85, rs: float = 1.0, **kwargs):
+        self.seeds, self.dgb, self.rs = _as_tuple("seeds", seeds), dgb, rs
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[Candidate]:
+        return [Candidate(s, self.dgb, self.rs) for s in self.seeds]
+
+
+class DGBOnly(Agent):
+    """Pool: the paper's three DGB values at seed 42 (RS 1)."""
+
+    name = "dgb-only"
+    pool = True
+
+    def __init__(self, seed: int = 42, dgbs=PAPER_DGBS, rs: float = 1.0, **kwargs):
+        self.seed, self.dgbs, self.rs = seed, _as_tuple("dgbs", dgbs), rs
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[Candidate]:
+        return [Candidate(self.seed, d, self.rs) for d in self.dgbs]
+
+
+class Factorial(Agent):
+    """Pool: every seed x DGB combination (the paper's 15), seed-major order, RS 1."""
+
+    name = "factorial"
+    pool = True
+
+    def __init__(self, seeds=PAPER_SEEDS, dgbs=PAPER_DGBS, rs: float = 1.0, **kwargs):
+        self.seeds, self.dgbs, self.rs = _as_tuple("seeds", seeds), _as_tuple("dgbs", dgbs), rs
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[Candidate]:
+        return [Candidate(s, d, self.rs) for s in self.seeds for d in self.dgbs]
+
+
+class RSSweep(Agent):
+    """Pool: seed 42, DGB 0.85, RS in {0, 0.25, 0.5, 0.75, 1}; the study's reference is RS ``baseline_rs`` (0.5)."""
+
+    name = "rs-sweep"
+    pool = True
+
+    def __init__(self, seed: int = 42, dgb: float = 0.85, rs_values=PAPER_RS, baseline_rs: float = 0.5, **kwargs):
+        self.seed, self.dgb, self.rs_values = seed, dgb, _as_tuple("rs_values", rs_values)
+        self.baseline_rs = check_unit_interval("baseline_rs", baseline_rs)
+        super().__init__(**kwargs)
+        if self.baseline_rs not in [c.rs for c in self.candidates()]:
+            raise ValueError(f"baseline_rs {baseline_rs!r} is not one of rs_values {list(self.rs_values)}")
+
+    def candidates(self) -> list[Candidate]:
+        return [Candidate(self.seed, self.dgb, r) for r in self.rs_values]
+
+    def reference(self) -> str | None:
+        return Candidate(self.seed, self.dgb, self.baseline_rs).label
+
+
+AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (Baseline, SeedOnly, DGBOnly, Factorial, RSSweep, ClassicalRRT)}
+
+
+#: Presets ``planners/hgraph-<name>.toml`` are H-Graph agents (:mod:`ditree_gym.hybrid.agent`).
+HGRAPH_PREFIX = "hgraph-"
+
+
+def hgraph_names(preset_folder=None) -> list[str]:
+    """The H-Graph agents: every ``hgraph-*`` preset (a pool agent followed by H-Graph hybridization)."""
+    return [n for n in list_presets(preset_folder) if n.startswith(HGRAPH_PREFIX)]
+
+
+def agent_names(preset_folder=None) -> list[str]:
+    """Every name :func:`make_agent` accepts: the agent classes of :data:`AGENTS`, then the H-Graph presets."""
+    return list(AGENTS) + [n for n in hgraph_names(preset_folder) if n not in AGENTS]
+
+
+def make_agent(name: str, *, preset_folder=None, **overrides) -> Agent:
+    """The agent ``name`` with the parameters of its preset ``planners/<name>.toml``, then ``overrides``.
+
+    Overrides are constructor arguments (``proposer``, ``seed``, ``budget``, ``iterations``, ...).
+    ``hgraph-*`` names (``hgraph-factorial``, ``hgraph-rs``) build an
+    :class:`~ditree_gym.hybrid.agent.HGraphAgent` with
+    :func:`~ditree_gym.hybrid.agent.make_hgraph_agent`: overrides then go to its pool agent, except
+    ``hgraph`` (a dict of :class:`~ditree_gym.hybrid.HybridConfig` fields) and ``tracker``.
+    """
+    if name not in AGENTS:
+        if name.startswith(HGRAPH_PREFIX) and name in hgraph_names(preset_folder):
+            # hybrid imports this module: imported here, not at the top
+            from ditree_gym.hybrid.agent import make_hgraph_agent
+
+            return make_hgraph_agent(name, preset_folder=preset_folder, **overrides)
+        raise KeyError(f"unknown agent {name!r}; known: {', '.join(agent_names(preset_folder))}")
+    preset = load_preset(name, preset_folder)
+    params = dict(preset["params"], **overrides)
+    try:
+        return AGENTS[name](**params)
+    except TypeError as err:
+        raise PresetError(f"agent {name!r}: bad parameters {sorted(params)} ({err})") from None

@@ -1,0 +1,104 @@
+"""What a planning command leaves in its output folder besides the results: figures, a video, a summary.
+
+Layout, per scenario (``out/<scenario>/``): every candidate's ``<label>.npz`` + ``<label>.json``
+(written by the agent as it finishes) and ``<label>.png`` (tree and path); ``<label>.mp4``, the
+replayed trajectory of the agent's chosen candidate (a pool's shortest success); for pools
+``pool.png`` (all successful candidates) and ``summary.json`` (statistics and every candidate).
+An H-Graph agent's result (a :class:`~ditree_gym.hybrid.HybridResult`) adds, beside its pool's
+files, ``<agent>.npz`` + ``<agent>.json`` (the fused result), ``<agent>.png`` (candidates, the
+fused path and its bridges) and ``<agent>.mp4`` (the fused trajectory replayed).
+
+:func:`result_row` is the one-line digest ``ditree-gym plan`` prints per scenario.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ditree_gym._io import write_json
+from ditree_gym.envs.scenarios import Scenario
+from ditree_gym.planners.results import PlanResult, PoolResult, result_paths
+
+if TYPE_CHECKING:
+    from ditree_gym.hybrid.result import HybridResult
+
+
+def _is_hybrid(result) -> bool:
+    # hybrid imports planners: not at module level
+    from ditree_gym.hybrid.result import HybridResult
+
+    return isinstance(result, HybridResult)
+
+
+def write_artifacts(scenario: Scenario, result: "PlanResult | PoolResult | HybridResult", out, video: bool = True,
+                    video_every: int = 1, *, name: str | None = None, pool: PoolResult | None = None) -> list[Path]:
+    """Figures (and a video unless ``video`` is False) for ``result`` into ``out/<scenario>/``; returns the paths.
+
+    ``result``: a :class:`PlanResult`, a :class:`PoolResult` or an H-Graph agent's
+    :class:`~ditree_gym.hybrid.HybridResult`; for the last, ``name`` is the agent's (the files'
+    stem, default ``"hgraph"``) and ``pool`` the pool it fused (default: the one saved in
+    ``out/<scenario>``), whose own figures and video are written too.
+
+    ``video_every``: render every n-th state (the video then plays n times faster than real time;
+    offscreen rendering costs about 0.1-0.2 s a frame on a 2-core machine without a GPU).
+
+    A video already newer than its result's JSON (a resumed study) is not rendered again.
+    """
+    if _is_hybrid(result):
+        from ditree_gym.hybrid.plots import write_hybrid_artifacts
+
+        pool = pool if pool is not None else PoolResult.load(Path(out) / scenario.name)
+        pool_files = write_artifacts(scenario, pool, out, video=video, video_every=video_every)
+        return pool_files + write_hybrid_artifacts(scenario, result, pool, out, name=name or "hgraph", video=video,
+                                                   video_every=video_every)
+    import matplotlib.pyplot as plt
+
+    from ditree_gym.planners.plots import plot_pool, plot_tree
+    from ditree_gym.render import write_rollout_video
+
+    folder = Path(out) / scenario.name
+    written: list[Path] = []
+    candidates = result.candidates if isinstance(result, PoolResult) else [result]
+    for cand in candidates:
+        fig = plot_tree(scenario, cand, path=folder / f"{cand.label}.png")
+        plt.close(fig)
+        written.append(folder / f"{cand.label}.png")
+    if isinstance(result, PoolResult):
+        fig = plot_pool(scenario, result, path=folder / "pool.png")
+        plt.close(fig)
+        written.append(folder / "pool.png")
+        chosen = result.best
+    else:
+        chosen = result
+        write_json(folder / "summary.json", dict(result.summary(), label=result.label))
+        written.append(folder / "summary.json")
+    if video and chosen is not None and len(chosen.actions):
+        mp4 = folder / f"{chosen.label}.mp4"
+        sidecar = result_paths(folder / chosen.label)[1]
+        if not (mp4.is_file() and sidecar.is_file() and mp4.stat().st_mtime >= sidecar.stat().st_mtime):
+            write_rollout_video(mp4, scenario, chosen.snapshots, every=video_every)
+        written.append(mp4)
+    return written
+
+
+def result_row(scenario_name: str, result: "PlanResult | PoolResult | HybridResult") -> dict:
+    """What ``ditree-gym plan`` reports for one scenario: solved runs, length(s), and for an H-Graph
+    result the best candidate's length, the H-Graph length, the gain over the best and the fallback."""
+    if _is_hybrid(result):
+        def rounded(x):
+            return None if x is None or not math.isfinite(x) else round(float(x), 2)
+
+        return {"scenario": scenario_name, "status": result.status,
+                "solved": f"{result.n_successful}/{result.n_candidates}",
+                "best_length": rounded(result.best_individual), "hgraph_length": rounded(result.length),
+                "gain_vs_best_pct": rounded(result.gain_vs_best_pct), "fallback": bool(result.fallback),
+                "fallback_reason": result.fallback_reason or None, "interrupted": False}
+    if isinstance(result, PoolResult):
+        best, solved = result.best, f"{len(result.successes)}/{len(result.candidates)}"
+    else:
+        best, solved = result, "yes" if result.success else "no"
+    return {"scenario": scenario_name, "solved": solved,
+            "length": None if best is None or not best.success else round(best.length, 2),
+            "interrupted": bool(getattr(result, "interrupted", False))}

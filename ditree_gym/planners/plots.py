@@ -1,0 +1,76 @@
+"""Figures of planner results: the search tree with the executed path, and a pool's candidates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ditree_gym._io import atomic_path
+from ditree_gym.envs.scenarios import Scenario
+from ditree_gym.planners.results import PlanResult, PoolResult
+
+
+def plot_tree(scenario: Scenario, result: PlanResult, path=None, ax=None, title: str | None = None):
+    """The maze, every tree edge (thin, along its simulated states) and the executed path (bold).
+
+    With ``path`` the figure is saved (format from the suffix, atomically). Returns the Figure.
+    """
+    import matplotlib
+
+    if ax is None:
+        matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    from ditree_gym.render import plot_maze
+
+    if ax is None:
+        h, w = scenario.maze.shape
+        fig, ax = plt.subplots(figsize=(6, 6 * h / w + 0.4))
+    else:
+        fig = ax.figure
+    plot_maze(ax, scenario)
+    # An edge is drawn from its parent node through its own states.
+    segments = []
+    for node in range(1, len(result.tree_parent)):
+        pts = result.edge_xy(node)
+        if len(pts):
+            segments.append(np.vstack([result.tree_xy[result.tree_parent[node]], pts]))
+    if segments:
+        ax.add_collection(LineCollection(segments, colors="tab:blue", linewidths=0.5, alpha=0.45, zorder=3))
+    if len(result.tree_xy):
+        ax.plot(result.tree_xy[:, 0], result.tree_xy[:, 1], ".", color="tab:blue", markersize=1.5, zorder=3)
+    xy = result.xy
+    ax.plot(xy[:, 0], xy[:, 1], color="m" if result.success else "tab:orange", linewidth=2.2, zorder=6,
+            label="path" if result.success else "path to the node nearest the goal")
+    p = result.params
+    if title is None:
+        rs = "" if p.get("rs") is None else f", RS {p['rs']:g}"
+        outcome = f"success, length {result.length:.1f}" if result.success else f"no solution ({result.status})"
+        title = (f"{scenario.name}: {p.get('agent', '')} seed {p.get('seed')}, DGB {p.get('dgb'):g}{rs}, {p.get('proposer')}\n"
+                 f"{outcome}; {result.iterations} edges, {result.tree_size} nodes, {result.wall_time:.1f} s")
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="upper right", fontsize=7)
+    if path is not None:
+        _save(fig, path)
+    return fig
+
+
+def plot_pool(scenario: Scenario, pool: PoolResult, path=None):
+    """Every successful candidate's path, the shortest highlighted."""
+    from ditree_gym.render import plot_trajectories
+
+    paths = {c.label: c.xy for c in pool.successes}
+    best = pool.best
+    stats = pool.statistics()
+    title = (f"{scenario.name}: {pool.agent}, {stats['successes']}/{stats['candidates']} solved"
+             + ("" if best is None else f", best {best.label} length {best.length:.1f}"))
+    return plot_trajectories(scenario, paths, highlight=None if best is None else best.label, title=title, path=path)
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=130, bbox_inches="tight")
+    return path

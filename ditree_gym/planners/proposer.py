@@ -1,0 +1,179 @@
+"""The action-proposer protocol: the seam between the RRT and whatever proposes an edge's controls.
+
+The planner asks a proposer for action chunks, one row per edge being grown, and executes the
+first ``action_horizon`` actions of each chunk through the true dynamics before asking again with
+the new state. Two proposers satisfy the protocol:
+
+* :class:`UniformControlProposer`: the classical kinodynamic RRT's control sampler (uniform random
+  controls held piecewise-constant), the peer DiTree is compared with;
+* ``ditree_gym.sampler.FlowProposer``: DiTree's learned flow-matching sampler, constructed with its
+  refinement strength ``rs`` (lambda).
+
+Agents do not hold proposers but *proposer factories*, ``make_proposer(rs) -> ActionProposer``,
+because a pool agent needs one proposer per RS value. :func:`proposer_factory` resolves the names
+``"uniform"`` and ``"flow"`` (the default); :func:`register_proposer` adds others.
+
+All randomness of a proposer must come from the ``rng`` argument of :meth:`ActionProposer.propose`,
+so that a planner seed determines a run completely.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ditree_gym.envs.dynamics import ACTION_DIM
+from ditree_gym.planners.params import EDGE_STEPS, UNIFORM_HOLD_STEPS
+
+#: Learned sampler name on the command line and in presets.
+FLOW = "flow"
+UNIFORM = "uniform"
+DEFAULT_PROPOSER = FLOW
+
+
+@dataclass
+class ProposalQuery:
+    """One row per edge being grown. Maze units, world frame, unless stated otherwise.
+
+    ``qpos``: (B, H, 15) the last H states' qpos, oldest first (the earliest state repeated when
+    fewer than H exist, i.e. near the root); ``qvel``: (B, H, 14); ``prev_action``: (B, 8) the
+    action that led to the newest state (zeros at the root); ``target_xy``: (B, 2) the steering
+    target; ``local_map``: (B, 20, 20) float32 occupancy around the newest state in its heading
+    frame (``MazeMap.local_map(xy, yaw)``).
+    """
+
+    qpos: np.ndarray
+    qvel: np.ndarray
+    prev_action: np.ndarray
+    target_xy: np.ndarray
+    local_map: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.qpos)
+
+
+@runtime_checkable
+class ActionProposer(Protocol):
+    """Proposes action chunks for a batch of edges.
+
+    ``history``: H, how many states of history it wants in a query (the flow sampler: 3);
+    ``chunk``: actions per proposal (64); ``action_horizon``: how many of them the planner executes
+    before querying again (the flow sampler: 2; at most ``chunk``).
+    """
+
+    history: int
+    chunk: int
+    action_horizon: int
+
+    def propose(self, query: ProposalQuery, rng: np.random.Generator) -> np.ndarray:
+        """(B, chunk, 8) actions in [-1, 1] (the planner clips to the action bounds)."""
+        ...
+
+
+class ProposerUnavailable(RuntimeError):
+    """A named proposer that cannot be built here (e.g. the learned sampler is not installed)."""
+
+
+def proposer_name(proposer) -> str:
+    """The name a result records for ``proposer``: its ``name`` attribute, else its class name."""
+    return str(getattr(proposer, "name", type(proposer).__name__))
+
+
+def check_proposer(proposer) -> None:
+    """Raise ``TypeError``/``ValueError`` naming what is wrong with a would-be :class:`ActionProposer`."""
+    if not isinstance(proposer, ActionProposer):
+        raise TypeError(f"{type(proposer).__name__} is not an ActionProposer: it needs attributes history, chunk, "
+                        f"action_horizon and a method propose(query, rng)")
+    for label in ("history", "chunk", "action_horizon"):
+        value = getattr(proposer, label)
+        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"proposer {proposer_name(proposer)}: {label} must be a positive integer, got {value!r}")
+    if proposer.action_horizon > proposer.chunk:
+        raise ValueError(f"proposer {proposer_name(proposer)}: action_horizon {proposer.action_horizon} exceeds its "
+                         f"chunk {proposer.chunk}")
+
+
+class UniformControlProposer:
+    """The classical kinodynamic RRT's control sampler, OMPL-style, for a torque-driven Ant.
+
+    Each proposal is a fresh chunk of ``chunk`` actions made of controls drawn uniformly in
+    ``[-1, 1]^8`` and each held constant for ``hold_steps`` env steps (piecewise-constant controls,
+    as OMPL's control planners propagate a sampled control for a duration). It ignores the query
+    (the target, history and map): in kinodynamic RRT the target only chooses the node to grow from.
+    With ``action_horizon == chunk`` (the default) the planner queries it once per edge.
+    See ``planners/params.py`` (``UNIFORM_HOLD_STEPS``) for the choice of the hold.
+    """
+
+    name = UNIFORM
+    history = 1
+
+    def __init__(self, chunk: int = EDGE_STEPS, hold_steps: int = UNIFORM_HOLD_STEPS, action_horizon: int | None = None):
+        for label, value in (("chunk", chunk), ("hold_steps", hold_steps)):
+            if int(value) != value or value < 1:
+                raise ValueError(f"{label} must be a positive integer, got {value!r}")
+        self.chunk = int(chunk)
+        self.hold_steps = int(hold_steps)
+        self.action_horizon = self.chunk if action_horizon is None else int(action_horizon)
+        check_proposer(self)
+
+    def propose(self, query: ProposalQuery, rng: np.random.Generator) -> np.ndarray:
+        segments = math.ceil(self.chunk / self.hold_steps)
+        controls = rng.uniform(-1.0, 1.0, size=(len(query), segments, ACTION_DIM))
+        return np.repeat(controls, self.hold_steps, axis=1)[:, : self.chunk]
+
+    def __repr__(self) -> str:
+        return f"UniformControlProposer(chunk={self.chunk}, hold_steps={self.hold_steps}, action_horizon={self.action_horizon})"
+
+
+ProposerFactory = Callable[[float], ActionProposer]
+
+
+def _uniform_factory(rs: float) -> ActionProposer:
+    del rs  # no warm start to refine: the classical peer has no RS
+    return UniformControlProposer()
+
+
+def _flow_factory(rs: float) -> ActionProposer:
+    """The learned sampler, ``ditree_gym.sampler.FlowProposer(rs=rs)`` (the shipped checkpoint)."""
+    from ditree_gym.sampler import FlowProposer
+
+    try:
+        return FlowProposer(rs=rs)
+    except ValueError:
+        raise  # a bad argument (e.g. RS outside [0, 1]) is the caller's error, not a missing sampler
+    except Exception as err:
+        raise ProposerUnavailable(f"the learned sampler could not be loaded ({type(err).__name__}: {err}); plan with "
+                                  f"the classical proposer instead (--proposer uniform / proposer='uniform')") from err
+
+
+_FACTORIES: dict[str, ProposerFactory] = {UNIFORM: _uniform_factory, FLOW: _flow_factory}
+
+
+def register_proposer(name: str, factory: ProposerFactory) -> None:
+    """Make ``factory(rs) -> ActionProposer`` available under ``name`` (replacing one of that name)."""
+    if not callable(factory):
+        raise TypeError(f"a proposer factory must be callable as factory(rs), got {type(factory).__name__}")
+    _FACTORIES[str(name)] = factory
+
+
+def proposer_names() -> list[str]:
+    return sorted(_FACTORIES)
+
+
+def proposer_factory(proposer: "str | ProposerFactory" = DEFAULT_PROPOSER) -> tuple[str, ProposerFactory]:
+    """``(name, factory)`` for a proposer name (``"flow"``, ``"uniform"``, registered ones) or a factory.
+
+    A factory passed in is named after its ``name`` attribute or its ``__name__``.
+    """
+    if isinstance(proposer, str):
+        if proposer not in _FACTORIES:
+            raise KeyError(f"unknown proposer {proposer!r}; known: {', '.join(proposer_names())}")
+        return proposer, _FACTORIES[proposer]
+    if not callable(proposer):
+        raise TypeError(f"proposer must be a name ({', '.join(proposer_names())}) or a factory rs -> ActionProposer, "
+                        f"got {type(proposer).__name__}")
+    return str(getattr(proposer, "name", getattr(proposer, "__name__", type(proposer).__name__))), proposer

@@ -1,0 +1,354 @@
+"""Kinodynamic RRT over the Ant's full state, with a pluggable action proposer (DiTree's planner).
+
+Each iteration grows one edge: a steering target is drawn (the goal with probability DGB, else a
+uniform point in the maze bounds), the tree node nearest to it in xy is taken, and an edge of up
+to ``edge_steps`` env steps is grown from that node's saved MuJoCo snapshot. Every
+``action_horizon`` steps the proposer is asked for a chunk of actions given the edge's current
+state (its last H states, the previous action, the target and the local map), and the first
+``action_horizon`` of them are executed through the true dynamics with the collision disk and
+the flip test checked at every physics sub-step. An edge that collides or flips is discarded
+whole; one that completes adds its end state to the tree; one that reaches the goal ends the
+search.
+
+Batching. ``batch`` edges are grown side by side in slots. In each *round* one ``propose`` call
+answers every live edge, then each live edge executes its actions in its own persistent
+``MjData`` (no state restore between rounds), then the collision, flip and goal tests run
+vectorised over all sub-steps of all edges. A slot whose edge ended is refilled at once, from the
+tree as it stands then. Slots are processed in index order and the tree is only changed between
+rounds, so a seed fixes the run: under an iteration budget the same seed gives the same trajectory
+bit for bit, and a wall-clock run is a prefix of that same sequence of edges.
+
+Randomness. ``SeedSequence(seed)`` is split into two streams, one for steering targets and one
+handed to the proposer, so a proposer drawing more or fewer numbers never shifts the targets.
+
+Verification. The returned trajectory (a success, or for a failure the path to the node nearest the
+goal) is replayed from the start in a fresh full-maze environment (:func:`~ditree_gym.envs.planning.replay`);
+the replay must reach the goal (or, for a failure, run through) with the planner's states. A
+mismatch raises :class:`ReplayMismatch`: it is a bug, never a result.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ditree_gym.envs.dynamics import ACTION_DIM, SNAPSHOT_SPEC, AntDynamics
+from ditree_gym.envs.planning import replay
+from ditree_gym.envs.registration import ENV_REVISION
+from ditree_gym.envs.scenarios import Scenario, get_scenario
+from ditree_gym.envs.validity import FLIP, VALID, StateValidity, torso_yaw
+from ditree_gym.metrics import path_length
+from ditree_gym.planners.nearest import GridNearest
+from ditree_gym.planners.params import EDGE_BATCH, EDGE_STEPS, REPLAY_ATOL
+from ditree_gym.planners.proposer import ActionProposer, ProposalQuery, check_proposer, proposer_name
+from ditree_gym.planners.results import PlanResult
+
+
+class ReplayMismatch(RuntimeError):
+    """The planner's trajectory did not replay as planned in a fresh environment (a bug, never a result)."""
+
+
+@dataclass(frozen=True)
+class Budget:
+    """A planning budget: wall-clock ``seconds`` and/or ``iterations`` (edges attempted); the first spent ends the run."""
+
+    seconds: float | None = None
+    iterations: int | None = None
+
+    def __post_init__(self):
+        if self.seconds is None and self.iterations is None:
+            raise ValueError("no planning budget: give seconds (e.g. budget=120) and/or iterations")
+        if self.seconds is not None:
+            s = self.seconds
+            if isinstance(s, bool) or not isinstance(s, (int, float, np.integer, np.floating)) or not (math.isfinite(s) and s > 0):
+                raise ValueError(f"the time budget must be a positive number of seconds, got {s!r}")
+            object.__setattr__(self, "seconds", float(s))
+        if self.iterations is not None:
+            n = self.iterations
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+                raise ValueError(f"the iteration budget must be a positive integer, got {n!r}")
+            object.__setattr__(self, "iterations", int(n))
+
+    @classmethod
+    def of(cls, budget: "Budget | float | None" = None, iterations: int | None = None) -> "Budget":
+        """A Budget from a Budget, a number of seconds or None, with ``iterations`` added or replaced."""
+        if isinstance(budget, Budget):
+            return budget if iterations is None else cls(budget.seconds, iterations)
+        return cls(seconds=budget, iterations=iterations)
+
+    def as_dict(self) -> dict:
+        return {"seconds": self.seconds, "iterations": self.iterations}
+
+
+def check_unit_interval(label: str, value) -> float:
+    """``value`` as a float in [0, 1], or a ValueError naming ``label``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not 0.0 <= value <= 1.0:
+        raise ValueError(f"{label} must be a number in [0, 1], got {value!r}")
+    return float(value)
+
+
+def check_seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+class _Tree:
+    """Nodes as parallel lists; xy in the nearest-neighbour index (node i is point i).
+
+    A node keeps its edge's full snapshots (64 x 150 float64, about 77 KB), so that the trajectory is
+    the concatenation of stored states along the parent chain: 10,000 nodes hold about 0.8 GB.
+    """
+
+    def __init__(self):
+        self.nn = GridNearest()
+        self.snapshot: list[np.ndarray] = []
+        self.hist_qpos: list[np.ndarray] = []
+        self.hist_qvel: list[np.ndarray] = []
+        self.prev_action: list[np.ndarray] = []
+        self.parent: list[int] = []
+        self.edge_actions: list[np.ndarray] = []
+        self.edge_states: list[np.ndarray] = []
+
+    def __len__(self) -> int:
+        return len(self.parent)
+
+    def add(self, xy, snapshot, hist_qpos, hist_qvel, prev_action, parent, edge_actions, edge_states) -> int:
+        i = self.nn.add(xy)
+        self.snapshot.append(snapshot)
+        self.hist_qpos.append(hist_qpos)
+        self.hist_qvel.append(hist_qvel)
+        self.prev_action.append(prev_action)
+        self.parent.append(int(parent))
+        self.edge_actions.append(edge_actions)
+        self.edge_states.append(edge_states)
+        return i
+
+    def chain(self, node: int) -> list[int]:
+        """Nodes from the root's first child down to ``node``."""
+        out = []
+        while node > 0:
+            out.append(node)
+            node = self.parent[node]
+        return out[::-1]
+
+
+class KinodynamicRRT:
+    """DiTree's kinodynamic RRT on one scenario with one proposer (see the module docstring).
+
+    Arguments: ``scenario`` (name or :class:`~ditree_gym.envs.scenarios.Scenario`), ``proposer``
+    (an :class:`~ditree_gym.planners.proposer.ActionProposer`), ``dgb`` (probability of steering to
+    the goal, in [0, 1]), ``seed``, ``edge_steps`` (env steps per edge), ``batch`` (edges grown side
+    by side), ``record`` (extra entries for the result's ``params``, e.g. agent and rs).
+    """
+
+    def __init__(self, scenario: "Scenario | str", proposer: ActionProposer, *, dgb: float = 0.85, seed: int = 42,
+                 edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH, record: dict | None = None):
+        self.scenario = get_scenario(scenario)
+        check_proposer(proposer)
+        self.proposer = proposer
+        self.dgb = check_unit_interval("DGB", dgb)
+        self.seed = check_seed(seed)
+        for label, value in (("edge_steps", edge_steps), ("batch", batch)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{label} must be a positive integer, got {value!r}")
+        self.edge_steps, self.batch = int(edge_steps), int(batch)
+        self.validity = StateValidity(self.scenario.maze, self.scenario.goal_xy)
+        self.dynamics = AntDynamics()
+        self.record = dict(record or {})
+
+    def params(self, budget: Budget) -> dict:
+        p = self.proposer
+        return dict(
+            self.record, scenario=self.scenario.name, seed=self.seed, dgb=self.dgb, proposer=self.record.get("proposer", proposer_name(p)),
+            budget_seconds=budget.seconds, budget_iterations=budget.iterations, edge_steps=self.edge_steps,
+            batch=self.batch, history=int(p.history), chunk=int(p.chunk), action_horizon=int(p.action_horizon),
+            env_revision=ENV_REVISION,
+        )
+
+    # ----- the search ----------------------------------------------------------------------------
+    def plan(self, budget: "Budget | float | None" = None, iterations: int | None = None) -> PlanResult:
+        """Grow the tree until the goal is reached or the budget is spent; return the verified result."""
+        budget = Budget.of(budget, iterations)
+        t_start = time.perf_counter()
+        deadline = t_start + budget.seconds if budget.seconds is not None else math.inf
+        max_iter = budget.iterations if budget.iterations is not None else math.inf
+
+        dyn, validity, maze, proposer = self.dynamics, self.validity, self.scenario.maze, self.proposer
+        model, fs, layout = dyn.model, dyn.frame_skip, dyn.layout
+        qp, qv = layout.qpos, layout.qvel
+        x0 = qp.start
+        S, B, L, H = layout.size, self.batch, self.edge_steps, int(proposer.history)
+        h, C = int(proposer.action_horizon), int(proposer.chunk)
+        lo, hi = maze.bounds
+        goal_xy = self.scenario.goal_xy
+        target_rng, proposer_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(self.seed).spawn(2))
+
+        tree = _Tree()
+        root = dyn.initial_snapshot(self.scenario.start_xy)
+        tree.add(root[x0 : x0 + 2], root, np.tile(root[qp], (H, 1)), np.tile(root[qv], (H, 1)), np.zeros(ACTION_DIM),
+                 -1, np.empty((0, ACTION_DIM)), np.empty((0, S)))
+
+        datas = [mujoco.MjData(model) for _ in range(B)]
+        live = np.zeros(B, dtype=bool)
+        slot_node = np.zeros(B, dtype=np.int64)
+        slot_steps = np.zeros(B, dtype=np.int64)
+        slot_target = np.zeros((B, 2))
+        slot_hq = np.zeros((B, H, qp.stop - qp.start))
+        slot_hv = np.zeros((B, H, qv.stop - qv.start))
+        slot_prev = np.zeros((B, ACTION_DIM))
+        slot_states = np.zeros((B, L, S))
+        slot_actions = np.zeros((B, L, ACTION_DIM))
+        sub = np.empty((B, h * fs, 7))
+        new_xy = np.empty((B, h, 2))
+
+        t_prop = t_phys = 0.0
+        n_iter = rounds = kept = collided = flipped = env_steps = 0
+        goal_node, t_solution, status = None, None, None
+
+        while True:
+            if time.perf_counter() >= deadline:
+                status = "time"
+                break
+            for i in np.flatnonzero(~live):  # refill free slots, in slot order, from the current tree
+                if n_iter >= max_iter:
+                    break
+                n_iter += 1
+                target = goal_xy if target_rng.random() < self.dgb else target_rng.uniform(lo, hi)
+                node = tree.nn.nearest(target)
+                mujoco.mj_setState(model, datas[i], tree.snapshot[node], SNAPSHOT_SPEC)
+                slot_target[i] = target
+                slot_node[i], slot_steps[i] = node, 0
+                slot_hq[i], slot_hv[i], slot_prev[i] = tree.hist_qpos[node], tree.hist_qvel[node], tree.prev_action[node]
+                live[i] = True
+            idx = np.flatnonzero(live)
+            if idx.size == 0:
+                status = "iterations"
+                break
+            k = idx.size
+            rounds += 1
+
+            # One proposer call for every live edge.
+            newest = slot_hq[idx, -1]
+            query = ProposalQuery(qpos=slot_hq[idx], qvel=slot_hv[idx], prev_action=slot_prev[idx],
+                                  target_xy=slot_target[idx], local_map=maze.local_map(newest[:, :2], torso_yaw(newest[:, 3:7])))
+            t0 = time.perf_counter()
+            chunk = proposer.propose(query, proposer_rng)
+            t1 = time.perf_counter()
+            t_prop += t1 - t0
+            chunk = np.asarray(chunk, dtype=np.float64)
+            if chunk.shape != (k, C, ACTION_DIM):
+                raise ValueError(f"proposer {proposer_name(proposer)} returned shape {chunk.shape} for {k} queries, "
+                                 f"expected {(k, C, ACTION_DIM)}")
+            if not np.all(np.isfinite(chunk)):
+                raise ValueError(f"proposer {proposer_name(proposer)} returned NaN or inf actions")
+            acts = np.clip(chunk[:, :h], -1.0, 1.0)
+
+            # Physics: each live edge steps its own MjData; sub-step torso poses go to `sub`.
+            n_exec = np.minimum(h, L - slot_steps[idx])
+            for j in range(k):
+                i, n, s0 = idx[j], int(n_exec[j]), int(slot_steps[idx[j]])
+                d, states, actions, sj = datas[i], slot_states[i], slot_actions[i], sub[j]
+                q = d.qpos
+                for t in range(n):
+                    d.ctrl[:] = acts[j, t]
+                    actions[s0 + t] = acts[j, t]
+                    base = t * fs
+                    for m in range(fs):
+                        mujoco.mj_step(model, d)
+                        sj[base + m] = q[:7]
+                    mujoco.mj_getState(model, d, states[s0 + t], SNAPSHOT_SPEC)
+                new_xy[j, :n] = states[s0 : s0 + n, x0 : x0 + 2]
+                if n < h:  # pad with the last pose; masked below
+                    sj[n * fs :] = sj[n * fs - 1]
+                    new_xy[j, n:] = new_xy[j, n - 1]
+                env_steps += n
+            done = np.arange(h)[None, :] < n_exec[:, None]
+            codes = np.where(done, validity.classify(sub[:k]).reshape(k, h, fs).max(axis=2), VALID)
+            at_goal = validity.at_goal(new_xy[:k]) & done
+            t_phys += time.perf_counter() - t1
+
+            # Outcomes, in slot order: discard collisions, advance, commit completed edges, stop at the goal.
+            for j in range(k):
+                i = idx[j]
+                bad, goal = np.flatnonzero(codes[j] != VALID), np.flatnonzero(at_goal[j])
+                if bad.size and (not goal.size or bad[0] <= goal[0]):
+                    live[i] = False
+                    if codes[j, bad[0]] == FLIP:
+                        flipped += 1
+                    else:
+                        collided += 1
+                    continue
+                s0 = int(slot_steps[i])
+                s1 = s0 + (int(goal[0]) + 1 if goal.size else int(n_exec[j]))
+                states = slot_states[i]
+                slot_hq[i] = np.concatenate([slot_hq[i], states[s0:s1, qp]])[-H:]
+                slot_hv[i] = np.concatenate([slot_hv[i], states[s0:s1, qv]])[-H:]
+                slot_prev[i] = slot_actions[i, s1 - 1]
+                slot_steps[i] = s1
+                if goal.size or s1 == L:
+                    live[i] = False
+                    kept += 1
+                    node = tree.add(states[s1 - 1, x0 : x0 + 2], states[s1 - 1].copy(), slot_hq[i].copy(), slot_hv[i].copy(),
+                                    slot_prev[i].copy(), slot_node[i], slot_actions[i, :s1].copy(), states[:s1].copy())
+                    if goal.size:
+                        goal_node = node
+                        break
+            if goal_node is not None:
+                status = "goal"
+                t_solution = time.perf_counter() - t_start
+                break
+
+        # The trajectory: to the goal, or to the node nearest the goal.
+        success = goal_node is not None
+        end = goal_node if success else tree.nn.brute_force(goal_xy)
+        chain = tree.chain(end)
+        snapshots = np.concatenate([root[None]] + [tree.edge_states[c] for c in chain])
+        actions = np.concatenate([np.empty((0, ACTION_DIM))] + [tree.edge_actions[c] for c in chain])
+
+        t2 = time.perf_counter()
+        identical = self._verify(snapshots, actions, success)
+        t_replay = time.perf_counter() - t2
+
+        xy = tree.nn.points.astype(np.float32)
+        offsets = np.concatenate([[0], np.cumsum([len(e) for e in tree.edge_states])]).astype(np.int64)
+        edge_xy = np.concatenate([e[:, x0 : x0 + 2] for e in tree.edge_states]).astype(np.float32)
+        wall = time.perf_counter() - t_start
+        return PlanResult(
+            success=success, status=status, snapshots=snapshots, actions=actions,
+            length=path_length(snapshots[:, x0 : x0 + 2]), wall_time=wall, time_to_solution=t_solution,
+            iterations=n_iter, tree_size=len(tree),
+            time_breakdown={"proposer": t_prop, "physics": t_phys, "replay": t_replay,
+                            "rest": max(0.0, wall - t_prop - t_phys - t_replay)},
+            params=self.params(budget),
+            stats={"rounds": rounds, "proposer_calls": rounds, "edges_kept": kept, "edges_collided": collided,
+                   "edges_flipped": flipped, "edges_abandoned": int(live.sum()), "env_steps": env_steps},
+            replay_identical=identical,
+            tree_xy=xy, tree_parent=np.asarray(tree.parent, dtype=np.int32), tree_edge_xy=edge_xy, tree_edge_offsets=offsets,
+        )
+
+    def _verify(self, snapshots: np.ndarray, actions: np.ndarray, success: bool) -> bool:
+        """Replay ``actions`` from the start in a fresh environment; raise unless it matches. Returns bit-identity."""
+        rep = replay(self.scenario, actions)
+        expected = "goal" if success else "running"
+        where = f"{self.scenario.name}, seed {self.seed}, {len(actions)} actions"
+        if rep.status != expected:
+            raise ReplayMismatch(f"{where}: the planner's trajectory replays with status {rep.status!r}, expected {expected!r}")
+        if rep.snapshots.shape != snapshots.shape:
+            raise ReplayMismatch(f"{where}: replay has {rep.snapshots.shape} states, the planner {snapshots.shape}")
+        if np.array_equal(rep.snapshots, snapshots):
+            return True
+        diff = float(np.max(np.abs(rep.snapshots - snapshots)))
+        if not np.allclose(rep.snapshots, snapshots, rtol=0.0, atol=REPLAY_ATOL):
+            raise ReplayMismatch(f"{where}: replayed states differ from the planner's by up to {diff:g}")
+        return False
+
+
+def plan_rrt(scenario: "Scenario | str", proposer: ActionProposer, budget: "Budget | float | None" = None, *,
+             iterations: int | None = None, dgb: float = 0.85, seed: int = 42, **kwargs) -> PlanResult:
+    """One-call form: ``KinodynamicRRT(scenario, proposer, dgb=..., seed=..., **kwargs).plan(budget, iterations)``."""
+    return KinodynamicRRT(scenario, proposer, dgb=dgb, seed=seed, **kwargs).plan(budget, iterations)

@@ -1,0 +1,52 @@
+"""The learned sampler as the planner's action proposer (``ditree_gym.planners.proposer.ActionProposer``)."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from ditree_gym.sampler.features import condition_features
+from ditree_gym.sampler.params import ACTION_HORIZON, EULER_STEPS
+from ditree_gym.sampler.sampler import FlowSampler, check_refinement
+
+
+@functools.lru_cache(maxsize=1)
+def shipped_sampler() -> FlowSampler:
+    """The sampler shipped in the package, loaded once per process."""
+    return FlowSampler.load()
+
+
+class FlowProposer:
+    """DiTree's edge proposer: flow-matching chunks, edited from the linear-steering warm start.
+
+    ``rs``: refinement strength lambda in [0, 1]. At ``rs = 1`` every chunk is generated from noise
+    (plain DiTree); below 1 each query first builds the warm start from the current state toward
+    the target (``steering.py``) and the flow edits it (``sampler.py``); ``rs = 0`` executes the
+    warm start itself. ``sampler``: a :class:`FlowSampler` (default: the shipped one); ``steps``:
+    Euler steps of a full generation.
+    """
+
+    name = "flow"
+    action_horizon = ACTION_HORIZON
+
+    def __init__(self, rs: float = 1.0, sampler: FlowSampler | None = None, steps: int = EULER_STEPS):
+        self.rs = check_refinement(rs)
+        self.sampler = sampler if sampler is not None else shipped_sampler()
+        if self.rs < 1.0 and self.sampler.steering is None:
+            raise ValueError(f"RS = {self.rs} needs the warm start's steering.npz, which this sampler artifact lacks")
+        self.steps = int(steps)
+        self.history = self.sampler.history
+        self.chunk = self.sampler.chunk
+
+    def propose(self, query, rng: np.random.Generator) -> np.ndarray:
+        """(B, chunk, 8) torques for a :class:`~ditree_gym.planners.proposer.ProposalQuery`."""
+        cond = condition_features(query.qpos, query.qvel, query.prev_action, query.target_xy)
+        warm = None
+        if self.rs < 1.0:
+            warm = self.sampler.steering.warm_start(query.qpos[:, -1], query.qvel[:, -1], query.target_xy, rng,
+                                                    horizon=self.chunk)
+        return self.sampler.sample(cond, query.local_map, rng, warm_start=warm, rs=self.rs, steps=self.steps)
+
+    def __repr__(self) -> str:
+        return f"FlowProposer(rs={self.rs}, steps={self.steps})"

@@ -1,0 +1,171 @@
+"""The sampling loop: Euler integration of the learned velocity field, from noise or from a warm start.
+
+Flow time runs from noise (t = 0) to data (t = 1). A full generation (refinement strength RS = 1)
+starts from ``eps ~ N(0, I)`` at t = 0. Editing a warm start ``u_prior`` with strength ``lam``
+follows SDEdit as ``../shared/DESIGN.md`` settles it: start at ``t0 = 1 - lam`` from
+``(1 - lam) u_prior + lam eps`` (the point the straight probability path passes through at t0)
+and integrate to t = 1. ``lam = 0`` returns the warm start exactly; ``lam = 1`` ignores it.
+
+The shipped artifact is a folder (``ditree_gym/assets/sampler``) holding ``flow.pt`` (network
+and normaliser tensors, read with ``torch.load(weights_only=True)`` so that a checkpoint cannot
+run code), ``flow.json`` (architecture, feature layout and training record) and ``steering.npz``
+(the least-squares steering map and proxy model of the warm start, see ``steering.py``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ditree_gym._io import atomic_path, write_json
+from ditree_gym.sampler.features import condition_size
+from ditree_gym.sampler.model import FlowNet, Normalizer
+from ditree_gym.sampler.params import ACTION_HORIZON, EULER_STEPS, HISTORY
+
+FORMAT = "ditree-gym-flow-v1"
+ASSET_DIR = Path(__file__).resolve().parent.parent / "assets" / "sampler"
+
+
+class SamplerLoadError(RuntimeError):
+    """A sampler artifact that is missing, corrupted or does not match this code."""
+
+
+def export(folder, net: FlowNet, norm: Normalizer, training: dict) -> Path:
+    """Write ``net`` and ``norm`` as a sampler artifact into ``folder`` (atomically, file by file)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    tensors = {f"net.{k}": v.detach().clone().contiguous() for k, v in net.state_dict().items()}
+    tensors.update({f"normalizer.{k}": v.detach().clone() for k, v in norm.state_dict().items()})
+    with atomic_path(folder / "flow.pt") as tmp:
+        torch.save({"format": FORMAT, "config": dict(net.config), "tensors": tensors}, tmp)
+    meta = {"format": FORMAT, "architecture": dict(net.config), "history": HISTORY,
+            "parameters": int(sum(p.numel() for p in net.parameters())), "training": training}
+    old = folder / "flow.json"
+    if old.is_file():  # keep what evaluation wrote about an earlier export of the same folder out
+        meta.update({k: v for k, v in json.loads(old.read_text()).items() if k not in meta and k != "evaluation"})
+    write_json(old, meta)
+    return folder
+
+
+def _generator_normal(generator, shape) -> torch.Tensor:
+    """Standard normal noise from a numpy or torch generator (the planner passes its numpy one)."""
+    if isinstance(generator, np.random.Generator):
+        return torch.from_numpy(generator.standard_normal(shape, dtype=np.float32))
+    if isinstance(generator, torch.Generator):
+        return torch.randn(shape, generator=generator)
+    raise TypeError(f"generator must be a numpy.random.Generator or a torch.Generator, got {type(generator).__name__}")
+
+
+def check_refinement(rs) -> float:
+    """``rs`` as a float in [0, 1], else a ValueError naming it."""
+    try:
+        value = float(rs)
+    except (TypeError, ValueError):
+        raise ValueError(f"refinement strength (RS) must be a number in [0, 1], got {rs!r}") from None
+    if not 0.0 <= value <= 1.0:  # also rejects NaN
+        raise ValueError(f"refinement strength (RS) must lie in [0, 1], got {rs!r}")
+    return value
+
+
+class FlowSampler:
+    """Batched sampler of action chunks. Load the shipped one with :meth:`load`.
+
+    ``history`` states, ``chunk`` actions per sample; :meth:`sample` takes conditioning features
+    and local maps from ``features.py`` and returns (B, chunk, 8) torques in [-1, 1].
+    """
+
+    action_horizon = ACTION_HORIZON
+
+    def __init__(self, net: FlowNet, normalizer: Normalizer, meta: dict, steering=None):
+        self.net = net.eval().requires_grad_(False)
+        self.normalizer = normalizer
+        self.meta = meta
+        self.steering = steering
+        self.history = int(meta.get("history", HISTORY))
+        self.chunk = int(net.config["chunk"])
+
+    # ----- loading -----------------------------------------------------------------------------
+    @classmethod
+    def load(cls, folder=None) -> "FlowSampler":
+        """The artifact in ``folder`` (default: the one shipped in the package)."""
+        folder = Path(folder) if folder is not None else ASSET_DIR
+        weights = folder / "flow.pt"
+        if not weights.is_file():
+            raise SamplerLoadError(f"no sampler checkpoint at {weights}; train one with `make sampler` "
+                                   "(python -m ditree_gym.sampler.train --export <folder>)")
+        try:
+            blob = torch.load(weights, map_location="cpu", weights_only=True)
+        except Exception as err:
+            raise SamplerLoadError(f"{weights} is not a readable weights-only checkpoint ({type(err).__name__}: {err})") from None
+        if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+            raise SamplerLoadError(f"{weights} is not a {FORMAT} checkpoint (format {blob.get('format') if isinstance(blob, dict) else type(blob).__name__!r})")
+        config, tensors = blob.get("config"), blob.get("tensors")
+        if not isinstance(config, dict) or not isinstance(tensors, dict):
+            raise SamplerLoadError(f"{weights} lacks its config or tensors")
+        if config.get("cond_dim") != condition_size(HISTORY):
+            raise SamplerLoadError(f"{weights} expects {config.get('cond_dim')} conditioning features, this code makes "
+                                   f"{condition_size(HISTORY)}: the checkpoint belongs to another version of the features")
+        try:
+            net = FlowNet(**config)
+            net.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("net.")})
+            norm = Normalizer(config["cond_dim"], config["action_dim"])
+            norm.load_state_dict({k[11:]: v for k, v in tensors.items() if k.startswith("normalizer.")})
+        except (TypeError, RuntimeError, KeyError) as err:
+            raise SamplerLoadError(f"{weights} does not match the network it declares: {err}") from None
+        meta_path = folder / "flow.json"
+        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        steering = None
+        if (folder / "steering.npz").is_file():
+            from ditree_gym.sampler.steering import LinearSteering
+
+            steering = LinearSteering.load(folder / "steering.npz")
+        return cls(net, norm, meta, steering)
+
+    # ----- sampling ----------------------------------------------------------------------------
+    @torch.no_grad()
+    def sample(self, cond, maps, generator, warm_start=None, rs: float = 1.0, steps: int = EULER_STEPS) -> np.ndarray:
+        """Action chunks for a batch of queries.
+
+        ``cond``: (B, C) from :func:`~ditree_gym.sampler.features.condition_features`; ``maps``:
+        (B, 20, 20) local occupancy; ``generator``: numpy or torch generator for the noise;
+        ``warm_start``: None or (B, chunk, 8) torques; ``rs``: refinement strength in [0, 1] (must
+        be 1 without a warm start); ``steps``: Euler steps for the full interval [0, 1].
+        Returns (B, chunk, 8) float64 torques clipped to [-1, 1].
+        """
+        lam = check_refinement(rs)
+        if int(steps) != steps or steps < 1:
+            raise ValueError(f"steps must be a positive integer, got {steps!r}")
+        c = torch.as_tensor(np.asarray(cond, dtype=np.float32))
+        m = torch.as_tensor(np.asarray(maps, dtype=np.float32))
+        b = len(c)
+        if c.shape != (b, self.net.config["cond_dim"]) or m.shape != (b, self.net.config["map_size"], self.net.config["map_size"]):
+            raise ValueError(f"cond must be (B, {self.net.config['cond_dim']}) and maps (B, {self.net.config['map_size']}, "
+                             f"{self.net.config['map_size']}), got {tuple(c.shape)} and {tuple(m.shape)}")
+        shape = (b, self.chunk, self.net.config["action_dim"])
+        if warm_start is None:
+            if lam != 1.0:
+                raise ValueError(f"RS = {lam} edits a warm start, but none was given (without one RS must be 1)")
+        else:
+            warm = np.asarray(warm_start, dtype=np.float64)
+            if warm.shape != shape:
+                raise ValueError(f"warm_start must have shape {shape}, got {warm.shape}")
+            if lam == 0.0:
+                return warm.copy()  # nothing to integrate: the warm start, exactly
+        eps = _generator_normal(generator, shape)
+        if warm_start is None:
+            u = eps
+        else:
+            prior = self.normalizer.actions(torch.as_tensor(warm, dtype=torch.float32))
+            u = (1 - lam) * prior + lam * eps
+        t0 = 1.0 - lam
+        n = max(1, math.ceil(lam * steps))
+        dt = lam / n
+        context = self.net.context(self.normalizer.cond(c), m)
+        for i in range(n):
+            t = torch.full((b,), t0 + i * dt)
+            u = u + dt * self.net.velocity(u, t, context)
+        return self.normalizer.unactions(u).clamp(-1.0, 1.0).double().numpy()
