@@ -39,3 +39,10 @@ def write_json(path, payload) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(payload, indent=2) + "\n")
     return Path(path)
+
+
+def with_extension(stem, extension: str) -> Path:
+    """``stem`` + ``extension`` as a path. Unlike ``Path.with_suffix`` it keeps dots in the stem,
+    which result labels have (``seed42-dgb0.15-rs1`` + ``.npz``, not ``seed42-dgb0.npz``)."""
+    stem = Path(stem)
+    return stem.with_name(stem.name + extension)

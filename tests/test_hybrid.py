@@ -215,6 +215,8 @@ def test_real_pool_fuses_and_the_output_replays_to_the_goal(real_pool, fused, tm
     assert meta["arrays"] == "fused.npz" and meta["length"] == result.length and meta["n_states"] == result.n_states
     back = HybridResult.load(tmp_path / "fused")
     assert np.array_equal(back.actions, result.actions) and back.summary() == result.summary()
+    dotted = result.save(tmp_path / "hgraph-dgb0.15")  # a dot in the stem is part of the name, not a suffix
+    assert dotted.name == "hgraph-dgb0.15.json" and HybridResult.load(tmp_path / "hgraph-dgb0.15").length == result.length
 
 
 def test_real_pool_with_alignment_and_a_custom_tracker(real_pool):
@@ -285,6 +287,10 @@ def test_pool_folder_round_trip(real_pool, tmp_path):
     assert all(np.array_equal(x.snapshots, y.snapshots) and np.array_equal(x.actions, y.actions) for x, y in zip(pool, back))
     with pytest.raises(PoolError, match="not found"):
         load_pool(tmp_path / "nowhere")
+    # A planner study's folder: candidates named by label, with dots (seed42-dgb0.15-rs1), no pool.json.
+    for c, label in zip(pool, ("seed42-dgb0.15-rs1", "seed42-dgb0.5-rs1", "seed42-dgb0.85-rs1")):
+        Candidate(c.actions, c.snapshots, label=label).save(tmp_path / "study" / label)
+    assert [c.label for c in load_pool(tmp_path / "study")] == ["seed42-dgb0.15-rs1", "seed42-dgb0.5-rs1", "seed42-dgb0.85-rs1"]
 
 
 # ----- the H-Graph agent ---------------------------------------------------------------------------

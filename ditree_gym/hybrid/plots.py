@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ditree_gym._io import with_extension
+
 from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.hybrid.pool import _label
 from ditree_gym.hybrid.result import HybridResult
@@ -121,15 +123,15 @@ def write_hybrid_artifacts(scenario: Scenario, result: HybridResult, pool, out, 
 
     folder = Path(out) / scenario.name
     stem = folder / name
-    sidecar = stem.with_suffix(".json")
+    sidecar = with_extension(stem, ".json")
     if not sidecar.is_file():
         result.save(stem)
-    written = [stem.with_suffix(".npz"), sidecar]
-    fig = plot_hybrid(scenario, result, pool, path=stem.with_suffix(".png"), name=name)
+    written = [with_extension(stem, ".npz"), sidecar]
+    fig = plot_hybrid(scenario, result, pool, path=with_extension(stem, ".png"), name=name)
     plt.close(fig)
-    written.append(stem.with_suffix(".png"))
+    written.append(with_extension(stem, ".png"))
     if video and len(result.actions):
-        mp4 = stem.with_suffix(".mp4")
+        mp4 = with_extension(stem, ".mp4")
         if not (mp4.is_file() and mp4.stat().st_mtime >= sidecar.stat().st_mtime):
             write_rollout_video(mp4, scenario, result.snapshots, every=video_every)
         written.append(mp4)

@@ -28,7 +28,7 @@ from typing import Any, Iterable, Protocol, runtime_checkable
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, write_json
+from ditree_gym._io import atomic_path, with_extension, write_json
 from ditree_gym.envs.dynamics import ACTION_DIM, ant_layout, snapshot_xy
 from ditree_gym.hybrid.params import START_TOLERANCE
 from ditree_gym.metrics import path_length
@@ -83,11 +83,11 @@ class Candidate:
         ``path`` may carry either suffix or none; returns the json path.
         """
         base = _stem(path)
-        with atomic_path(base.with_suffix(".npz")) as tmp:
+        with atomic_path(with_extension(base, ".npz")) as tmp:
             np.savez_compressed(tmp, actions=self.actions, snapshots=self.snapshots, xy=self.xy)
-        return write_json(base.with_suffix(".json"), {
+        return write_json(with_extension(base, ".json"), {
             "kind": "ditree_gym.hybrid.Candidate", "label": self.label, "success": bool(self.success),
-            "steps": int(len(self.actions)), "length": float(self.length), "arrays": base.with_suffix(".npz").name,
+            "steps": int(len(self.actions)), "length": float(self.length), "arrays": with_extension(base, ".npz").name,
             "meta": self.meta})
 
     @classmethod
@@ -98,10 +98,10 @@ class Candidate:
         taken as successful (:func:`prepare_pool` still checks that it ends at the goal).
         """
         base = _stem(path)
-        npz = base.with_suffix(".npz")
+        npz = with_extension(base, ".npz")
         if not npz.is_file():
             raise PoolError(f"candidate arrays not found: {npz}")
-        side = base.with_suffix(".json")
+        side = with_extension(base, ".json")
         info = json.loads(side.read_text()) if side.is_file() else {}
         with np.load(npz) as data:
             missing = {"actions", "snapshots"} - set(data.files)
@@ -145,7 +145,7 @@ def load_pool(folder) -> list[Candidate]:
     elif summary.is_file() and "results" in (meta := json.loads(summary.read_text())):
         names = [r["label"] for r in meta["results"]]
     else:
-        names = [p.stem for p in sorted(folder.glob("*.npz")) if not _is_hybrid_result(p.with_suffix(".json"))]
+        names = [p.stem for p in sorted(folder.glob("*.npz")) if not _is_hybrid_result(p.with_suffix(".json"))]  # p ends in .npz
     if not names:
         raise PoolError(f"pool folder {folder} holds no candidates (*.npz)")
     return [Candidate.load(folder / n) for n in names]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, write_json
+from ditree_gym._io import atomic_path, with_extension, write_json
 from ditree_gym.envs.dynamics import snapshot_xy
 from ditree_gym.envs.registration import ENV_REVISION
 
@@ -130,22 +130,22 @@ class HybridResult:
         """Write ``<path>.npz`` and ``<path>.json`` atomically (``path`` may carry either suffix); returns the json path."""
         base = Path(path)
         base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
-        with atomic_path(base.with_suffix(".npz")) as tmp:
+        with atomic_path(with_extension(base, ".npz")) as tmp:
             np.savez_compressed(tmp, actions=self.actions, snapshots=self.snapshots, xy=self.xy)
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "env_revision": ENV_REVISION,
-                "arrays": base.with_suffix(".npz").name, **self.summary()}
-        return write_json(base.with_suffix(".json"), meta)
+                "arrays": with_extension(base, ".npz").name, **self.summary()}
+        return write_json(with_extension(base, ".json"), meta)
 
     @classmethod
     def load(cls, path) -> "HybridResult":
         """Read a result written by :meth:`save`."""
         base = Path(path)
         base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
-        meta = json.loads(base.with_suffix(".json").read_text())
+        meta = json.loads(with_extension(base, ".json").read_text())
         if meta.get("format") != FORMAT:
-            raise ValueError(f"{base.with_suffix('.json')} is not a saved HybridResult (format {meta.get('format')!r})")
+            raise ValueError(f"{with_extension(base, '.json')} is not a saved HybridResult (format {meta.get('format')!r})")
         if meta.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"{base.with_suffix('.json')}: format_version {meta.get('format_version')} != {FORMAT_VERSION}")
+            raise ValueError(f"{with_extension(base, '.json')}: format_version {meta.get('format_version')} != {FORMAT_VERSION}")
         with np.load(base.parent / meta["arrays"]) as data:
             actions, snapshots = data["actions"], data["snapshots"]
         names = {f.name for f in fields(cls)} - {"actions", "snapshots"}
