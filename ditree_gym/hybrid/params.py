@@ -7,17 +7,17 @@ Every one of them is a field of :class:`ditree_gym.hybrid.HybridConfig`, so a st
 from __future__ import annotations
 
 from ditree_gym.params import MAZE_SCALE
+from ditree_gym.planners.params import EDGE_STEPS  # noqa: F401  (re-exported: HybridConfig's default)
 
 #: Bridge neighbourhood as a fraction of the maze scale: the paper's delta = 0.03 x s, so that it is
 #: a fixed fraction of a cell (0.12 units at s = 4) rather than a fixed distance.
 DELTA_CELLS: float = 0.03
 DELTA: float = DELTA_CELLS * MAZE_SCALE  # 0.12 units
 
-#: The per-edge budget of the planner, in env steps: an RRT edge executes one prediction horizon
-#: of 64 actions (DiTree's edges and the paper's horizon). The paper gives the bridge local planner
-#: 10 % of it; we read the budget as simulated steps, not wall-clock seconds, so that a result
-#: does not depend on the machine's load. 0.1 x 64 = 6.4 -> 7 steps, 0.35 s, about 0.4 units of walking.
-EDGE_STEPS: int = 64
+#: The per-edge budget of the planner is ``EDGE_STEPS`` env steps (the planner's own constant, 64).
+#: The paper gives the bridge local planner 10 % of it; we read the budget as simulated steps, not
+#: wall-clock seconds, so that a result does not depend on the machine's load. 0.1 x 64 = 6.4 -> 7
+#: steps, 0.35 s, about 0.4 units of walking.
 BRIDGE_BUDGET_FRACTION: float = 0.1
 
 #: How far (units) the torso may stray from the route it re-tracks after a bridge, outside the
