@@ -35,9 +35,10 @@ HINDSIGHT_MAX: int = 320
 #: (batch 64, one thread). Two steps are as good as four at 1.6x the throughput; one loses corridors.
 EULER_STEPS: int = 2
 
-#: Warm-start noise scale sigma_0 (normalised by each joint's action standard deviation in the
-#: data): sigma_t = sigma_0 (1 - t / H). 0.5 keeps the warm start recognisably the steering
-#: command while giving RS = 0 a spread of edges to choose from.
+#: Warm-start noise scale sigma_0, in units of each joint's action standard deviation in the data:
+#: sigma_t = sigma_0 (1 - t / H). Half a standard deviation keeps the warm start recognisably the
+#: steering command while giving RS = 0 a spread of edges to choose from (not tuned: with it the
+#: warm start alone reaches 21% of open-floor goals, see docs/sampler_card.md).
 WARM_START_SIGMA0: float = 0.5
 
 #: Ridge penalty of the least-squares fits of the steering map and the proxy model, relative to
