@@ -7,10 +7,13 @@ a whole action chunk ``u`` (CHUNK x 8, normalised), given the conditioning vecto
 follows as ``(u_1 - u_t) / (1 - t)``: predicting the chunk, which depends mostly on the
 condition, is far easier for an MLP than predicting ``u_1 - eps``, whose noise part it would
 have to recover from ``u_t`` at a time-dependent scale (measured on a toy problem: loss stuck at
-0.9 against near 0). A residual MLP over the flattened chunk, each block modulated (FiLM) by an embedding
-of ``(c, m, t)``: on this 2-core CPU the shipped MLP (2.7M weights) trains at about 4,000
-samples/s alone (2,600 over the real run, which shared the machine) against about 400 for a 1-D temporal UNet of 2.4M (``../shared/DESIGN.md``), and the
-planner only ever executes the first two actions of a chunk, which an MLP sees directly.
+0.9 against near 0).
+
+The network is a residual MLP over the flattened chunk, each block modulated (FiLM) by an
+embedding of ``(c, m, t)``. On this 2-core CPU the shipped MLP (2.7M weights) trains at about
+4,000 samples/s alone (2,600 over the real run, which shared the machine), against about 400 for
+a 1-D temporal UNet of 2.4M (``../shared/DESIGN.md``); and the planner only ever executes the
+first two actions of a chunk, which an MLP sees directly.
 
 :class:`Normalizer` holds per-dimension means and standard deviations of the conditioning
 features and of the actions, measured on the training data. It is part of the checkpoint, so a
