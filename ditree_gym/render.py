@@ -105,6 +105,32 @@ def plot_maze(ax, scenario: Scenario, show_cells: bool = False) -> None:
     ax.set_yticks([])
 
 
+def maze_figure(scenario: Scenario, ax=None, title_room: float = 0.4):
+    """``(fig, ax)`` with the maze drawn: on ``ax`` if given, else on a new figure sized to the map
+    (``title_room`` inches added for the title). A new figure uses the Agg backend unless one is set."""
+    import matplotlib
+
+    if ax is None:
+        matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        h, w = scenario.maze.shape
+        fig, ax = plt.subplots(figsize=(6, 6 * h / w + title_room))
+    else:
+        fig = ax.figure
+    plot_maze(ax, scenario)
+    return fig, ax
+
+
+def save_figure(fig, path, dpi: int = 150, tight: bool = False) -> Path:
+    """Write ``fig`` to ``path`` atomically, in the format its suffix names (png without one)."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png", bbox_inches="tight" if tight else None)
+    return path
+
+
 def plot_trajectories(
     scenario: Scenario,
     trajectories: "Mapping[str, np.ndarray] | Sequence[np.ndarray]" = (),
@@ -119,21 +145,12 @@ def plot_trajectories(
     named by ``highlight`` is drawn bold magenta on top (the paper draws its fused path so).
     With ``path`` the figure is saved (format from the suffix, atomically). Returns the Figure.
     """
-    import matplotlib
-
-    if ax is None:
-        matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     items = list(trajectories.items()) if isinstance(trajectories, Mapping) else [(f"path {i}", t) for i, t in enumerate(trajectories)]
     if highlight is not None and highlight not in dict(items):
         raise KeyError(f"highlight {highlight!r} is not one of the trajectories {[k for k, _ in items]}")
-    if ax is None:
-        h, w = scenario.maze.shape
-        fig, ax = plt.subplots(figsize=(6, 6 * h / w + 0.4))
-    else:
-        fig = ax.figure
-    plot_maze(ax, scenario)
+    fig, ax = maze_figure(scenario, ax)
     colours = plt.get_cmap("tab10")
     for i, (label, xy) in enumerate(items):
         xy = np.asarray(xy, dtype=float)
@@ -148,6 +165,5 @@ def plot_trajectories(
         ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
     fig.tight_layout()
     if path is not None:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=150, format=Path(path).suffix.lstrip(".") or "png")
+        save_figure(fig, path)
     return fig

@@ -75,21 +75,11 @@ def plot_hybrid(scenario: Scenario, result: HybridResult, pool, path=None, ax=No
     kept them). ``name`` goes in the title (the agent's). With ``path`` the figure is saved (format
     from the suffix, atomically). Returns the Figure.
     """
-    import matplotlib
+    from ditree_gym.render import maze_figure, save_figure
 
-    if ax is None:
-        matplotlib.use("Agg", force=False)
+    fig, ax = maze_figure(scenario, ax, title_room=0.6)  # sets the Agg backend before pyplot loads
     import matplotlib.pyplot as plt
 
-    from ditree_gym.planners.plots import _save
-    from ditree_gym.render import plot_maze
-
-    if ax is None:
-        h, w = scenario.maze.shape
-        fig, ax = plt.subplots(figsize=(6, 6 * h / w + 0.6))
-    else:
-        fig = ax.figure
-    plot_maze(ax, scenario)
     colours = plt.get_cmap("tab10" if len(result.labels) <= 10 else "tab20")
     for i, (label, xy) in enumerate(zip(result.labels, _kept_paths(result, pool))):
         if xy is not None and result.status != "no_pool":
@@ -107,7 +97,7 @@ def plot_hybrid(scenario: Scenario, result: HybridResult, pool, path=None, ax=No
     ax.set_title(title if title is not None else _title(scenario, result, name, len(bridges)), fontsize=9)
     ax.legend(loc="upper right", fontsize=6, framealpha=0.8)
     if path is not None:
-        _save(fig, path)
+        save_figure(fig, path, dpi=130, tight=True)
     return fig
 
 

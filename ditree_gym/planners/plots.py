@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from ditree_gym._io import atomic_path
 from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.planners.results import PlanResult, PoolResult
 
@@ -16,21 +13,11 @@ def plot_tree(scenario: Scenario, result: PlanResult, path=None, ax=None, title:
 
     With ``path`` the figure is saved (format from the suffix, atomically). Returns the Figure.
     """
-    import matplotlib
-
-    if ax is None:
-        matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
 
-    from ditree_gym.render import plot_maze
+    from ditree_gym.render import maze_figure, save_figure
 
-    if ax is None:
-        h, w = scenario.maze.shape
-        fig, ax = plt.subplots(figsize=(6, 6 * h / w + 0.4))
-    else:
-        fig = ax.figure
-    plot_maze(ax, scenario)
+    fig, ax = maze_figure(scenario, ax)
     # An edge is drawn from its parent node through its own states.
     segments = []
     for node in range(1, len(result.tree_parent)):
@@ -53,7 +40,7 @@ def plot_tree(scenario: Scenario, result: PlanResult, path=None, ax=None, title:
     ax.set_title(title, fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
     if path is not None:
-        _save(fig, path)
+        save_figure(fig, path, dpi=130, tight=True)
     return fig
 
 
@@ -68,9 +55,3 @@ def plot_pool(scenario: Scenario, pool: PoolResult, path=None):
              + ("" if best is None else f", best {best.label} length {best.length:.1f}"))
     return plot_trajectories(scenario, paths, highlight=None if best is None else best.label, title=title, path=path)
 
-
-def _save(fig, path) -> Path:
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=130, bbox_inches="tight")
-    return path
