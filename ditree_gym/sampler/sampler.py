@@ -44,10 +44,7 @@ def export(folder, net: FlowNet, norm: Normalizer, training: dict) -> Path:
         torch.save({"format": FORMAT, "config": dict(net.config), "tensors": tensors}, tmp)
     meta = {"format": FORMAT, "architecture": dict(net.config), "history": HISTORY,
             "parameters": int(sum(p.numel() for p in net.parameters())), "training": training}
-    old = folder / "flow.json"
-    if old.is_file():  # keep what evaluation wrote about an earlier export of the same folder out
-        meta.update({k: v for k, v in json.loads(old.read_text()).items() if k not in meta and k != "evaluation"})
-    write_json(old, meta)
+    write_json(folder / "flow.json", meta)
     return folder
 
 
