@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -34,11 +36,103 @@ def atomic_path(path):
         tmp.unlink(missing_ok=True)
 
 
+def json_safe(value):
+    """``value`` with every NaN / inf float replaced by None (strict JSON has neither) and numpy
+    scalars, tuples and paths made plain, recursively."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if hasattr(value, "item") and callable(value.item) and getattr(value, "ndim", None) == 0:
+        value = value.item()  # numpy scalar
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    return value
+
+
 def write_json(path, payload) -> Path:
-    """Write ``payload`` as indented JSON, atomically."""
+    """Write ``payload`` as indented, strict JSON (NaN and inf become null), atomically."""
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(payload, indent=2) + "\n")
+        tmp.write_text(json.dumps(json_safe(payload), indent=2, allow_nan=False) + "\n")
     return Path(path)
+
+
+def read_json_object(path, what: str = "file") -> dict:
+    """The JSON object in ``path``; a ValueError naming the file when it is missing, not JSON or not an object."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such {what}") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: cannot read this {what} ({type(err).__name__}: {err})") from None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: damaged {what}, not valid JSON ({err})") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: damaged {what}, expected a JSON object, found {type(value).__name__}")
+    return value
+
+
+def exact_float32(values):
+    """``values`` as float32 when that loses nothing (the sampler's and the expert's torques are float32
+    numbers carried in float64), else unchanged: halves a stored trajectory without changing a bit."""
+    import numpy as np
+
+    a = np.asarray(values)
+    f = a.astype(np.float32)
+    return f if np.array_equal(f.astype(a.dtype), a) else a
+
+
+def sha256_file(path) -> str:
+    """Hex SHA-256 of a file's bytes (what a sidecar records to prove its arrays are its own)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def is_temp_file(path) -> bool:
+    """Whether ``path`` is an :func:`atomic_path` temporary (``.<stem>.<random><suffix>``), which a
+    killed write leaves behind: never a result, so readers skip it and writers remove it."""
+    return Path(path).name.startswith(".")
+
+
+def remove_temp_files(folder) -> list[Path]:
+    """Delete the temporaries a killed writer left in ``folder`` (one writer per folder at a time); returns them."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    stale = [p for p in folder.iterdir() if p.is_file() and is_temp_file(p) and p.suffix in (".npz", ".json", ".png", ".mp4", ".csv", ".md")]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
+
+
+def check_out_folder(out, what: str = "output folder") -> Path:
+    """``out`` as a folder that exists (created if needed) and can be written, or a ValueError naming it.
+
+    Called before any planning, so a bad ``--out`` never costs a planned candidate.
+    """
+    if out is None or (isinstance(out, str) and not out.strip()):
+        raise ValueError(f"the {what} must be a folder path, got {out!r}")
+    if not isinstance(out, (str, os.PathLike)):
+        raise TypeError(f"the {what} must be a path, got {type(out).__name__}")
+    folder = Path(out)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"the {what} {str(folder)!r} exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-probe.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ValueError(f"the {what} {str(folder)!r} cannot be written ({err.strerror or err})") from None
+    return folder
 
 
 def with_extension(stem, extension: str) -> Path:

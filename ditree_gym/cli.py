@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -88,6 +89,9 @@ def cmd_plan(args) -> int:
     from ditree_gym.planners.artifacts import result_row, write_artifacts
 
     scenarios = [get_scenario(name) for name in args.scenario]  # unknown names fail before any planning
+    twice = sorted({s.name for s in scenarios if sum(t.name == s.name for t in scenarios) > 1})
+    if twice:
+        raise ValueError(f"--scenario names {', '.join(twice)} more than once")
     overrides = {"progress": not args.no_progress}
     if args.proposer is not None:
         overrides["proposer"] = args.proposer
@@ -111,6 +115,35 @@ def cmd_plan(args) -> int:
     if len(results) < len(args.scenario) or any(r["interrupted"] for r in rows):
         print(f"ditree-gym: interrupted; finished runs are kept in {args.out} (rerun to resume)", file=sys.stderr)
         return 130
+    return 0
+
+
+def cmd_study(args) -> int:
+    from ditree_gym.study import plan_study, write_tables
+    from ditree_gym.study.runner import resolve_scenarios
+
+    # What each study plans (the ablation's candidates are the factorial's; homotopy plans nothing).
+    plans = {"factorial": ["factorial"], "ablation": ["factorial"], "rs": ["rs"], "homotopy": [],
+             "all": ["factorial", "rs"]}[args.study]
+    tables = {"factorial": ["factorial"], "ablation": ["ablation"], "rs": ["rs"], "homotopy": ["homotopy"],
+              "all": ["factorial", "ablation", "rs", "homotopy"]}[args.study]
+    root = args.from_ if args.from_ is not None else args.out
+    if args.from_ is not None:
+        if not Path(root).is_dir():
+            raise ValueError(f"--from {root!r}: no such study folder")
+        plans = []  # tables and figures from saved results only
+    scenarios = [s.name for s in resolve_scenarios(args.scenarios)]  # unknown or repeated names: refused now
+    for study in plans:
+        res = plan_study(study, args.out, scenarios=scenarios, budget=args.budget, iterations=args.iterations,
+                         clock=args.clock, workers=args.workers, backend=args.backend, address=args.address,
+                         progress=not args.no_progress)
+        print(json.dumps(dict(res, study=study)), file=sys.stderr)
+        if res["interrupted"]:
+            print(f"ditree-gym: interrupted; finished candidates are kept in {res['folder']} (rerun to resume)",
+                  file=sys.stderr)
+            return 130
+    report = write_tables(root, scenarios, studies=tables)
+    print(json.dumps(report["digest"], indent=2))
     return 0
 
 
@@ -143,6 +176,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video-every", type=int, default=1, help="render every n-th state (default 1: real time)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_plan)
+    p = sub.add_parser("study", help="the paper's study: plan its candidates (resumable), fuse them, write Tables I-III, "
+                                     "the ablation and the homotopy / Frechet analysis beside the paper's numbers")
+    p.add_argument("study", choices=["factorial", "rs", "ablation", "homotopy", "all"])
+    p.add_argument("--out", default="results/study", help="study folder (default results/study); a rerun resumes")
+    p.add_argument("--from", dest="from_", default=None, metavar="DIR",
+                   help="only regenerate the tables and figures from the study folder DIR (plans nothing)")
+    p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all 15)")
+    p.add_argument("--budget", type=float, default=None,
+                   help="seconds per candidate (default: the preset's, 120 factorial, 500 RS as the paper)")
+    p.add_argument("--iterations", type=int, default=None, help="edges per candidate; with it a seed fixes every run")
+    p.add_argument("--clock", default="cpu", help="what --budget counts: cpu (default: the planner process's CPU seconds, "
+                                                  "load-independent) or wall (elapsed seconds)")
+    p.add_argument("--workers", type=int, default=1, help="processes (local) or CPUs (ray) planning side by side")
+    p.add_argument("--backend", default="local", help="local (a process pool) or ray (the distributed extra)")
+    p.add_argument("--address", default=None, help="with --backend ray: address of a running Ray cluster")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_study)
     return parser
 
 
@@ -156,14 +206,20 @@ def main(argv=None) -> int:
         return 2
     from ditree_gym.planners.proposer import ProposerUnavailable
 
+    def terminate(signum, frame):  # a scheduler's or `timeout`'s SIGTERM stops like Ctrl-C: finished work is kept
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
     try:
         return args.func(args)
-    except (KeyError, ValueError, ProposerUnavailable) as err:
+    except (KeyError, ValueError, TypeError, ProposerUnavailable) as err:
         print(f"ditree-gym: error: {err.args[0] if err.args else err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("ditree-gym: interrupted", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -20,16 +20,30 @@ MAZE_HEIGHT: float = 0.5
 #: times tighter than the benchmark the paper uses, so we follow DiTree.
 SUCCESS_RADIUS_CELLS: float = 0.45
 SUCCESS_RADIUS: float = SUCCESS_RADIUS_CELLS * MAZE_SCALE  # 1.8 units
+#: Environments accept a ``success_radius`` in ``(0, MAZE_SCALE / 2)`` (half a cell, 2 units): then
+#: the goal region lies inside the goal cell, so "success" means reaching that cell and never a
+#: neighbour of it, and the start, whose cell centre is at least a whole cell from the goal's, is
+#: outside the region (a radius of 1000 would end the first step in success). ``scenario_summary``'s
+#: goal-region bound relies on the same fact (the goal cell's wall faces lie half a cell away).
 
 #: The ant is a disk of this radius against the walls (DiTree's AntMaze value). It must exceed the
 #: ant's largest 3-D reach from the torso centre plus MuJoCo's contact margin (measured 1.18 + 0.01
 #: within the joint limits, see ``tests/test_planning.py``): then a state whose disk is clear of
 #: every wall can have no wall contact, and propagating in a model without walls is exact.
 COLLISION_RADIUS: float = 1.2
+#: Environments accept a ``collision_radius`` in ``(0, MAZE_SCALE / 2)``: a free cell's centre lies
+#: half a cell from the faces of its wall neighbours, so a disk of half a cell or more already
+#: touches the walls at the start of a one-cell corridor, leaves ``position_noise`` no room, and
+#: breaks ``MazeMap.shortest_cell_path``'s promise that moving between adjacent free cell centres is
+#: collision-free. A radius below the reach above is accepted (the environment simulates the walls,
+#: a study may count contacts with a thinner disk), but wall-free propagation is then no longer
+#: exact, so the planners refuse any environment whose radius is not ``COLLISION_RADIUS``.
 
 #: The ant has flipped when the z-component of its torso's up axis falls below this value, i.e.
 #: the torso z-axis points below the horizon. DiTree counts a flip as a collision.
 FLIP_UP_Z: float = 0.0
+#: Environments accept a ``flip_up_z`` in ``[-1, 1)``: it is a cosine, -1 turns the flip test off, and
+#: 1 would count every state that is not perfectly level as a flip, ending the first step.
 
 #: MuJoCo steps per action. The AntMaze Ant runs at dt = 0.01 s with frame skip 5, i.e. 20 Hz control;
 #: planners, datasets and the gym environment all share this value.

@@ -19,6 +19,7 @@ from ditree_gym.planners import (
     PlanResult,
     PoolResult,
     ProposerUnavailable,
+    ResultClash,
     RSSweep,
     SeedOnly,
     UniformControlProposer,
@@ -28,13 +29,28 @@ from ditree_gym.planners import (
 )
 
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
-SOLVING_SEED = 1  # the uniform proposer solves TINY with it in 32 edges
+SOLVING_SEED = 1  # a seed whose uniform-control run reaches TINY's goal within the budgets used here; the
+#                  tests that rely on it assert that success, so a change of the planner shows up as a failure
+
+
+class _CountingProposer(UniformControlProposer):
+    """Records its RS in ``calls`` when it first proposes: one entry per candidate actually planned
+    (agents also build proposers to check saved results' identity, which plans nothing)."""
+
+    def __init__(self, calls, rs):
+        super().__init__()
+        self.calls, self.rs, self.used = calls, rs, False
+
+    def propose(self, query, rng):
+        if not self.used:
+            self.used = True
+            self.calls.append(self.rs)
+        return super().propose(query, rng)
 
 
 def counting_factory(calls):
     def factory(rs):
-        calls.append(rs)
-        return UniformControlProposer()
+        return _CountingProposer(calls, rs)
 
     factory.name = "uniform"
     return factory
@@ -151,8 +167,11 @@ def test_a_pool_saves_each_candidate_and_resumes(tmp_path):
         assert np.array_equal(a.actions, b.actions) and np.array_equal(a.tree_xy, b.tree_xy)
     loaded = PoolResult.load(folder)
     assert [c.label for c in loaded.candidates] == [c.label for c in pool.candidates] and loaded.agent == "seed-only"
-    with pytest.raises(ValueError, match="planned with other parameters.*budget_iterations: saved 3, now 4"):
+    calls.clear()
+    # The whole folder is checked before anything is planned: every clashing candidate is named.
+    with pytest.raises(ResultClash, match=r"holds 3 result\(s\) of other runs(.|\n)*seed2-dgb0.85-rs1: budget_iterations: saved 3, now 4"):
         agent.plan(TINY, iterations=4, out=tmp_path)
+    assert calls == []
 
 
 def test_ctrl_c_keeps_the_finished_candidates(tmp_path):

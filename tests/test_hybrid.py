@@ -346,7 +346,8 @@ def test_real_bridges_that_fail_are_removed_until_the_best_candidate_is_left(rea
     assert result.bridges_rejected == result.bridges_verified == result.rounds >= 1
     assert result.bridges_removed >= result.bridges_rejected and result.bridges_verified < result.candidate_bridges
     assert all("strayed" in why for why in result.rejection_reasons)
-    assert result.source == "C" and result.length == pytest.approx(min(c.length for c in pool))
+    best = min(pool, key=lambda c: c.length)  # the fallback is the shortest candidate, whichever it is
+    assert result.source == best.label and result.length == pytest.approx(best.length)
 
 
 def test_make_agent_builds_the_hgraph_agents():

@@ -20,7 +20,8 @@ from ditree_gym.planners.nearest import GridNearest
 
 # The goal one cell east of the start: the uniform proposer solves it in a few dozen edges.
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
-SOLVING_SEED = 1  # solves TINY in 32 edges (about 0.6 s)
+SOLVING_SEED = 1  # a seed whose uniform-control run reaches TINY's goal within the budgets used here; the
+#                  tests that rely on it assert that success, so a change of the planner shows up as a failure
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import numbers
 
 import numpy as np
 
@@ -24,6 +25,32 @@ with contextlib.redirect_stderr(io.StringIO()):
 import mujoco
 
 CAMERAS = ("top", "follow")
+
+
+def _number(label: str, value) -> float:
+    """``value`` as a finite float, else an error naming ``label`` (a string or a bool is not a length)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{label} must be a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{label} must be a finite number, got {value!r}")
+    return value
+
+
+def _flag(label: str, value) -> bool:
+    """``value`` if it is a real bool: ``bool("no")`` is True, so strings and numbers are refused."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{label} must be True or False, got {type(value).__name__} {value!r}")
+    return bool(value)
+
+
+def _pixels(label: str, value) -> int:
+    """``value`` as a positive int: the renderer only fails on a bad size at the first ``render()``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{label} must be a positive integer number of pixels, got {type(value).__name__} {value!r}")
+    if value < 1:
+        raise ValueError(f"{label} must be a positive integer number of pixels, got {value!r}")
+    return int(value)
 
 
 class DiTreeAntMazeEnv(AntMazeEnv):
@@ -60,9 +87,15 @@ class DiTreeAntMazeEnv(AntMazeEnv):
       or, instead, ``maze_map`` (list of lists / array of 0-1 / CSV path) with ``start_cell`` and
       ``goal_cell`` (row, col) for a custom scenario;
     - ``render_mode``: ``"rgb_array"``, ``"depth_array"`` or ``"human"``; ``camera``: ``"top"``
-      (the whole maze from above) or ``"follow"`` (tracks the torso); ``width``, ``height`` pixels;
-    - ``success_radius`` (default 1.8 = 0.45 cells), ``collision_radius`` (1.2), ``flip_up_z`` (0),
-      ``position_noise`` (0), ``terminate_on_collision`` (True), ``reward_type`` ("sparse").
+      (the whole maze from above) or ``"follow"`` (tracks the torso); ``width``, ``height`` pixels (positive ints);
+    - ``success_radius`` (default 1.8 = 0.45 cells), ``collision_radius`` (1.2), both numbers in
+      (0, half a cell = 2 units); ``flip_up_z`` (0) in [-1, 1); ``position_noise`` (0) in
+      [0, 2 - collision_radius]; ``terminate_on_collision`` (True, a bool); ``reward_type`` ("sparse").
+      The reasons for the bounds are in :mod:`ditree_gym.params`. Planners accept only the defaults
+      of the radii and the flip test, with no position noise.
+
+    Every argument is checked here, at construction: a bad one raises a ValueError or TypeError
+    naming it (never a failure at the first ``step`` or ``render``).
 
     ``info`` also carries ``distance_to_goal`` (units). For planning, wrap the environment in
     :class:`~ditree_gym.envs.planning.PlanningWrapper` (snapshots, fast propagation, local maps).
@@ -96,13 +129,28 @@ class DiTreeAntMazeEnv(AntMazeEnv):
             raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        width, height = _pixels("width", width), _pixels("height", height)
+        terminate_on_collision = _flag("terminate_on_collision", terminate_on_collision)
+        success_radius, collision_radius = _number("success_radius", success_radius), _number("collision_radius", collision_radius)
+        flip_up_z, position_noise = _number("flip_up_z", flip_up_z), _number("position_noise", position_noise)
+        # The bounds and their reasons are documented beside the constants in ditree_gym/params.py.
+        half_cell = self.scenario.maze.scale / 2
+        if not 0.0 < collision_radius < half_cell:
+            raise ValueError(f"collision_radius must lie in (0, {half_cell:g}) units (below half a cell, so the start "
+                             f"disk is clear of the walls of its cell), got {collision_radius!r}")
+        if not 0.0 < success_radius < half_cell:
+            raise ValueError(f"success_radius must lie in (0, {half_cell:g}) units (below half a cell, so the goal "
+                             f"region stays inside the goal cell and never holds the start), got {success_radius!r}")
+        if not -1.0 <= flip_up_z < 1.0:
+            raise ValueError(f"flip_up_z is a cosine and must lie in [-1, 1) (1 would count every tilted state as a "
+                             f"flip), got {flip_up_z!r}")
         # Noise beyond this could put the start disk into a wall of its cell.
-        max_noise = self.scenario.maze.scale / 2 - collision_radius
+        max_noise = half_cell - collision_radius
         if not (0.0 <= position_noise <= max_noise):
             raise ValueError(f"position_noise must lie in [0, {max_noise:g}] units so the start stays clear of walls, got {position_noise!r}")
         self.camera = camera
-        self.position_noise = float(position_noise)
-        self.terminate_on_collision = bool(terminate_on_collision)
+        self.position_noise = position_noise
+        self.terminate_on_collision = terminate_on_collision
         self.validity = StateValidity(self.scenario.maze, self.scenario.goal_xy, collision_radius, success_radius, flip_up_z)
         super().__init__(
             render_mode=render_mode,
@@ -138,6 +186,8 @@ class DiTreeAntMazeEnv(AntMazeEnv):
                 raise ValueError("give either a scenario or maze_map/start_cell/goal_cell, not both")
             if maze_map is None or start_cell is None or goal_cell is None:
                 raise ValueError("a custom scenario needs all of maze_map, start_cell and goal_cell")
+            # make_scenario's default name is derived from the problem's content, so two different
+            # custom environments never share a name (and the output folders named after it).
             return make_scenario(maze_map, start_cell, goal_cell)
         if scenario is None:
             raise ValueError("no scenario: pass a benchmark name such as 'Shapes2', or maze_map with start_cell and goal_cell")

@@ -17,7 +17,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
-from typing import Sequence, Union
+from typing import Mapping, Sequence, Union
 
 import numpy as np
 
@@ -34,8 +34,17 @@ class MazeError(ValueError):
 def _read_csv(path: Path) -> list[list[str]]:
     if not path.is_file():
         raise MazeError(f"maze map file {str(path)!r} does not exist")
-    with path.open(newline="") as fh:
-        rows = [[v.strip() for v in row] for row in csv.reader(fh) if any(v.strip() for v in row)]
+    # UTF-8 whatever the locale, so a map reads the same everywhere; a binary file's decode error (and
+    # the csv module's, e.g. for a NUL byte) would otherwise surface without the file's name.
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = [[v.strip() for v in row] for row in csv.reader(fh) if any(v.strip() for v in row)]
+    except UnicodeDecodeError as err:
+        raise MazeError(f"maze map file {str(path)!r} is not a text CSV file (byte {err.start} is not UTF-8)") from None
+    except csv.Error as err:
+        raise MazeError(f"maze map file {str(path)!r} is not a readable CSV file ({err})") from None
+    except OSError as err:
+        raise MazeError(f"maze map file {str(path)!r} cannot be read ({err.strerror or err})") from None
     if not rows:
         raise MazeError(f"maze map file {str(path)!r} is empty")
     return rows
@@ -46,15 +55,30 @@ def _parse_grid(source, where: str) -> np.ndarray:
     if isinstance(source, (str, PathLike)):
         where = f"maze map {str(source)!r}"
         source = _read_csv(Path(source))
+    if isinstance(source, Mapping):
+        # Iterating a dict yields its keys: {"111": ..., "101": ...} would be read as rows of its keys.
+        raise MazeError(f"{where}: expected a list of rows, an array or a CSV path, got a {type(source).__name__} "
+                        "(a mapping's keys are not the rows of a map)")
+    if isinstance(source, (set, frozenset)):
+        raise MazeError(f"{where}: expected a list of rows, an array or a CSV path, got a {type(source).__name__} "
+                        "(a set has no row order)")
     if isinstance(source, np.ndarray):
         if source.ndim != 2:
             raise MazeError(f"{where}: expected a 2-D grid, got an array of shape {source.shape}")
         rows = source.tolist()
     else:
         try:
-            rows = [list(r) for r in source]
+            raw = list(source)
         except TypeError:
             raise MazeError(f"{where}: expected a list of rows, an array or a CSV path, got {type(source).__name__}") from None
+        rows = []
+        for i, r in enumerate(raw):
+            if isinstance(r, (Mapping, set, frozenset)):  # same reason: their iteration order is not a row
+                raise MazeError(f"{where}: row {i} is a {type(r).__name__}, not a sequence of cells")
+            try:
+                rows.append(list(r))
+            except TypeError:
+                raise MazeError(f"{where}: row {i} is a {type(r).__name__}, not a sequence of cells") from None
     if not rows or not rows[0]:
         raise MazeError(f"{where}: the map is empty")
     widths = {len(r) for r in rows}

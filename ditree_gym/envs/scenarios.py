@@ -8,7 +8,9 @@ figures, studies); custom scenarios are built with :func:`make_scenario` from an
 from __future__ import annotations
 
 import csv
+import dataclasses
 import functools
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -48,6 +50,26 @@ class Scenario:
             raise MazeError(f"scenario {self.name!r}: start and goal are the same cell {self.start_cell}")
         if self.maze.shortest_cell_path(self.start_cell, self.goal_cell) is None:
             raise MazeError(f"scenario {self.name!r}: goal {self.goal_cell} cannot be reached from start {self.start_cell}")
+
+    @functools.cached_property
+    def fingerprint(self) -> str:
+        """Hex SHA-256 of what defines the problem: the wall grid, the cell scale, start and goal cells.
+
+        Two scenarios with the same fingerprint are the same planning problem whatever their names;
+        saved results record it, and resume matches on it (never on the name alone).
+        """
+        walls = np.ascontiguousarray(self.maze.walls, dtype=np.uint8)
+        h = hashlib.sha256()
+        h.update(repr((walls.shape, float(self.maze.scale), self.start_cell, self.goal_cell)).encode())
+        h.update(walls.tobytes())
+        return h.hexdigest()
+
+    def identity(self) -> dict:
+        """What a saved result is matched on for this problem: name, fingerprint, cells and the env revision."""
+        from ditree_gym.envs.registration import ENV_REVISION
+
+        return {"scenario": self.name, "fingerprint": self.fingerprint, "start_cell": list(self.start_cell),
+                "goal_cell": list(self.goal_cell), "env_revision": ENV_REVISION}
 
     @property
     def start_xy(self) -> np.ndarray:
@@ -95,16 +117,33 @@ def make_scenario(
     start_cell: Cell,
     goal_cell: Cell,
     *,
-    name: str = "Custom",
+    name: str | None = None,
     scale: float = MAZE_SCALE,
 ) -> Scenario:
     """A custom scenario. ``maze_map``: list of lists, (H, W) array of 0/1, CSV path or MazeMap.
 
+    ``name`` (results and output folders are named after it) defaults to ``"Custom-"`` and the first
+    10 hex digits of the scenario's :attr:`~Scenario.fingerprint`: different problems get different
+    names, the same problem the same name in every run.
+
     Raises :class:`~ditree_gym.envs.maze.MazeError` naming the problem: ragged or non-binary
     map, map not closed by walls, start or goal in a wall or outside the map, start equal to goal,
-    goal not reachable from the start.
+    goal not reachable from the start; a ValueError or TypeError for a ``name`` that cannot name a folder.
     """
-    return Scenario(name, MazeMap.parse(maze_map, scale=scale), start_cell, goal_cell, paper_name=name)
+    if name is not None:
+        if not isinstance(name, str):
+            raise TypeError(f"scenario name must be a string, got {type(name).__name__} {name!r}")
+        # The name becomes an output folder: it must be one path component.
+        if not name.strip() or name in (".", "..") or any(sep in name for sep in ("/", "\\", "\0")):
+            raise ValueError(f"scenario name must be a non-empty folder name without path separators, got {name!r}")
+    scenario = Scenario(name or "Custom", MazeMap.parse(maze_map, scale=scale), start_cell, goal_cell, paper_name=name or "Custom")
+    if name is None:
+        # A single shared default ("Custom") made two different custom problems write into the same
+        # output folders; the content-derived one is shared only by the same problem (or, at 40 bits
+        # of SHA-256, by a chance that is negligible for the custom problems of one study).
+        default = f"Custom-{scenario.fingerprint[:10]}"
+        scenario = dataclasses.replace(scenario, name=default, paper_name=default)
+    return scenario
 
 
 _COLUMNS = ("env_name", "paper_name", "maze", "start_row", "start_col", "goal_row", "goal_col")

@@ -60,12 +60,36 @@ class HybridConfig:
     seed: int = 0
 
     def __post_init__(self):
+        # Every field is checked here, so a bad setting in a preset or a call fails when the agent
+        # is made, never after its pool was planned.
         if self.strategy not in STRATEGIES:
-            raise ValueError(f"unknown bridge strategy {self.strategy!r}; choose one of {STRATEGIES}")
-        if not (0 < self.bridge_budget_fraction <= 1):
-            raise ValueError(f"bridge_budget_fraction must lie in (0, 1], got {self.bridge_budget_fraction}")
-        if self.edge_steps < 1 or self.max_rounds < 0 or self.reject_window < 0:
-            raise ValueError("edge_steps must be >= 1, max_rounds and reject_window >= 0")
+            raise ValueError(f"H-Graph strategy: unknown bridge strategy {self.strategy!r}; choose one of {STRATEGIES}")
+
+        def number(name, low, high=math.inf, low_open=True, allow_none=False):
+            v = getattr(self, name)
+            if v is None and allow_none:
+                return
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v) \
+                    or not (v > low if low_open else v >= low) or v > high:
+                bound = f"{'>' if low_open else '>='} {low:g}" + ("" if high == math.inf else f" and <= {high:g}")
+                raise ValueError(f"H-Graph {name} must be a number {bound}, got {v!r}")
+
+        def integer(name, low):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise ValueError(f"H-Graph {name} must be an integer >= {low}, got {v!r}")
+
+        number("delta", 0.0, allow_none=True)
+        number("bridge_budget_fraction", 0.0, 1.0)
+        for name in ("drift_tolerance", "bridge_drift_tolerance", "gap_cost_deltas"):
+            number(name, 0.0)
+        for name in ("min_track_speed", "bridge_penalty"):
+            number(name, 0.0, low_open=False)
+        integer("edge_steps", 1)
+        for name in ("max_rounds", "reject_window", "grace_steps", "seed"):
+            integer(name, 0)
+        if not isinstance(self.verify_replay, bool):
+            raise ValueError(f"H-Graph verify_replay must be True or False, got {self.verify_replay!r}")
 
     @property
     def bridge_steps(self) -> int:
@@ -181,5 +205,7 @@ def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = No
                               f"(verifier and replay disagree by up to {result.replay_state_error:.3g} in qpos)", stats_sim())
     if result.length >= lengths[best]:
         return best_candidate(f"the fused trajectory ({result.length:.2f} units executed, {route.length:.2f} on the graph) "
-                              f"is not shorter than the best candidate ({lengths[best]:.2f})", stats_sim())
+                              f"is not shorter than the best candidate ({lengths[best]:.2f})",
+                              dict(stats_sim(), fused_length=float(result.length)))
+    result.fused_length = float(result.length)
     return result

@@ -21,14 +21,15 @@ start state).
 
 from __future__ import annotations
 
-import json
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Protocol, runtime_checkable
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, with_extension, write_json
+from ditree_gym._io import atomic_path, is_temp_file, read_json_object, with_extension, write_json
 from ditree_gym.envs.dynamics import ACTION_DIM, ant_layout, snapshot_xy
 from ditree_gym.hybrid.params import START_TOLERANCE
 from ditree_gym.metrics import path_length
@@ -95,27 +96,75 @@ class Candidate:
         """Read a candidate written by :meth:`save` (or any npz with ``actions`` and ``snapshots``).
 
         The json sidecar is optional: without it the label is the file stem and the candidate is
-        taken as successful (:func:`prepare_pool` still checks that it ends at the goal).
+        taken as successful (:func:`prepare_pool` still checks that it ends at the goal). A sidecar
+        that is there must be intact: an object with a bool ``success`` (both this class and the
+        planners write one), ``label`` a string and ``meta`` / ``params`` objects where present.
+        Raises :class:`PoolError` naming the file for a missing, truncated or malformed one.
         """
         base = _stem(path)
         npz = with_extension(base, ".npz")
         if not npz.is_file():
             raise PoolError(f"candidate arrays not found: {npz}")
         side = with_extension(base, ".json")
-        info = json.loads(side.read_text()) if side.is_file() else {}
-        with np.load(npz) as data:
-            missing = {"actions", "snapshots"} - set(data.files)
-            if missing:
-                raise PoolError(f"{npz}: missing arrays {sorted(missing)} (has {data.files})")
-            arrays = {k: data[k] for k in ("actions", "snapshots", "xy") if k in data.files}
+        info = read_sidecar(side, "candidate sidecar", PoolError) if side.is_file() else {"success": True}
+        if "success" not in info:
+            raise PoolError(f"{side}: damaged candidate sidecar, it has no 'success' key")
+        if not isinstance(info["success"], bool):
+            raise PoolError(f"{side}: damaged candidate sidecar, 'success' must be true or false, got {info['success']!r}")
+        label = info.get("label", base.name)
+        if not isinstance(label, str):
+            raise PoolError(f"{side}: damaged candidate sidecar, 'label' must be a string, got {label!r}")
+        for key in ("meta", "params"):
+            if key in info and not isinstance(info[key], dict):
+                raise PoolError(f"{side}: damaged candidate sidecar, {key!r} must be an object, got {info[key]!r}")
+        arrays = read_arrays(npz, ("actions", "snapshots"), ("xy",), PoolError)
         meta = info.get("meta") or ({"params": info["params"]} if "params" in info else {})  # a planner's sidecar
-        return cls(arrays["actions"], arrays["snapshots"], arrays.get("xy"), bool(info.get("success", True)),
-                   str(info.get("label", base.name)), dict(meta))
+        return cls(arrays["actions"], arrays["snapshots"], arrays.get("xy"), info["success"], label, dict(meta))
 
 
 def _stem(path) -> Path:
     p = Path(path)
     return p.with_suffix("") if p.suffix in (".npz", ".json") else p
+
+
+def read_sidecar(path: Path, what: str, error: type[ValueError]) -> dict:
+    """The JSON object in ``path``, else ``error`` naming the file (missing, not UTF-8, truncated, not an object)."""
+    try:
+        return read_json_object(path, what)
+    except ValueError as err:
+        raise error(str(err)) from None
+
+
+def read_arrays(npz: Path, required: Iterable[str], optional: Iterable[str], error: type[ValueError]) -> dict:
+    """The named arrays of ``npz`` as 2-D float64 arrays, else ``error`` naming the file.
+
+    A killed or interrupted copy leaves an empty or truncated zip, which numpy reports as
+    BadZipFile, EOFError or zlib.error without the file's name; a file that is no zip at all
+    comes back as a refused pickle (ValueError).
+    """
+    required, optional = tuple(required), tuple(optional)
+    try:
+        data = np.load(npz, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise error(f"{npz}: damaged arrays file, a bare array instead of an npz archive")
+        with data:
+            raw = {k: data[k] for k in required + optional if k in data.files}
+            files = list(data.files)
+    except FileNotFoundError:
+        raise error(f"{npz}: arrays file not found") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        if isinstance(err, error):
+            raise
+        raise error(f"{npz}: damaged arrays file, not a readable npz ({type(err).__name__}: {err})") from None
+    missing = set(required) - set(files)
+    if missing:
+        raise error(f"{npz}: missing arrays {sorted(missing)} (has {files})")
+    arrays = {}
+    for k, v in raw.items():
+        if v.ndim != 2 or not (np.issubdtype(v.dtype, np.integer) or np.issubdtype(v.dtype, np.floating)):
+            raise error(f"{npz}: {k} must be a 2-D array of real numbers, got {v.dtype} of shape {v.shape}")
+        arrays[k] = v.astype(np.float64)
+    return arrays
 
 
 def save_pool(folder, candidates: Iterable, meta: dict | None = None) -> Path:
@@ -141,20 +190,34 @@ def load_pool(folder) -> list[Candidate]:
         raise PoolError(f"pool folder not found: {folder}")
     index, summary = folder / "pool.json", folder / "summary.json"
     if index.is_file():
-        names = json.loads(index.read_text()).get("candidates", [])
-    elif summary.is_file() and "results" in (meta := json.loads(summary.read_text())):
-        names = [r["label"] for r in meta["results"]]
+        names = read_sidecar(index, "pool index", PoolError).get("candidates", [])
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise PoolError(f"{index}: damaged pool index, 'candidates' must be a list of names, got {names!r}")
+        source = index
+    elif summary.is_file() and "results" in (meta := read_sidecar(summary, "study summary", PoolError)):
+        results = meta["results"]
+        if not isinstance(results, list) or not all(isinstance(r, dict) and isinstance(r.get("label"), str) for r in results):
+            raise PoolError(f"{summary}: damaged study summary, 'results' must be a list of objects with a 'label'")
+        names, source = [r["label"] for r in results], summary
     else:
-        names = [p.stem for p in sorted(folder.glob("*.npz")) if not _is_hybrid_result(p.with_suffix(".json"))]  # p ends in .npz
+        # Hidden .<stem>.XXXX.npz files are temporaries of a killed atomic write, never candidates.
+        names = [p.stem for p in sorted(folder.glob("*.npz"))  # p ends in .npz
+                 if not is_temp_file(p) and not _is_hybrid_result(p.with_suffix(".json"))]
+        source = None
     if not names:
         raise PoolError(f"pool folder {folder} holds no candidates (*.npz)")
+    if source is not None:
+        # An index names files of this folder; a path in it would read candidates from elsewhere.
+        bad = [n for n in names if Path(n).name != n or n in ("", ".", "..") or is_temp_file(n)]
+        if bad:
+            raise PoolError(f"{source}: candidate names must be file names in {folder}, got {bad}")
     return [Candidate.load(folder / n) for n in names]
 
 
 def _is_hybrid_result(sidecar: Path) -> bool:
     try:
-        return json.loads(sidecar.read_text()).get("format") == "ditree_gym.hybrid.HybridResult"
-    except (OSError, ValueError, AttributeError):
+        return read_json_object(sidecar).get("format") == "ditree_gym.hybrid.HybridResult"
+    except ValueError:
         return False
 
 

@@ -8,23 +8,30 @@ default configuration's run, given by the caller; undefined when that run failed
 
 Files: ``save(path)`` writes ``<path>.npz`` (actions, snapshots, xy) and a ``<path>.json`` sidecar
 with everything else, each atomically (the json last, so a json on disk means a complete result).
+``save(path, compact=True)`` keeps only actions and xy (a committed study result) and records the
+npz's SHA-256; loading a compact result replays its actions from the start in a fresh environment
+to rebuild the states, and refuses one whose replay does not reproduce the saved xy.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, with_extension, write_json
-from ditree_gym.envs.dynamics import snapshot_xy
+from ditree_gym._io import atomic_path, exact_float32, sha256_file, with_extension, write_json
+from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
 from ditree_gym.envs.registration import ENV_REVISION
+from ditree_gym.hybrid.pool import read_arrays, read_sidecar
 
 FORMAT = "ditree_gym.hybrid.HybridResult"
 FORMAT_VERSION = 1
+
+
+class HybridResultError(ValueError):
+    """A saved hybridization result that is missing, truncated or malformed (the message names the file)."""
 
 
 def gain_pct(reference: float | None, length: float | None) -> float | None:
@@ -90,6 +97,10 @@ class HybridResult:
     best_individual: float | None = None
     pool_mean: float | None = None
     baseline_length: float | None = None
+    #: Length of the fused route's replay before the never-worse rule (None when no bridged route
+    #: was executed to the goal): below the best candidate's it is the result; above it, the result
+    #: falls back and this says by how much H-Graph alone would have lost (the paper's negative gains).
+    fused_length: float | None = None
 
     # ----- derived ---------------------------------------------------------------------------
     @property
@@ -126,33 +137,118 @@ class HybridResult:
         return out
 
     # ----- files ---------------------------------------------------------------------------
-    def save(self, path) -> Path:
-        """Write ``<path>.npz`` and ``<path>.json`` atomically (``path`` may carry either suffix); returns the json path."""
+    def save(self, path, *, compact: bool = False, extra: dict | None = None) -> Path:
+        """Write ``<path>.npz`` and ``<path>.json`` atomically (``path`` may carry either suffix); returns the json path.
+
+        ``compact``: the npz holds actions and xy only (see the module docstring). ``extra``:
+        entries added to the sidecar (e.g. what the result was made from).
+        """
         base = Path(path)
         base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
+        if compact:  # float32 where exact, as in a compact PlanResult
+            arrays = {"actions": exact_float32(np.asarray(self.actions, dtype=np.float64)),
+                      "xy": np.asarray(self.xy, dtype=np.float32)}
+        else:
+            arrays = {"actions": self.actions, "xy": self.xy, "snapshots": self.snapshots}
         with atomic_path(with_extension(base, ".npz")) as tmp:
-            np.savez_compressed(tmp, actions=self.actions, snapshots=self.snapshots, xy=self.xy)
+            np.savez_compressed(tmp, **arrays)
+            digest = sha256_file(tmp)
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "env_revision": ENV_REVISION,
-                "arrays": with_extension(base, ".npz").name, **self.summary()}
+                "arrays": with_extension(base, ".npz").name, "arrays_sha256": digest, "compact": bool(compact),
+                **(extra or {}), **self.summary()}
         return write_json(with_extension(base, ".json"), meta)
 
     @classmethod
-    def load(cls, path) -> "HybridResult":
-        """Read a result written by :meth:`save`."""
+    def load(cls, path, *, scenario=None) -> "HybridResult":
+        """Read a result written by :meth:`save`.
+
+        Raises :class:`HybridResultError` (a ValueError) naming the file when either file is missing,
+        empty or truncated, or the sidecar is not a result of this format: not a JSON object, a
+        required key missing, a field of the wrong type, arrays that are not the ones it was saved
+        with. A compact result is replayed from the start of ``scenario`` (default: the registered
+        scenario it names) to rebuild its states; a replay that differs from the saved xy is refused.
+        """
         base = Path(path)
         base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
-        meta = json.loads(with_extension(base, ".json").read_text())
+        side = with_extension(base, ".json")
+        if not side.is_file():
+            raise HybridResultError(f"no saved HybridResult at {base} ({side.name} not found)")
+        meta = read_sidecar(side, "HybridResult sidecar", HybridResultError)
         if meta.get("format") != FORMAT:
-            raise ValueError(f"{with_extension(base, '.json')} is not a saved HybridResult (format {meta.get('format')!r})")
+            raise HybridResultError(f"{side} is not a saved HybridResult (format {meta.get('format')!r})")
         if meta.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"{with_extension(base, '.json')}: format_version {meta.get('format_version')} != {FORMAT_VERSION}")
-        with np.load(base.parent / meta["arrays"]) as data:
-            actions, snapshots = data["actions"], data["snapshots"]
-        names = {f.name for f in fields(cls)} - {"actions", "snapshots"}
-        kwargs = {k: v for k, v in meta.items() if k in names}
-        if kwargs.get("length") is None:  # a result without a trajectory (no successful candidate)
-            kwargs["length"] = math.nan
+            raise HybridResultError(f"{side}: format_version {meta.get('format_version')} != {FORMAT_VERSION}")
+        arrays = meta.get("arrays")
+        # The arrays sit beside the sidecar; a path here would read another folder's file.
+        if not isinstance(arrays, str) or Path(arrays).name != arrays or arrays in ("", ".", ".."):
+            raise HybridResultError(f"{side}: damaged sidecar, 'arrays' must name the npz file beside it, got {arrays!r}")
+        kwargs = _fields_of(side, meta)
+        npz = side.parent / arrays
+        if meta.get("arrays_sha256") is not None and npz.is_file() and sha256_file(npz) != meta["arrays_sha256"]:
+            raise HybridResultError(f"{npz} is not the array file {side.name} was saved with (checksum differs); "
+                                    f"remove both files to make the result again")
+        compact = bool(meta.get("compact", False))
+        data = read_arrays(npz, ("actions", "xy") if compact else ("actions", "snapshots"), (), HybridResultError)
+        actions = data["actions"].astype(np.float64)
+        if compact:
+            snapshots = _replayed_states(side, kwargs, actions, data["xy"], scenario)
+        else:
+            snapshots = data["snapshots"]
+        if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or len(snapshots) != len(actions) + 1:
+            raise HybridResultError(f"{npz}: actions {actions.shape} and snapshots {snapshots.shape} are "
+                                    f"not a trajectory ((T, {ACTION_DIM}) and (T + 1, S))")
         return cls(actions=actions, snapshots=snapshots, **kwargs)
+
+
+def _replayed_states(side: Path, kwargs: dict, actions: np.ndarray, xy: np.ndarray, scenario) -> np.ndarray:
+    """The states of a compact result: its actions replayed from the start, checked against the saved xy."""
+    from ditree_gym.envs.planning import replay
+    from ditree_gym.envs.scenarios import get_scenario
+
+    if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or xy.shape != (len(actions) + 1, 2):
+        raise HybridResultError(f"{side}: actions {actions.shape} and xy {xy.shape} are not a trajectory")
+    try:
+        scen = get_scenario(scenario if scenario is not None else kwargs.get("scenario"))
+    except (KeyError, TypeError) as err:
+        raise HybridResultError(f"{side}: cannot rebuild its states, unknown scenario ({err}); pass scenario=") from None
+    if not len(actions):
+        from ditree_gym.envs.dynamics import AntDynamics
+
+        return AntDynamics().initial_snapshot(scen.start_xy)[None]
+    rep = replay(scen, actions)
+    if rep.status != kwargs.get("status") or not np.array_equal(rep.xy.astype(xy.dtype), xy):
+        raise HybridResultError(f"{side}: its actions replay to {rep.status!r} with other states than saved: not a valid result")
+    return rep.snapshots
+
+
+# What each sidecar field may hold, by its annotation. Non-finite floats are saved as null (JSON has
+# no NaN), so a null float reads back as NaN; "float | None" fields keep None (undefined).
+_KINDS = {"float": "number or null", "float | None": "number or null", "int": "integer", "str": "string",
+          "bool": "true or false", "list": "list"}
+
+
+def _fields_of(side: Path, meta: dict) -> dict:
+    """The dataclass fields of a sidecar, type-checked, else HybridResultError naming ``side``."""
+    kwargs = {}
+    for f in fields(HybridResult):
+        if f.name in ("actions", "snapshots"):
+            continue
+        if f.name not in meta:
+            if f.default is MISSING and f.default_factory is MISSING:
+                raise HybridResultError(f"{side}: damaged sidecar, the required key {f.name!r} is missing")
+            continue
+        value, kind = meta[f.name], str(f.type)
+        ok = {"float": value is None or _is_number(value), "float | None": value is None or _is_number(value),
+              "int": isinstance(value, int) and not isinstance(value, bool), "str": isinstance(value, str),
+              "bool": isinstance(value, bool), "list": isinstance(value, list)}.get(kind, True)
+        if not ok:
+            raise HybridResultError(f"{side}: damaged sidecar, {f.name!r} must be a {_KINDS[kind]}, got {value!r}")
+        kwargs[f.name] = math.nan if kind == "float" and value is None else value
+    return kwargs
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _plain(value):

@@ -18,11 +18,13 @@ from ditree_gym.planners.agents import (
     ClassicalRRT,
     DGBOnly,
     Factorial,
+    ResultClash,
     RSSweep,
     SeedOnly,
     agent_names,
     hgraph_names,
     make_agent,
+    plan_candidate,
     resolve_problem,
 )
 from ditree_gym.planners.presets import PresetError, list_presets, load_preset
@@ -38,6 +40,8 @@ from ditree_gym.planners.results import PlanResult, PoolResult, ResultLoadError
 from ditree_gym.planners.rrt import Budget, KinodynamicRRT, ReplayMismatch, plan_rrt
 
 __all__ = [
+    "ResultClash",
+    "plan_candidate",
     "AGENTS", "ActionProposer", "Agent", "Baseline", "Budget", "Candidate", "ClassicalRRT", "DGBOnly", "Factorial",
     "KinodynamicRRT", "PlanResult", "PoolResult", "PresetError", "ProposalQuery", "ProposerUnavailable", "RSSweep",
     "ReplayMismatch", "ResultLoadError", "SeedOnly", "UniformControlProposer", "agent_names", "hgraph_names", "list_presets",

@@ -19,7 +19,9 @@ the planned actions in order (a pool's shortest successful candidate), so
 
 from __future__ import annotations
 
+import warnings
 from abc import ABC, abstractmethod
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,17 +35,20 @@ from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, SUCCESS_RADIUS
 from ditree_gym.planners.params import EDGE_BATCH, EDGE_STEPS
 from ditree_gym.planners.presets import PresetError, list_presets, load_preset
 from ditree_gym.planners.proposer import DEFAULT_PROPOSER, UNIFORM, ProposerFactory, check_proposer, proposer_factory
-from ditree_gym.planners.results import PlanResult, PoolResult, candidate_label, result_exists
-from ditree_gym.planners.rrt import Budget, KinodynamicRRT, check_seed, check_unit_interval
+from ditree_gym._io import check_out_folder, read_json_object, remove_temp_files, write_json
+from ditree_gym.planners.results import (PlanResult, PoolResult, ResultLoadError, candidate_label, describe_mismatch,
+                                         identity_mismatch, read_sidecar, result_exists, result_paths)
+from ditree_gym.planners.rrt import Budget, KinodynamicRRT, check_positive_int, check_seed, check_unit_interval
 
 #: The paper's values (Experimental Design).
 PAPER_SEEDS = (42, 142, 242, 342, 442)
 PAPER_DGBS = (0.15, 0.5, 0.85)
 PAPER_RS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
-#: Parameters a saved candidate must share with the agent's for a study to reuse it.
-_RESUME_KEYS = ("agent", "scenario", "seed", "dgb", "rs", "proposer", "budget_seconds", "budget_iterations",
-                "edge_steps", "batch")
+
+
+class ResultClash(ValueError):
+    """An output folder holding results of other runs under the names this run would write."""
 
 
 @dataclass(frozen=True)
@@ -86,6 +91,51 @@ def resolve_problem(problem) -> Scenario:
     raise TypeError(f"expected a scenario, a scenario name or a DiTreeAntMaze environment, got {type(problem).__name__}")
 
 
+def check_distinct(cands: list[Candidate]) -> list[Candidate]:
+    """``cands`` unless two of them are the same run (equal labels, which are exact): a ValueError naming them."""
+    twice = [label for label, n in Counter(c.label for c in cands).items() if n > 1]
+    if twice:
+        raise ValueError(f"candidates given more than once: {twice} (each seed, DGB and RS combination is one run)")
+    return cands
+
+
+def make_planner(scenario: Scenario, cand: Candidate, make_proposer: ProposerFactory, agent: str, proposer_name: str,
+                 edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH) -> KinodynamicRRT:
+    """The :class:`KinodynamicRRT` that plans ``cand`` (its proposer built at the candidate's RS)."""
+    proposer = make_proposer(1.0 if cand.rs is None else cand.rs)
+    check_proposer(proposer)
+    return KinodynamicRRT(scenario, proposer, dgb=cand.dgb, seed=cand.seed, edge_steps=edge_steps, batch=batch,
+                          record={"agent": agent, "rs": cand.rs, "proposer": proposer_name})
+
+
+def plan_candidate(scenario: Scenario, cand: Candidate, budget: Budget, make_proposer: ProposerFactory, *,
+                   agent: str, proposer_name: str, edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH,
+                   stem=None, compact: bool = False) -> PlanResult:
+    """Plan one candidate, or load it from ``stem`` when a result of the same run is saved there.
+
+    A saved result is reused only when its identity matches (a mismatch raises :class:`ResultClash`);
+    a damaged one is named in a warning and planned again. With ``stem`` the new result is saved
+    there (``compact``: actions and xy only, see :meth:`PlanResult.save`). The unit of work of
+    agents and studies alike.
+    """
+    planner = make_planner(scenario, cand, make_proposer, agent, proposer_name, edge_steps, batch)
+    if stem is not None and result_exists(stem):
+        try:
+            done = PlanResult.load(stem, scenario=scenario)
+        except ResultLoadError as err:
+            warnings.warn(f"{err}; planning it again", stacklevel=2)
+        else:
+            differ = identity_mismatch(done.params, planner.params(budget))
+            if differ:
+                raise ResultClash(f"{stem}.json is another run ({describe_mismatch(differ)}); use another output "
+                                  f"folder or remove it")
+            return done
+    result = planner.plan(budget)
+    if stem is not None:
+        result.save(stem, compact=compact)
+    return result
+
+
 def _as_tuple(label: str, values) -> tuple:
     if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
         raise ValueError(f"{label} must be a list of values, got {values!r}")
@@ -116,11 +166,11 @@ class Agent(ABC):
                  progress: bool | None = None):
         self.proposer_name, self.make_proposer = proposer_factory(self.default_proposer if proposer is None else proposer)
         self.budget = None if budget is None and iterations is None else Budget.of(budget, iterations)
-        self.edge_steps, self.batch = edge_steps, batch
+        self.edge_steps, self.batch = check_positive_int("edge_steps", edge_steps), check_positive_int("batch", batch)
         self.progress = progress
         self.result: PlanResult | PoolResult | None = None
         self._cursor: np.ndarray | None = None
-        self.candidates()  # validates the parameters now
+        check_distinct(self.candidates())  # validates the parameters now, before any planning
 
     # ----- what a subclass says ------------------------------------------------------------------
     @abstractmethod
@@ -146,17 +196,21 @@ class Agent(ABC):
         """Plan every candidate on ``problem`` (scenario, name or DiTreeAntMaze env).
 
         ``budget``/``iterations`` per candidate (default: the agent's). With ``out``, each candidate is
-        saved as it finishes to ``out/<scenario>/<label>.{npz,json}`` and one already there (planned
-        with the same parameters) is loaded instead of replanned; a pool also writes
-        ``out/<scenario>/summary.json``. Ctrl-C stops a pool cleanly: the finished candidates are kept
-        and the result says ``interrupted``.
+        saved as it finishes to ``out/<scenario>/<label>.{npz,json}`` and one already there that is
+        the same run (:data:`~ditree_gym.planners.results.IDENTITY_KEYS`: problem, proposer and its
+        checkpoint, seed, DGB, RS, budget, ...) is loaded instead of replanned. Before anything is
+        planned, the output folder is checked as a whole: one that cannot be written, or that holds
+        other runs under these candidates' names, is refused (:class:`ResultClash`); a damaged
+        candidate file is named in a warning and replanned. A pool also writes
+        ``out/<scenario>/summary.json``. Ctrl-C (or SIGTERM through the command line) stops a pool
+        cleanly: the finished candidates are kept and the result says ``interrupted``.
         """
         from tqdm.auto import tqdm
 
         scenario = resolve_problem(problem)
         budget = self._budget(budget, iterations)
-        folder = None if out is None else Path(out) / scenario.name
         cands = self.candidates()
+        folder = None if out is None else self._prepare_folder(scenario, cands, budget, out)
         show = self.progress if progress is None else progress
         results, interrupted = [], False
         bar = tqdm(cands, desc=f"{self.name} {scenario.name}", unit="run", disable=(None if show is None else not show),
@@ -176,11 +230,46 @@ class Agent(ABC):
         else:
             self.result = PoolResult(self.name, scenario.name, results, interrupted=interrupted, reference=self.reference())
             if folder is not None:
-                from ditree_gym._io import write_json
-
                 write_json(folder / "summary.json", dict(self.result.summary(), config=self.config()))
         self._cursor = None
         return self.result
+
+    def run_params(self, scenario: Scenario, cand: Candidate, budget: Budget) -> dict:
+        """The ``params`` a run of ``cand`` on ``scenario`` will record (its identity included), without planning."""
+        return make_planner(scenario, cand, self.make_proposer, self.name, self.proposer_name, self.edge_steps,
+                            self.batch).params(budget)
+
+    def _prepare_folder(self, scenario: Scenario, cands: list[Candidate], budget: Budget, out) -> Path:
+        """Check everything about ``out/<scenario>`` that can be checked before planning (see :meth:`plan`)."""
+        folder = check_out_folder(out) / scenario.name
+        check_out_folder(folder)
+        remove_temp_files(folder)  # a killed save's leftovers; never results
+        summary = folder / "summary.json"
+        if self.pool and summary.is_file():
+            try:
+                other = read_json_object(summary, "pool summary").get("agent")
+            except ValueError:
+                other = None  # damaged: rewritten at the end
+            if other is not None and other != self.name:
+                raise ResultClash(f"{summary} is the pool summary of agent {other!r}; plan {self.name!r} into another "
+                                  f"output folder (candidates are shared by identity, summaries are per agent)")
+        clashes = []
+        for cand in cands:
+            stem = folder / cand.label
+            if not result_paths(stem)[1].is_file():
+                continue  # nothing, or arrays without a sidecar: an interrupted save, replanned
+            try:
+                saved = read_sidecar(stem)["params"]
+            except ResultLoadError as err:
+                warnings.warn(f"{err}; it will be planned again", stacklevel=3)
+                continue
+            differ = identity_mismatch(saved, self.run_params(scenario, cand, budget))
+            if differ:
+                clashes.append(f"{stem.name}: {describe_mismatch(differ)}")
+        if clashes:
+            raise ResultClash(f"{folder} holds {len(clashes)} result(s) of other runs under the names this run writes; "
+                              f"use another output folder or remove them:\n  " + "\n  ".join(clashes))
+        return folder
 
     def study(self, scenarios: Iterable, out=None, budget: "Budget | float | None" = None, *,
               iterations: int | None = None, progress: bool | None = None) -> dict:
@@ -214,31 +303,10 @@ class Agent(ABC):
             return self.budget
         return Budget.of(budget, iterations)
 
-    def _params(self, scenario: Scenario, cand: Candidate, budget: Budget) -> dict:
-        return {"agent": self.name, "scenario": scenario.name, "seed": cand.seed, "dgb": cand.dgb, "rs": cand.rs,
-                "proposer": self.proposer_name, "budget_seconds": budget.seconds, "budget_iterations": budget.iterations,
-                "edge_steps": self.edge_steps, "batch": self.batch}
-
     def _plan_candidate(self, scenario: Scenario, cand: Candidate, budget: Budget, folder: Path | None) -> PlanResult:
-        stem = None if folder is None else folder / cand.label
-        wanted = self._params(scenario, cand, budget)
-        if stem is not None and result_exists(stem):
-            done = PlanResult.load(stem)
-            differ = {k: (done.params.get(k), wanted[k]) for k in _RESUME_KEYS if done.params.get(k) != wanted[k]}
-            if differ:
-                detail = ", ".join(f"{k}: saved {a!r}, now {b!r}" for k, (a, b) in differ.items())
-                raise ValueError(f"{stem}.json was planned with other parameters ({detail}); use another output folder "
-                                 f"or remove it")
-            return done
-        proposer = self.make_proposer(1.0 if cand.rs is None else cand.rs)
-        check_proposer(proposer)
-        record = {k: wanted[k] for k in ("agent", "rs", "proposer")}
-        planner = KinodynamicRRT(scenario, proposer, dgb=cand.dgb, seed=cand.seed, edge_steps=self.edge_steps,
-                                 batch=self.batch, record=record)
-        result = planner.plan(budget)
-        if stem is not None:
-            result.save(stem)
-        return result
+        return plan_candidate(scenario, cand, budget, self.make_proposer, agent=self.name, proposer_name=self.proposer_name,
+                              edge_steps=self.edge_steps, batch=self.batch,
+                              stem=None if folder is None else folder / cand.label)
 
     # ----- acting (stable-baselines3 style) ----------------------------------------------------------
     @property
@@ -408,6 +476,8 @@ def make_agent(name: str, *, preset_folder=None, **overrides) -> Agent:
     :func:`~ditree_gym.hybrid.agent.make_hgraph_agent`: overrides then go to its pool agent, except
     ``hgraph`` (a dict of :class:`~ditree_gym.hybrid.HybridConfig` fields) and ``tracker``.
     """
+    if not isinstance(name, str):
+        raise TypeError(f"agent name must be a string, one of {', '.join(agent_names(preset_folder))}; got {name!r}")
     if name not in AGENTS:
         if name.startswith(HGRAPH_PREFIX) and name in hgraph_names(preset_folder):
             # hybrid imports this module: imported here, not at the top

@@ -19,6 +19,7 @@ so that a planner seed determines a run completely.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -83,6 +84,21 @@ def proposer_name(proposer) -> str:
     return str(getattr(proposer, "name", type(proposer).__name__))
 
 
+def proposer_identity(proposer) -> dict:
+    """What a saved result records to say which proposer made it: the proposer's ``identity``
+    (a method or a dict: name, settings, the hash of a learned checkpoint), else just its name.
+
+    Resume matches on it, so a result planned with another checkpoint is never reused; a proposer
+    that gives no identity is matched by name alone.
+    """
+    ident = getattr(proposer, "identity", None)
+    if callable(ident):
+        ident = ident()
+    if isinstance(ident, dict):
+        return dict(ident)
+    return {"name": proposer_name(proposer)}
+
+
 def check_proposer(proposer) -> None:
     """Raise ``TypeError``/``ValueError`` naming what is wrong with a would-be :class:`ActionProposer`."""
     if not isinstance(proposer, ActionProposer):
@@ -120,6 +136,9 @@ class UniformControlProposer:
         self.action_horizon = self.chunk if action_horizon is None else int(action_horizon)
         check_proposer(self)
 
+    def identity(self) -> dict:
+        return {"name": self.name, "chunk": self.chunk, "hold_steps": self.hold_steps, "action_horizon": self.action_horizon}
+
     def propose(self, query: ProposalQuery, rng: np.random.Generator) -> np.ndarray:
         segments = math.ceil(self.chunk / self.hold_steps)
         controls = rng.uniform(-1.0, 1.0, size=(len(query), segments, ACTION_DIM))
@@ -137,17 +156,37 @@ def _uniform_factory(rs: float) -> ActionProposer:
     return UniformControlProposer()
 
 
+@functools.lru_cache(maxsize=None)
+def _asset_hash(path: str) -> str:
+    from ditree_gym._io import sha256_file
+
+    return sha256_file(path)[:16]
+
+
+def shipped_flow_identity(rs: float, steps: int) -> dict:
+    """Identity of the shipped sampler at ``rs``: hashes of its checkpoint (and, below RS 1, of the
+    warm start's ``steering.npz``, which then shapes every chunk), its Euler steps and RS."""
+    from ditree_gym.sampler.sampler import ASSET_DIR
+
+    ident = {"name": FLOW, "checkpoint": _asset_hash(str(ASSET_DIR / "flow.pt")), "rs": float(rs), "euler_steps": int(steps)}
+    if rs < 1.0:
+        ident["steering"] = _asset_hash(str(ASSET_DIR / "steering.npz"))
+    return ident
+
+
 def _flow_factory(rs: float) -> ActionProposer:
     """The learned sampler, ``ditree_gym.sampler.FlowProposer(rs=rs)`` (the shipped checkpoint)."""
     from ditree_gym.sampler import FlowProposer
 
     try:
-        return FlowProposer(rs=rs)
+        proposer = FlowProposer(rs=rs)
+        proposer.identity = shipped_flow_identity(proposer.rs, proposer.steps)
     except ValueError:
         raise  # a bad argument (e.g. RS outside [0, 1]) is the caller's error, not a missing sampler
     except Exception as err:
         raise ProposerUnavailable(f"the learned sampler could not be loaded ({type(err).__name__}: {err}); plan with "
                                   f"the classical proposer instead (--proposer uniform / proposer='uniform')") from err
+    return proposer
 
 
 _FACTORIES: dict[str, ProposerFactory] = {UNIFORM: _uniform_factory, FLOW: _flow_factory}

@@ -2,29 +2,51 @@
 
 ``result.save("runs/x/seed42-dgb0.85-rs1")`` writes ``seed42-dgb0.85-rs1.npz`` and then
 ``seed42-dgb0.85-rs1.json``, each atomically; the JSON is written last, so its presence marks a
-complete result (a study resumes by skipping candidates whose JSON and arrays are both there).
+complete result. The sidecar records the SHA-256 and the shapes of its arrays, so a pair mixed by
+an interrupted save over an older result (one run's sidecar, another's arrays), a truncated or
+edited ``.npz`` and a damaged sidecar are each refused with a :class:`ResultLoadError` naming the
+file, never loaded as a result.
+
+What a saved run *is* lives in its ``params``: :data:`IDENTITY_KEYS` (the problem's fingerprint
+and env revision, the proposer's identity with the sampler checkpoint's hash, seed, DGB, RS,
+budget, edge length, batch). A study reuses a saved run only when all of them match
+(:func:`identity_mismatch`); the agent that asked for it is not part of it, so the factorial study
+and its seed-only / DGB-only ablation share candidates.
+
+``save(stem, compact=True)`` keeps only the actions and the executed xy (no state snapshots, no
+tree): what a committed study result holds. Loading it replays the actions from the start in a
+fresh environment, which rebuilds the snapshots bit for bit and re-checks the result: a compact
+result that does not replay to the same states is refused.
 """
 
 from __future__ import annotations
 
 import json
-import math
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, write_json
-from ditree_gym.envs.dynamics import snapshot_xy
+from ditree_gym._io import atomic_path, exact_float32, json_safe, read_json_object, sha256_file, write_json
+from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
-#: Array fields of :class:`PlanResult`, stored in the npz.
+#: Array fields of a full :class:`PlanResult` file; a compact one holds ``actions`` and ``xy``.
 _ARRAYS = ("snapshots", "actions", "tree_xy", "tree_parent", "tree_edge_xy", "tree_edge_offsets")
+_COMPACT_ARRAYS = ("actions", "xy")
+_SIDECAR_FIELDS = ("success", "status", "length", "steps", "wall_time", "time_to_solution", "iterations", "tree_size",
+                   "time_breakdown", "params", "stats", "replay_identical", "arrays")
+
+#: The entries of a run's ``params`` that say what the run is: equal keys, equal run (under an
+#: iteration budget bit for bit; under a time budget the same run cut at the same wall-clock limit).
+IDENTITY_KEYS = ("problem", "proposer_identity", "seed", "dgb", "rs", "budget_seconds", "budget_iterations",
+                 "budget_clock", "edge_steps", "batch", "env_revision")
 
 
 class ResultLoadError(ValueError):
-    """A result file that is missing, incomplete or of another format."""
+    """A result file that is missing, damaged, of another format, or whose arrays are not its own."""
 
 
 def result_paths(stem) -> tuple[Path, Path]:
@@ -36,8 +58,54 @@ def result_paths(stem) -> tuple[Path, Path]:
 
 
 def result_exists(stem) -> bool:
+    """Whether both files of ``stem`` are there (they may still be damaged: :meth:`PlanResult.load` checks)."""
     npz, js = result_paths(stem)
     return npz.is_file() and js.is_file()
+
+
+def identity_of(params: dict) -> dict:
+    """The :data:`IDENTITY_KEYS` of a run's ``params``, normalised as JSON stores them."""
+    return json.loads(json.dumps(json_safe({k: params.get(k) for k in IDENTITY_KEYS})))
+
+
+def identity_mismatch(saved: dict, wanted: dict) -> dict:
+    """``{key: (saved value, wanted value)}`` for every identity key on which two runs' params differ."""
+    a, b = identity_of(saved), identity_of(wanted)
+    return {k: (a[k], b[k]) for k in IDENTITY_KEYS if a[k] != b[k]}
+
+
+def describe_mismatch(differ: dict) -> str:
+    """One line per differing key, the problem's fingerprint shortened."""
+    def short(v):
+        if isinstance(v, dict) and "fingerprint" in v:
+            v = dict(v, fingerprint=str(v["fingerprint"])[:12])
+        return repr(v)
+
+    return "; ".join(f"{k}: saved {short(a)}, now {short(b)}" for k, (a, b) in differ.items())
+
+
+def read_sidecar(stem) -> dict:
+    """The JSON sidecar of ``stem`` after structural checks (format, fields, arrays record); ResultLoadError naming it."""
+    npz, js = result_paths(stem)
+    if not js.is_file() or not npz.is_file():
+        raise ResultLoadError(f"no complete result at {js.with_suffix('')} (need both {npz.name} and {js.name})")
+    try:
+        meta = read_json_object(js, "result sidecar")
+    except ValueError as err:
+        raise ResultLoadError(str(err)) from None
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise ResultLoadError(f"{js}: format_version {meta.get('format_version')!r}, this code reads {FORMAT_VERSION} "
+                              f"(written by another version of ditree-gym: replan it into a new folder)")
+    missing = [k for k in _SIDECAR_FIELDS if k not in meta]
+    if missing:
+        raise ResultLoadError(f"{js}: damaged result sidecar, missing {missing}")
+    for key, kind in (("params", dict), ("arrays", dict), ("time_breakdown", dict), ("stats", dict)):
+        if not isinstance(meta[key], kind):
+            raise ResultLoadError(f"{js}: damaged result sidecar, {key!r} must be a JSON object, got {meta[key]!r}")
+    arrays = meta["arrays"]
+    if not (isinstance(arrays.get("sha256"), str) and isinstance(arrays.get("shapes"), dict)):
+        raise ResultLoadError(f"{js}: damaged result sidecar, 'arrays' lacks the checksum and shapes of {npz.name}")
+    return meta
 
 
 @dataclass
@@ -64,7 +132,7 @@ class PlanResult:
 
     success: bool
     status: str
-    snapshots: np.ndarray
+    snapshots: np.ndarray | None
     actions: np.ndarray
     length: float
     wall_time: float
@@ -79,11 +147,13 @@ class PlanResult:
     tree_parent: np.ndarray = field(default_factory=lambda: np.empty(0, np.int32))
     tree_edge_xy: np.ndarray = field(default_factory=lambda: np.empty((0, 2), np.float32))
     tree_edge_offsets: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
+    #: (n + 1, 2) executed xy as a compact file stored it; used only while ``snapshots`` is None.
+    stored_xy: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def xy(self) -> np.ndarray:
         """(n + 1, 2) torso xy of the executed states, maze units, world."""
-        return snapshot_xy(self.snapshots)
+        return self.stored_xy if self.snapshots is None else snapshot_xy(self.snapshots)
 
     @property
     def steps(self) -> int:
@@ -92,6 +162,11 @@ class PlanResult:
     @property
     def label(self) -> str:
         return candidate_label(self.params)
+
+    @property
+    def identity(self) -> dict:
+        """What this run is (see :data:`IDENTITY_KEYS`); two results with equal identities are the same run."""
+        return identity_of(self.params)
 
     def edge_xy(self, node: int) -> np.ndarray:
         """(k, 2) xy of the states of the edge that created tree node ``node`` (empty for the root)."""
@@ -107,37 +182,100 @@ class PlanResult:
             "iterations": int(self.iterations), "tree_size": int(self.tree_size),
             "time_breakdown": {k: float(v) for k, v in self.time_breakdown.items()},
             "stats": {k: (int(v) if isinstance(v, (int, np.integer)) else v) for k, v in self.stats.items()},
-            "replay_identical": self.replay_identical, "params": _jsonable(self.params),
+            "replay_identical": self.replay_identical, "params": json_safe(self.params),
         }
 
     # ----- files -------------------------------------------------------------------------------
-    def save(self, stem) -> tuple[Path, Path]:
-        """Write ``stem.npz`` then ``stem.json`` atomically; returns both paths."""
+    def save(self, stem, *, compact: bool = False) -> tuple[Path, Path]:
+        """Write ``stem.npz`` then ``stem.json`` atomically; returns both paths.
+
+        ``compact``: keep only ``actions`` (in float32 when that is exact, as the learned sampler's
+        are) and ``xy`` (float32: a record to read paths from, checked against the replay) (a
+        committed study result; :meth:`load` rebuilds the snapshots by replay). The sidecar records
+        the npz's SHA-256 and array shapes.
+        """
         npz, js = result_paths(stem)
+        if compact:
+            arrays = {"actions": exact_float32(np.asarray(self.actions, dtype=np.float64)),
+                      "xy": np.asarray(self.xy, dtype=np.float32)}
+        else:
+            if self.snapshots is None:
+                raise ValueError(f"{js.with_suffix('')}: this result was loaded without its snapshots; save it compact")
+            arrays = {k: getattr(self, k) for k in _ARRAYS}
         with atomic_path(npz) as tmp:
-            np.savez_compressed(tmp, **{k: getattr(self, k) for k in _ARRAYS})
-        write_json(js, dict(self.summary(), format_version=FORMAT_VERSION, arrays=npz.name))
+            np.savez_compressed(tmp, **arrays)
+            digest = sha256_file(tmp)
+        record = {"file": npz.name, "compact": bool(compact), "sha256": digest,
+                  "shapes": {k: list(np.shape(v)) for k, v in arrays.items()}}
+        write_json(js, dict(self.summary(), format_version=FORMAT_VERSION, arrays=record))
         return npz, js
 
     @classmethod
-    def load(cls, stem) -> "PlanResult":
+    def load(cls, stem, *, scenario=None, replay: bool = True) -> "PlanResult":
+        """Read ``stem.{npz,json}``; a :class:`ResultLoadError` naming the file when it is damaged or mixed.
+
+        A compact file's snapshots are rebuilt by replaying its actions from the start of
+        ``scenario`` (default: the registered scenario of its ``params``, whose fingerprint must
+        match) in a fresh environment; the replay must reproduce the saved xy exactly and end as
+        saved (at the goal for a success). ``replay=False`` skips that: ``snapshots`` is then None
+        (``xy`` and ``actions`` are there), for tables that need no states.
+        """
         npz, js = result_paths(stem)
-        if not js.is_file() or not npz.is_file():
-            raise ResultLoadError(f"no complete result at {js.with_suffix('')} (need both {npz.name} and {js.name})")
+        meta = read_sidecar(stem)
+        record = meta["arrays"]
+        if sha256_file(npz) != record["sha256"]:
+            raise ResultLoadError(f"{npz} is not the array file {js.name} was saved with (checksum differs): an "
+                                  f"interrupted save or an edit mixed the pair; remove both files to replan it")
         try:
-            meta = json.loads(js.read_text())
-        except json.JSONDecodeError as err:
-            raise ResultLoadError(f"{js} is not valid JSON: {err}") from None
-        if meta.get("format_version") != FORMAT_VERSION:
-            raise ResultLoadError(f"{js}: format_version {meta.get('format_version')!r}, this code reads {FORMAT_VERSION}")
-        with np.load(npz) as data:
-            missing = set(_ARRAYS) - set(data.files)
-            if missing:
-                raise ResultLoadError(f"{npz}: missing arrays {sorted(missing)}")
-            arrays = {k: data[k] for k in _ARRAYS}
+            with np.load(npz, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
+            raise ResultLoadError(f"{npz}: damaged array file ({type(err).__name__}: {err})") from None
+        compact = bool(record.get("compact", False))
+        needed = _COMPACT_ARRAYS if compact else _ARRAYS
+        missing = set(needed) - set(arrays)
+        if missing:
+            raise ResultLoadError(f"{npz}: missing arrays {sorted(missing)}")
+        steps = meta["steps"]
+        shapes = {k: list(v.shape) for k, v in arrays.items()}
+        if shapes != record["shapes"] or arrays["actions"].shape != (steps, ACTION_DIM):
+            raise ResultLoadError(f"{npz}: array shapes {shapes} do not match the sidecar's {record['shapes']} "
+                                  f"and {steps} steps")
         fields = {k: meta[k] for k in ("success", "status", "length", "wall_time", "time_to_solution", "iterations",
                                        "tree_size", "time_breakdown", "params", "stats", "replay_identical")}
-        return cls(**fields, **arrays)
+        if compact:
+            xy, actions = arrays["xy"], arrays["actions"].astype(np.float64)
+            if xy.shape != (steps + 1, 2):
+                raise ResultLoadError(f"{npz}: xy has shape {xy.shape}, expected {(steps + 1, 2)}")
+            snapshots = _replay_compact(stem, meta, actions, xy, scenario) if replay else None
+            return cls(**fields, snapshots=snapshots, actions=actions,
+                       stored_xy=None if replay else xy.astype(np.float64))
+        if arrays["snapshots"].shape[0] != steps + 1:
+            raise ResultLoadError(f"{npz}: {arrays['snapshots'].shape[0]} states for {steps} actions")
+        return cls(**fields, **{k: arrays[k] for k in _ARRAYS})
+
+
+def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray, scenario) -> np.ndarray:
+    """The snapshots of a compact result, rebuilt by replay and checked against what was saved."""
+    from ditree_gym.envs.planning import replay
+    from ditree_gym.envs.scenarios import get_scenario
+
+    js = result_paths(stem)[1]
+    params = meta["params"]
+    problem = params.get("problem") or {}
+    try:
+        scenario = get_scenario(scenario if scenario is not None else params.get("scenario"))
+    except (KeyError, TypeError) as err:
+        raise ResultLoadError(f"{js}: cannot rebuild its states, the scenario is unknown here ({err}); pass scenario=") from None
+    if problem.get("fingerprint") != scenario.fingerprint:
+        raise ResultLoadError(f"{js}: saved for another problem than {scenario.name!r} (fingerprint differs)")
+    rep = replay(scenario, actions)
+    expected = "goal" if meta["success"] else "running"
+    same = len(rep.snapshots) == len(xy) and np.array_equal(rep.xy.astype(xy.dtype), xy)
+    if rep.status != expected or not same or rep.length != meta["length"]:
+        raise ResultLoadError(f"{js}: its actions replay to status {rep.status!r} and {len(rep.snapshots)} states, "
+                              f"not the saved {expected!r} and {len(xy)} states: not a valid result")
+    return rep.snapshots
 
 
 @dataclass
@@ -188,7 +326,7 @@ class PoolResult:
 
         return {
             "agent": self.agent, "scenario": self.scenario, "candidates": len(self.candidates),
-            "successes": len(lengths), "success_rate": len(lengths) / len(self.candidates) if self.candidates else math.nan,
+            "successes": len(lengths), "success_rate": len(lengths) / len(self.candidates) if self.candidates else None,
             "best": None if best is None else best.label, "best_length": None if best is None else float(best.length),
             "length": spread(lengths),
             "time_to_solution": spread([c.time_to_solution for c in self.successes]),
@@ -211,33 +349,34 @@ class PoolResult:
         if not path.is_file():
             raise ResultLoadError(f"no pool summary at {path}")
         try:
-            meta = json.loads(path.read_text())
+            meta = read_json_object(path, "pool summary")
             labels = [r["label"] for r in meta["results"]]
             agent, scenario = meta["agent"], meta["scenario"]
-        except (json.JSONDecodeError, KeyError, TypeError) as err:
-            raise ResultLoadError(f"{path} is not a pool summary: {err!r}") from None
+        except ValueError as err:
+            raise ResultLoadError(str(err)) from None
+        except (KeyError, TypeError) as err:
+            raise ResultLoadError(f"{path}: damaged pool summary ({type(err).__name__}: {err})") from None
         return cls(agent, scenario, [PlanResult.load(folder / label) for label in labels],
                    interrupted=bool(meta.get("interrupted", False)), reference=meta.get("reference"))
 
 
+def exact_number(value: float) -> str:
+    """The shortest decimal that reads back as exactly ``value`` (``0.85``, ``1``, ``0.5000001``).
+
+    Labels use it so that two different parameter values can never share a file name (``:g``
+    printed 0.5 and 0.5000001 alike).
+    """
+    return np.format_float_positional(float(value), trim="-")
+
+
 def candidate_label(params: dict) -> str:
-    """File-name label of a candidate, e.g. ``seed42-dgb0.85-rs1`` (rs omitted when None)."""
-    parts = [f"seed{params['seed']}", f"dgb{params['dgb']:g}"]
+    """File-name label of a candidate, e.g. ``seed42-dgb0.85-rs1`` (rs omitted when None); exact, so
+    distinct (seed, DGB, RS) triples have distinct labels."""
+    parts = [f"seed{int(params['seed'])}", f"dgb{exact_number(params['dgb'])}"]
     if params.get("rs") is not None:
-        parts.append(f"rs{params['rs']:g}")
+        parts.append(f"rs{exact_number(params['rs'])}")
     return "-".join(parts)
 
 
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-__all__ = ["PlanResult", "PoolResult", "ResultLoadError", "candidate_label", "result_exists", "result_paths"]
+__all__ = ["IDENTITY_KEYS", "PlanResult", "PoolResult", "ResultLoadError", "candidate_label", "exact_number",
+           "identity_mismatch", "identity_of", "read_sidecar", "result_exists", "result_paths"]

@@ -44,7 +44,7 @@ from ditree_gym.envs.validity import FLIP, VALID, StateValidity, torso_yaw
 from ditree_gym.metrics import path_length
 from ditree_gym.planners.nearest import GridNearest
 from ditree_gym.planners.params import EDGE_BATCH, EDGE_STEPS, REPLAY_ATOL
-from ditree_gym.planners.proposer import ActionProposer, ProposalQuery, check_proposer, proposer_name
+from ditree_gym.planners.proposer import ActionProposer, ProposalQuery, check_proposer, proposer_identity, proposer_name
 from ditree_gym.planners.results import PlanResult
 
 
@@ -52,14 +52,24 @@ class ReplayMismatch(RuntimeError):
     """The planner's trajectory did not replay as planned in a fresh environment (a bug, never a result)."""
 
 
+#: Clocks a time budget can be measured on: ``"wall"`` (elapsed time, what a user waits) or
+#: ``"cpu"`` (the planning process's CPU time: the same on a busy machine as on an idle one, so a
+#: study run beside other work gives each candidate the compute it would get alone).
+CLOCKS = ("wall", "cpu")
+_CLOCK_FUNCS = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
 @dataclass(frozen=True)
 class Budget:
-    """A planning budget: wall-clock ``seconds`` and/or ``iterations`` (edges attempted); the first spent ends the run."""
+    """A planning budget: ``seconds`` on ``clock`` and/or ``iterations`` (edges attempted); the first spent ends the run."""
 
     seconds: float | None = None
     iterations: int | None = None
+    clock: str = "wall"
 
     def __post_init__(self):
+        if self.clock not in CLOCKS:
+            raise ValueError(f"budget clock must be one of {CLOCKS}, got {self.clock!r}")
         if self.seconds is None and self.iterations is None:
             raise ValueError("no planning budget: give seconds (e.g. budget=120) and/or iterations")
         if self.seconds is not None:
@@ -77,11 +87,11 @@ class Budget:
     def of(cls, budget: "Budget | float | None" = None, iterations: int | None = None) -> "Budget":
         """A Budget from a Budget, a number of seconds or None, with ``iterations`` added or replaced."""
         if isinstance(budget, Budget):
-            return budget if iterations is None else cls(budget.seconds, iterations)
+            return budget if iterations is None else cls(budget.seconds, iterations, budget.clock)
         return cls(seconds=budget, iterations=iterations)
 
     def as_dict(self) -> dict:
-        return {"seconds": self.seconds, "iterations": self.iterations}
+        return {"seconds": self.seconds, "iterations": self.iterations, "clock": self.clock}
 
 
 def check_unit_interval(label: str, value) -> float:
@@ -89,6 +99,13 @@ def check_unit_interval(label: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not 0.0 <= value <= 1.0:
         raise ValueError(f"{label} must be a number in [0, 1], got {value!r}")
     return float(value)
+
+
+def check_positive_int(label: str, value) -> int:
+    """``value`` as a positive int, or a ValueError naming ``label``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{label} must be a positive integer, got {value!r}")
+    return int(value)
 
 
 def check_seed(seed) -> int:
@@ -153,10 +170,7 @@ class KinodynamicRRT:
         self.proposer = proposer
         self.dgb = check_unit_interval("DGB", dgb)
         self.seed = check_seed(seed)
-        for label, value in (("edge_steps", edge_steps), ("batch", batch)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{label} must be a positive integer, got {value!r}")
-        self.edge_steps, self.batch = int(edge_steps), int(batch)
+        self.edge_steps, self.batch = check_positive_int("edge_steps", edge_steps), check_positive_int("batch", batch)
         self.validity = StateValidity(self.scenario.maze, self.scenario.goal_xy)
         self.dynamics = AntDynamics()
         self.record = dict(record or {})
@@ -165,17 +179,19 @@ class KinodynamicRRT:
         p = self.proposer
         return dict(
             self.record, scenario=self.scenario.name, seed=self.seed, dgb=self.dgb, proposer=self.record.get("proposer", proposer_name(p)),
-            budget_seconds=budget.seconds, budget_iterations=budget.iterations, edge_steps=self.edge_steps,
+            budget_seconds=budget.seconds, budget_iterations=budget.iterations, budget_clock=budget.clock,
+            edge_steps=self.edge_steps,
             batch=self.batch, history=int(p.history), chunk=int(p.chunk), action_horizon=int(p.action_horizon),
-            env_revision=ENV_REVISION,
+            env_revision=ENV_REVISION, problem=self.scenario.identity(), proposer_identity=proposer_identity(p),
         )
 
     # ----- the search ----------------------------------------------------------------------------
     def plan(self, budget: "Budget | float | None" = None, iterations: int | None = None) -> PlanResult:
         """Grow the tree until the goal is reached or the budget is spent; return the verified result."""
         budget = Budget.of(budget, iterations)
-        t_start = time.perf_counter()
-        deadline = t_start + budget.seconds if budget.seconds is not None else math.inf
+        t_start, cpu_start = time.perf_counter(), time.process_time()
+        clock = _CLOCK_FUNCS[budget.clock]  # the budget's clock; reported times are wall-clock
+        deadline = clock() + budget.seconds if budget.seconds is not None else math.inf
         max_iter = budget.iterations if budget.iterations is not None else math.inf
 
         dyn, validity, maze, proposer = self.dynamics, self.validity, self.scenario.maze, self.proposer
@@ -211,7 +227,7 @@ class KinodynamicRRT:
         goal_node, t_solution, status = None, None, None
 
         while True:
-            if time.perf_counter() >= deadline:
+            if clock() >= deadline:
                 status = "time"
                 break
             for i in np.flatnonzero(~live):  # refill free slots, in slot order, from the current tree
@@ -326,7 +342,8 @@ class KinodynamicRRT:
                             "rest": max(0.0, wall - t_prop - t_phys - t_replay)},
             params=self.params(budget),
             stats={"rounds": rounds, "proposer_calls": rounds, "edges_kept": kept, "edges_collided": collided,
-                   "edges_flipped": flipped, "edges_abandoned": int(live.sum()), "env_steps": env_steps},
+                   "edges_flipped": flipped, "edges_abandoned": int(live.sum()), "env_steps": env_steps,
+                   "cpu_time": time.process_time() - cpu_start},
             replay_identical=identical,
             tree_xy=xy, tree_parent=np.asarray(tree.parent, dtype=np.int32), tree_edge_xy=edge_xy, tree_edge_offsets=offsets,
         )

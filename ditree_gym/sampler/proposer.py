@@ -24,7 +24,8 @@ class FlowProposer:
     (plain DiTree); below 1 each query first builds the warm start from the current state toward
     the target (``steering.py``) and the flow edits it (``sampler.py``); ``rs = 0`` executes the
     warm start itself. ``sampler``: a :class:`FlowSampler` (default: the shipped one); ``steps``:
-    Euler steps of a full generation.
+    Euler steps of a full generation. Below 1 a sampler without a warm start raises ValueError, one
+    whose ``steering.npz`` is damaged :class:`~ditree_gym.sampler.sampler.SamplerLoadError`.
     """
 
     name = "flow"
@@ -33,6 +34,8 @@ class FlowProposer:
     def __init__(self, rs: float = 1.0, sampler: FlowSampler | None = None, steps: int = EULER_STEPS):
         self.rs = check_refinement(rs)
         self.sampler = sampler if sampler is not None else shipped_sampler()
+        # Only RS < 1 reads steering.npz (lazily, here, so a damaged one raises SamplerLoadError
+        # naming it before any planning); RS = 1 never touches it.
         if self.rs < 1.0 and self.sampler.steering is None:
             raise ValueError(f"RS = {self.rs} needs the warm start's steering.npz, which this sampler artifact lacks")
         self.steps = int(steps)

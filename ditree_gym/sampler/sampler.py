@@ -57,6 +57,24 @@ def _generator_normal(generator, shape) -> torch.Tensor:
     raise TypeError(f"generator must be a numpy.random.Generator or a torch.Generator, got {type(generator).__name__}")
 
 
+def _read_meta(path: Path) -> dict:
+    """The artifact's ``flow.json`` record ({} when absent); a SamplerLoadError naming it when damaged."""
+    if not path.is_file():
+        return {}
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise SamplerLoadError(f"{path} is damaged, not a readable JSON record ({type(err).__name__}: {err}); "
+                               "re-export the artifact or restore the file") from None
+    if not isinstance(meta, dict):
+        raise SamplerLoadError(f"{path} is damaged: expected a JSON object, found {type(meta).__name__}")
+    # The checkpoint's conditioning size is checked against HISTORY; a record saying otherwise
+    # would make the planner feed the network histories of another length.
+    if meta.get("history", HISTORY) != HISTORY:
+        raise SamplerLoadError(f"{path}: history {meta.get('history')!r}, this code conditions on {HISTORY} states")
+    return meta
+
+
 def check_refinement(rs) -> float:
     """``rs`` as a float in [0, 1], else a ValueError naming it."""
     try:
@@ -77,18 +95,46 @@ class FlowSampler:
 
     action_horizon = ACTION_HORIZON
 
-    def __init__(self, net: FlowNet, normalizer: Normalizer, meta: dict, steering=None):
+    def __init__(self, net: FlowNet, normalizer: Normalizer, meta: dict, steering=None, steering_file=None):
         self.net = net.eval().requires_grad_(False)
         self.normalizer = normalizer
         self.meta = meta
-        self.steering = steering
+        self._steering = steering
+        # Read on first use (see `steering`): only RS < 1 needs the warm start, so a damaged
+        # steering.npz must not stop the agents that never use it.
+        self._steering_file = None if steering is not None or steering_file is None else Path(steering_file)
         self.history = int(meta.get("history", HISTORY))
         self.chunk = int(net.config["chunk"])
+
+    @property
+    def steering(self):
+        """The warm start's :class:`~ditree_gym.sampler.steering.LinearSteering`, or None when the
+        artifact has none. Read from ``steering.npz`` on first access; a damaged file raises
+        :class:`SamplerLoadError` naming it (every access, until it is repaired)."""
+        if self._steering is None and self._steering_file is not None:
+            from ditree_gym.sampler.steering import LinearSteering
+
+            try:
+                self._steering = LinearSteering.load(self._steering_file)
+            except ValueError as err:
+                raise SamplerLoadError(f"{self._steering_file} cannot be read, and the warm start (RS < 1) needs it: "
+                                       f"{err}") from None
+            self._steering_file = None
+        return self._steering
+
+    @steering.setter
+    def steering(self, value) -> None:
+        self._steering, self._steering_file = value, None
 
     # ----- loading -----------------------------------------------------------------------------
     @classmethod
     def load(cls, folder=None) -> "FlowSampler":
-        """The artifact in ``folder`` (default: the one shipped in the package)."""
+        """The artifact in ``folder`` (default: the one shipped in the package).
+
+        ``flow.pt`` and ``flow.json`` are read now, ``steering.npz`` when the warm start is first
+        needed (see :attr:`steering`). A missing, damaged or mismatched file raises
+        :class:`SamplerLoadError` naming it.
+        """
         folder = Path(folder) if folder is not None else ASSET_DIR
         weights = folder / "flow.pt"
         if not weights.is_file():
@@ -113,14 +159,9 @@ class FlowSampler:
             norm.load_state_dict({k[11:]: v for k, v in tensors.items() if k.startswith("normalizer.")})
         except (TypeError, RuntimeError, KeyError) as err:
             raise SamplerLoadError(f"{weights} does not match the network it declares: {err}") from None
-        meta_path = folder / "flow.json"
-        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        steering = None
-        if (folder / "steering.npz").is_file():
-            from ditree_gym.sampler.steering import LinearSteering
-
-            steering = LinearSteering.load(folder / "steering.npz")
-        return cls(net, norm, meta, steering)
+        meta = _read_meta(folder / "flow.json")
+        steering_file = folder / "steering.npz"
+        return cls(net, norm, meta, steering_file=steering_file if steering_file.is_file() else None)
 
     # ----- sampling ----------------------------------------------------------------------------
     @torch.no_grad()

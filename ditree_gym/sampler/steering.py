@@ -21,6 +21,8 @@ says how much it does (``RS = 0`` executes it as it is).
 
 from __future__ import annotations
 
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -109,17 +111,23 @@ class LinearSteering:
 
     @classmethod
     def load(cls, path) -> "LinearSteering":
+        """Read a file written by :meth:`save`; a ValueError naming ``path`` when it is missing or damaged."""
         try:
             with np.load(path, allow_pickle=False) as z:
                 fields = {k: z[k] for k in ("A", "B", "c", "W", "action_std")}
                 r2 = dict(zip(z["r2_keys"].tolist(), z["r2_values"].tolist()))
-        except (OSError, KeyError, ValueError) as err:
-            raise ValueError(f"{path} is not a steering file ({err})") from None
+        # A truncated or overwritten zip fails in the zip reader (BadZipFile, EOFError, zlib.error),
+        # a file that is not a zip at all as a refused pickle (ValueError), a bare .npy array as a
+        # context manager it is not (TypeError).
+        except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+            raise ValueError(f"{path} is not a steering file ({type(err).__name__}: {err})") from None
         shapes = {"A": (PROXY_STATE, PROXY_STATE), "B": (PROXY_STATE, 8), "c": (PROXY_STATE,),
                   "W": (PROXY_STATE - 2 + 3, 8), "action_std": (8,)}
         for k, shape in shapes.items():
             if fields[k].shape != shape:
                 raise ValueError(f"{path}: {k} has shape {fields[k].shape}, expected {shape}")
+            if not (np.issubdtype(fields[k].dtype, np.number) and np.all(np.isfinite(fields[k]))):
+                raise ValueError(f"{path}: {k} is not an array of finite numbers")
         return cls(fit_r2=r2, **fields)
 
 

@@ -1,0 +1,457 @@
+"""From a study's planned candidates to the paper's tables: fusion, Tables I-III, ablation, homotopy.
+
+Everything here reads the files :mod:`ditree_gym.study.runner` wrote (``<root>/<study>/<Scenario>/``)
+and plans nothing. Per scenario:
+
+* **pools.** The successful candidates of the factorial study (Table I), of its seed-only and
+  DGB-only subsets (the ablation: the *same* files, no replanning) and of the RS sweep (Table II).
+* **fusion.** :func:`~ditree_gym.hybrid.hybridize` (the paper's H-Graph, delta = 0.12) on each
+  pool, with the pool's reference run (seed 42, DGB 0.85; RS 0.5 in the RS study) as baseline. The
+  fused result is saved compact beside the candidates (``hgraph*.npz/json``: actions, xy, every
+  statistic) with the checksums of the candidate files it fused, so a rerun reuses it only while
+  its inputs are unchanged; loading it replays its actions from the start in a fresh environment.
+* **rows.** Best ind., Pool mean, Baseline len, H-Graph and the three gains as the paper defines
+  them, beside the paper's numbers and the geodesic lower bound, plus what the paper lacks
+  (successes, H-Graph / bound, bridges found / verified / rejected, hybridization time, the raw
+  fused length before the never-worse fallback).
+
+Definitions that the paper leaves open are stated where they are computed (and in
+``docs/reproduction.md``): straightness = executed length / straight-line start-to-goal-centre
+distance; h-signatures over 4-connected free-standing wall components, rays in +x from one
+interior cell centre, paths closed to the goal cell centre (:mod:`ditree_gym.metrics`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ditree_gym._io import atomic_path, json_safe, read_json_object, sha256_file, write_json
+from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
+from ditree_gym.hybrid.result import gain_pct
+from ditree_gym.metrics import frechet_spread, h_signature, homotopy_classes, obstacle_anchors
+from ditree_gym.planners.agents import Candidate, make_agent
+from ditree_gym.planners.results import PlanResult, ResultLoadError, result_paths
+
+#: The paper's tables as CSV (copied from ``../shared/paper/tables``), shipped with the package.
+PAPER_DIR = Path(__file__).resolve().parent / "paper"
+
+#: Pools the study fuses: name of the fused result -> (study folder, preset whose candidates form
+#: the pool, smallest number of successes for the row to count as a pool). Table I and the
+#: ablation need two successful candidates (a single one leaves nothing to fuse); Table II keeps a
+#: single survivor as a 0.0 % row, as the paper does.
+POOLS = {
+    "factorial": ("factorial", "hgraph", "factorial", 2),
+    "seed-only": ("factorial", "hgraph-seed-only", "seed-only", 2),
+    "dgb-only": ("factorial", "hgraph-dgb-only", "dgb-only", 2),
+    "rs": ("rs", "hgraph", "rs-sweep", 1),
+}
+
+
+@dataclass
+class PoolData:
+    """One scenario's pool: every candidate's summary (loaded without states), in preset order."""
+
+    scenario: Scenario
+    labels: list[str]
+    reference: str | None
+    folder: Path
+    results: dict = field(default_factory=dict)  # label -> PlanResult (snapshots None) for the files present
+
+    @property
+    def complete(self) -> bool:
+        return all(label in self.results for label in self.labels)
+
+    @property
+    def successes(self) -> list[PlanResult]:
+        return [self.results[l] for l in self.labels if l in self.results and self.results[l].success]
+
+    def inputs(self) -> dict:
+        """label -> SHA-256 of the successful candidates' array files (what a fused result was made from)."""
+        return {c.label: sha256_file(result_paths(self.folder / c.label)[0]) for c in self.successes}
+
+
+def pool_labels(preset: str) -> tuple[list[str], str | None]:
+    agent = make_agent(preset, progress=False)
+    return [c.label for c in agent.candidates()], agent.reference()
+
+
+def load_pool(root, pool: str, scenario: Scenario) -> PoolData:
+    """The candidates of ``pool`` (a key of :data:`POOLS`) on ``scenario`` that are saved under ``root``."""
+    study, _, preset, _ = POOLS[pool]
+    labels, reference = pool_labels(preset)
+    data = PoolData(scenario, labels, reference, Path(root) / study / scenario.name)
+    for label in labels:
+        stem = data.folder / label
+        if not result_paths(stem)[1].is_file():
+            continue
+        try:
+            data.results[label] = PlanResult.load(stem, replay=False)
+        except ResultLoadError as err:
+            warnings.warn(f"{err}; left out of the tables until it is planned again", stacklevel=2)
+    return data
+
+
+# ----- fusion -----------------------------------------------------------------------------------
+
+def fused_path(root, pool: str, scenario: Scenario) -> Path:
+    study, name, _, _ = POOLS[pool]
+    return Path(root) / study / scenario.name / name
+
+
+def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, force: bool = False):
+    """The H-Graph result of ``pool`` on ``scenario`` (a :class:`~ditree_gym.hybrid.HybridResult`), or None
+    when the pool is incomplete or has no successful candidate. Reused from disk while its inputs are unchanged."""
+    from ditree_gym.hybrid import HybridConfig, hybridize
+    from ditree_gym.hybrid.result import HybridResult
+
+    data = data or load_pool(root, pool, scenario)
+    if not data.complete or not data.successes:
+        return None
+    stem = fused_path(root, pool, scenario)
+    inputs = data.inputs()
+    if not force and result_paths(stem)[1].is_file():
+        try:
+            saved = read_json_object(result_paths(stem)[1], "fused result")
+            if saved.get("inputs") == inputs:
+                return HybridResult.load(stem, scenario=scenario)
+        except ValueError as err:
+            warnings.warn(f"{err}; fusing again", stacklevel=2)
+    # The candidates with their states, rebuilt by replay (and so re-verified) from the compact files.
+    cands = [PlanResult.load(data.folder / c.label, scenario=scenario) for c in data.successes]
+    ref = data.results.get(data.reference)
+    baseline = ref.length if ref is not None and ref.success else None
+    result = hybridize(cands, scenario, HybridConfig(), baseline_length=baseline)
+    result.save(stem, compact=True, extra={"inputs": inputs, "pool": pool})
+    return result
+
+
+# ----- rows ---------------------------------------------------------------------------------------
+
+def _r(x, nd=2):
+    return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else round(float(x), nd)
+
+
+def pool_row(root, pool: str, scenario: Scenario, *, fuse_now: bool = True, figure_dir=None) -> dict:
+    """One row of Table I / II / the ablation for ``scenario`` (see the module docstring); with
+    ``figure_dir``, the pool's figure (candidates, fused path, bridges) is drawn there too."""
+    study, _, _, min_successes = POOLS[pool]
+    data = load_pool(root, pool, scenario)
+    ok = data.successes
+    lengths = np.array([c.length for c in ok], dtype=float)
+    bound = scenario.geodesic_lower_bound()
+    ref = data.results.get(data.reference)
+    row = {"env_name": scenario.name, "complete": data.complete, "candidates": len(data.labels),
+           "planned": len(data.results), "successes": len(ok), "pool_formed": data.complete and len(ok) >= min_successes,
+           "geodesic_bound": _r(bound)}
+    baseline = ref.length if ref is not None and ref.success else None
+    row.update(best_ind=None, pool_mean=None, baseline_len=None, hgraph=None, vs_best_pct=None,
+               vs_pool_mean_pct=None, vs_baseline_pct=None)
+    if row["pool_formed"]:
+        best, mean = float(lengths.min()), float(lengths.mean())
+        row.update(best_ind=_r(best), pool_mean=_r(mean), baseline_len=_r(baseline))
+        res = fuse(root, pool, scenario, data=data) if fuse_now else None
+        if res is not None:
+            row.update(hgraph=_r(res.length), vs_best_pct=_r(gain_pct(best, res.length)),
+                       vs_pool_mean_pct=_r(gain_pct(mean, res.length)), vs_baseline_pct=_r(gain_pct(baseline, res.length)),
+                       hgraph_over_bound=_r(res.length / bound, 4), best_over_bound=_r(best / bound, 4),
+                       fused_length=_r(res.fused_length), fused_vs_best_pct=_r(gain_pct(best, res.fused_length)),
+                       fallback=bool(res.fallback), fallback_reason=res.fallback_reason or None,
+                       bridges_found=int(res.candidate_bridges), bridges_verified=int(res.bridges_verified),
+                       bridges_rejected=int(res.bridges_rejected), hybrid_time_s=_r(res.time_s),
+                       replay_time_s=_r(res.replay_time_s), fused_states=int(res.n_states))
+            if figure_dir is not None:
+                from ditree_gym.study.figures import pool_figure
+
+                pool_figure(scenario, res, ok, f"H-Graph ({pool})", Path(figure_dir) / f"{pool}-{scenario.name}.png")
+    row["reference"] = data.reference
+    row["reference_success"] = None if ref is None else bool(ref.success)
+    return row
+
+
+def paper_table(name: str) -> dict:
+    """``{env_name: row}`` of the paper's ``<name>.csv`` (values as floats, blanks as None)."""
+    with open(PAPER_DIR / f"{name}.csv", newline="") as fh:
+        return {r["env_name"]: {k: (float(v) if v not in ("", None) else None) for k, v in r.items() if k != "env_name"}
+                for r in csv.DictReader(fh)}
+
+
+def mean_or_none(values) -> float | None:
+    v = [x for x in values if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def summarise(rows: list[dict]) -> dict:
+    """The paper's Average row: gains averaged over the rows where each is defined, and pool counts."""
+    formed = [r for r in rows if r["pool_formed"] and r.get("hgraph") is not None]
+    gains = [r["vs_best_pct"] for r in formed]
+    return {"pools_formed": len(formed), "pools_with_2": sum(r["successes"] >= 2 and r["complete"] for r in rows),
+            "pools_with_1": sum(r["successes"] >= 1 and r["complete"] for r in rows), "rows": len(rows),
+            "complete_rows": sum(r["complete"] for r in rows),
+            "vs_best_pct": _r(mean_or_none(gains)), "vs_best_min": _r(min(gains)) if gains else None,
+            "vs_best_max": _r(max(gains)) if gains else None,
+            "vs_pool_mean_pct": _r(mean_or_none(r["vs_pool_mean_pct"] for r in formed)),
+            "vs_baseline_pct": _r(mean_or_none(r["vs_baseline_pct"] for r in formed)),
+            "baseline_rows": sum(r["vs_baseline_pct"] is not None for r in formed),
+            "hgraph_over_bound": _r(mean_or_none(r.get("hgraph_over_bound") for r in formed), 4),
+            "best_over_bound": _r(mean_or_none(r.get("best_over_bound") for r in formed), 4),
+            "fused_vs_best_pct": _r(mean_or_none(r.get("fused_vs_best_pct") for r in formed))}
+
+
+# ----- Table III and homotopy -----------------------------------------------------------------------
+
+def straightness_rows(root, scenarios: list[Scenario]) -> list[dict]:
+    """Table III: executed length / straight-line distance (start to goal cell centre) of every
+    successful RS candidate, per scenario and RS; whether the highest successful RS is the straightest."""
+    rows = []
+    for sc in scenarios:
+        data = load_pool(root, "rs", sc)
+        by_rs = {c.params["rs"]: c.length / sc.straight_line_distance for c in data.successes}
+        row = {"env_name": sc.name, "complete": data.complete}
+        for label in data.labels:
+            rs = float(label.rsplit("-rs", 1)[1])
+            row[f"rs_{rs:.2f}"] = _r(by_rs.get(rs))
+        if len(by_rs) >= 2:
+            row["highest_rs_straightest"] = bool(min(by_rs, key=by_rs.get) == max(by_rs))
+        else:
+            row["highest_rs_straightest"] = None
+        rows.append(row)
+    return rows
+
+
+def homotopy_row(root, pool: str, scenario: Scenario, gain: float | None) -> dict | None:
+    """Classes and within-class Fréchet spread of one pool (None without 2 successes)."""
+    data = load_pool(root, pool, scenario)
+    ok = data.successes
+    if not data.complete or len(ok) < 2:
+        return None
+    anchors = obstacle_anchors(scenario.maze)
+    paths = [c.xy for c in ok]
+    classes = homotopy_classes(paths, anchors, scenario.goal_xy)
+    best = min(c.length for c in ok)
+    spread = frechet_spread(paths, classes, best)
+    sigs = {c.label: list(h_signature(c.xy, anchors, scenario.goal_xy)) for c in ok}
+    return {"pool": pool, "env_name": scenario.name, "successes": len(ok), "obstacles": len(anchors),
+            "classes": len(classes), "largest_class": max(len(c) for c in classes),
+            "spread": _r(spread, 4), "gain_vs_best_pct": _r(gain), "signatures": sigs}
+
+
+def correlation(rows: list[dict]) -> dict:
+    """Pearson r of spread vs gain over the pools that have a class of size >= 2, and the linear fit."""
+    from scipy.stats import pearsonr
+
+    pts = [(r["spread"], r["gain_vs_best_pct"]) for r in rows if r["spread"] is not None and r["gain_vs_best_pct"] is not None]
+    out = {"pools": len(pts), "r": None, "p_value": None, "slope": None, "intercept": None}
+    if len(pts) >= 3:
+        x, y = np.array(pts).T
+        if np.ptp(x) > 0 and np.ptp(y) > 0:
+            res = pearsonr(x, y)
+            slope, intercept = np.polyfit(x, y, 1)
+            out.update(r=_r(res.statistic, 3), p_value=_r(res.pvalue, 4), slope=_r(slope, 3), intercept=_r(intercept, 3))
+    return out
+
+
+# ----- files ----------------------------------------------------------------------------------------
+
+def write_csv(path, rows: list[dict], columns: list[str] | None = None) -> Path:
+    columns = columns or list(dict.fromkeys(k for r in rows for k in r if not isinstance(r[k], (dict, list))))
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
+    return Path(path)
+
+
+def _fmt(x, pct=False, nd=1):
+    if x is None:
+        return "--"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, (int, np.integer)):
+        return str(x)
+    return f"{x:+.{nd}f}%" if pct else f"{x:.{nd}f}"
+
+
+def markdown_table(headers: list[str], rows: list[list]) -> str:
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def pool_markdown(rows: list[dict], paper: dict, summary: dict, paper_avg: dict) -> str:
+    """Our columns beside the paper's, one line per scenario, then the averages."""
+    head = ["scenario", "solved", "Best ind.", "Pool mean", "Baseline", "H-Graph", "vs Best", "vs Pool", "vs Base",
+            "paper: Best", "Pool", "Base", "H-Graph", "vs Best", "vs Pool", "vs Base",
+            "bound", "H-Graph / bound", "bridges found / verified / rejected", "time s", "raw fused", "fallback"]
+    out = []
+    for r in rows:
+        p = paper.get(r["env_name"], {})
+        solved = f"{r['successes']}/{r['candidates']}" + ("" if r["complete"] else f" ({r['planned']} planned)")
+        bridges = ("--" if r.get("bridges_found") is None
+                   else f"{r['bridges_found']:,} / {r['bridges_verified']} / {r['bridges_rejected']}")
+        out.append([r["env_name"], solved, _fmt(r["best_ind"]), _fmt(r["pool_mean"]), _fmt(r["baseline_len"]),
+                    _fmt(r["hgraph"]), _fmt(r["vs_best_pct"], True), _fmt(r["vs_pool_mean_pct"], True),
+                    _fmt(r["vs_baseline_pct"], True), _fmt(p.get("best_ind")), _fmt(p.get("pool_mean")),
+                    _fmt(p.get("baseline_len")), _fmt(p.get("hgraph")), _fmt(p.get("vs_best_pct"), True),
+                    _fmt(p.get("vs_pool_mean_pct"), True), _fmt(p.get("vs_baseline_pct"), True),
+                    _fmt(r["geodesic_bound"]), _fmt(r.get("hgraph_over_bound"), nd=3), bridges,
+                    _fmt(r.get("hybrid_time_s")), _fmt(r.get("fused_length")),
+                    "--" if r.get("fallback") is None else ("yes" if r["fallback"] else "no")])
+    out.append(["**Average**", f"{summary['pools_formed']} pools", "", "", "", "", _fmt(summary["vs_best_pct"], True),
+                _fmt(summary["vs_pool_mean_pct"], True), _fmt(summary["vs_baseline_pct"], True), "", "", "", "",
+                _fmt(paper_avg.get("vs_best"), True), _fmt(paper_avg.get("vs_pool"), True),
+                _fmt(paper_avg.get("vs_base"), True), "", _fmt(summary["hgraph_over_bound"], nd=3), "", "", "", ""])
+    return markdown_table(head, out)
+
+
+def paper_headline() -> dict:
+    with open(PAPER_DIR / "headline.csv", newline="") as fh:
+        return {r["figure"]: r["value"] for r in csv.DictReader(fh)}
+
+
+def _paper_avg(prefix: str) -> dict:
+    h = paper_headline()
+    return {"vs_best": float(h[f"{prefix}_hgraph_vs_best_ind_mean_pct"]),
+            "vs_pool": float(h[f"{prefix}_hgraph_vs_pool_mean_mean_pct"]),
+            "vs_base": float(h[f"{prefix}_hgraph_vs_baseline_mean_pct"])}
+
+
+def scenario_list(names=None) -> list[Scenario]:
+    return list(load_scenarios().values()) if names is None else [get_scenario(n) for n in names]
+
+
+def pool_table(root, pool: str, scenarios: list[Scenario], out: Path) -> dict:
+    """Rows, average, CSV and markdown of one pool kind (Table I, II or one ablation arm) into ``out``."""
+    rows = [pool_row(root, pool, sc, figure_dir=out / "figures") for sc in scenarios]
+    summary = summarise(rows)
+    paper_name, prefix = ("table2_rs", "rs") if pool == "rs" else ("table1_factorial", "factorial")
+    paper = paper_table(paper_name)
+    stem = {"factorial": "table1_factorial", "rs": "table2_rs"}.get(pool, f"ablation_{pool}")
+    columns = list(dict.fromkeys([k for r in rows for k in r]))
+    merged = [dict(r, **{f"paper_{k}": v for k, v in paper.get(r["env_name"], {}).items()}) for r in rows]
+    write_csv(out / f"{stem}.csv", merged, columns + [f"paper_{k}" for k in next(iter(paper.values()))])
+    md = pool_markdown(rows, paper if pool in ("factorial", "rs") else {}, summary,
+                       _paper_avg(prefix) if pool in ("factorial", "rs") else {})
+    with atomic_path(out / f"{stem}.md") as tmp:
+        tmp.write_text(md)
+    write_json(out / f"{stem}.json", {"pool": pool, "summary": summary, "rows": rows})
+    return {"rows": rows, "summary": summary, "markdown": md}
+
+
+def baseline_success(root, scenarios: list[Scenario]) -> dict:
+    """The baseline configuration's success over 15 scenarios x 3 seeds (42, 142, 242 at DGB 0.85,
+    RS 1): factorial candidates, since our planner is deterministic under a seed."""
+    tried = solved = 0
+    for sc in scenarios:
+        data = load_pool(root, "factorial", sc)
+        for seed in (42, 142, 242):
+            c = data.results.get(Candidate(seed, 0.85, 1.0).label)
+            if c is not None:
+                tried += 1
+                solved += bool(c.success)
+    return {"attempts": tried, "successes": solved, "rate": _r(solved / tried, 3) if tried else None}
+
+
+def ablation_markdown(arms: dict, factorial: dict | None) -> str:
+    h = paper_headline()
+    paper = {"seed-only": h["seed_only_pools_formed"], "dgb-only": h["dgb_only_pools_formed"]}
+    gains = {"seed-only": "9.3% (1.8 to 19.0)", "dgb-only": "8.6% (2.6 to 22.7)", "factorial": "9.7% (-2.0 to 21.7)"}
+    rows = []
+    for arm, s in list(arms.items()) + ([("factorial", factorial)] if factorial else []):
+        rng = "--" if s["vs_best_min"] is None else f"{s['vs_best_min']:+.1f} to {s['vs_best_max']:+.1f}"
+        rows.append([arm, f"{s['pools_formed']}/{s['rows']}", _fmt(s["vs_best_pct"], True), rng,
+                     paper.get(arm, h["factorial_pools_formed"]), gains[arm]])
+    return markdown_table(["pool", "pools formed (ours)", "mean gain vs best", "range", "paper: pools formed",
+                           "paper: mean gain (range)"], rows)
+
+
+def straightness_markdown(rows: list[dict], summary: dict) -> str:
+    paper = paper_table("table3_straightness")
+    cols = [k for k in rows[0] if k.startswith("rs_")] if rows else []
+    out = []
+    for r in rows:
+        p = paper.get(r["env_name"], {})
+        out.append([r["env_name"]] + [_fmt(r[c], nd=2) for c in cols] + [_fmt(p.get(c), nd=2) for c in cols]
+                   + [_fmt(r["highest_rs_straightest"])])
+    text = markdown_table(["scenario"] + [f"RS {c[3:]}" for c in cols] + [f"paper RS {c[3:]}" for c in cols]
+                          + ["highest RS straightest"], out)
+    return text + (f"\nHighest successful RS is the straightest in {summary['highest_rs_straightest']} of "
+                   f"{summary['comparable']} scenarios with two or more successful RS values (paper: 6 of 8).\n")
+
+
+def homotopy_markdown(rows: list[dict], corr: dict, paper_r: float) -> str:
+    out = [[r["pool"], r["env_name"], r["successes"], r["obstacles"], r["classes"], r["largest_class"],
+            _fmt(r["spread"], nd=4), _fmt(r["gain_vs_best_pct"], True)] for r in rows]
+    text = markdown_table(["pool", "scenario", "successes", "free obstacles", "classes", "largest class",
+                           "within-class spread", "gain vs best"], out)
+    r = "n/a" if corr["r"] is None else f"{corr['r']:.2f}"
+    return text + (f"\nPearson r (spread vs gain) = {r} over {corr['pools']} pools with a class of size >= 2 "
+                   f"(paper: {paper_r:.2f} over 17 pools).\n")
+
+
+def _write_text(path, text: str) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
+
+
+def write_tables(root, scenarios=None, out=None, studies=("factorial", "ablation", "rs", "homotopy")) -> dict:
+    """Every table and figure of ``studies`` from the files under ``root`` into ``out`` (default ``root/tables``)."""
+    from ditree_gym.study import figures
+
+    scs = scenario_list(scenarios)
+    out = Path(out) if out is not None else Path(root) / "tables"
+    out.mkdir(parents=True, exist_ok=True)
+    report: dict = {}
+    if "factorial" in studies:
+        report["factorial"] = pool_table(root, "factorial", scs, out)
+        report["baseline_success"] = baseline_success(root, scs)
+        figures.gain_overview(report["factorial"]["rows"], paper_table("table1_factorial"), "Table I: factorial pools",
+                              out / "overview_factorial.png")
+    if "ablation" in studies:
+        report["ablation"] = {arm: pool_table(root, arm, scs, out)["summary"] for arm in ("seed-only", "dgb-only")}
+        write_json(out / "ablation.json", report["ablation"])
+        fact = report["factorial"]["summary"] if "factorial" in report else None
+        _write_text(out / "ablation.md", ablation_markdown(report["ablation"], fact))
+    if "rs" in studies:
+        report["rs"] = pool_table(root, "rs", scs, out)
+        t3 = straightness_rows(root, scs)
+        write_csv(out / "table3_straightness.csv", t3)
+        comparable = [r for r in t3 if r["highest_rs_straightest"] is not None]
+        report["table3"] = {"rows": t3, "comparable": len(comparable),
+                            "highest_rs_straightest": sum(r["highest_rs_straightest"] for r in comparable)}
+        write_json(out / "table3_straightness.json", report["table3"])
+        _write_text(out / "table3_straightness.md", straightness_markdown(t3, report["table3"]))
+        figures.gain_overview(report["rs"]["rows"], paper_table("table2_rs"), "Table II: RS pools",
+                              out / "overview_rs.png")
+    if "homotopy" in studies:
+        hrows = []
+        for pool in ("factorial", "rs"):
+            rows = report[pool]["rows"] if pool in report else [pool_row(root, pool, sc) for sc in scs]
+            gains = {r["env_name"]: r["vs_best_pct"] for r in rows}
+            for sc in scs:
+                h = homotopy_row(root, pool, sc, gains.get(sc.name))
+                if h is not None:
+                    hrows.append(h)
+        corr = correlation(hrows)
+        report["homotopy"] = {"rows": hrows, "correlation": corr, "paper_r": float(paper_headline()["frechet_spread_vs_gain_pearson_r"])}
+        write_csv(out / "homotopy.csv", hrows)
+        _write_text(out / "homotopy.md", homotopy_markdown(hrows, corr, report["homotopy"]["paper_r"]))
+        write_json(out / "homotopy.json", report["homotopy"])
+        figures.spread_vs_gain(hrows, corr, report["homotopy"]["paper_r"], out / "frechet_spread_vs_gain.png")
+    digest = {k: (v["summary"] if isinstance(v, dict) and "summary" in v else v) for k, v in report.items()
+              if k not in ("table3", "homotopy")}
+    if "table3" in report:
+        digest["table3"] = {k: report["table3"][k] for k in ("comparable", "highest_rs_straightest")}
+    if "homotopy" in report:
+        digest["homotopy"] = dict(report["homotopy"]["correlation"], paper_r=report["homotopy"]["paper_r"])
+    report["digest"] = json_safe(digest)
+    write_json(out / f"report-{'-'.join(studies)}.json", digest)
+    return report

@@ -1,0 +1,324 @@
+"""Planning a study's candidates: every (scenario, seed, DGB, RS) run, resumable, on a process pool or Ray.
+
+A study folder (``<out>/<study>/``) holds ``study.json`` (what the study is: its agent preset,
+candidates, budget, proposer identity; a rerun with other settings is refused before anything is
+planned) and one sub-folder per scenario with each candidate's compact result
+(``<label>.npz`` + ``<label>.json``: actions, executed xy and the summary, no state snapshots;
+:meth:`~ditree_gym.planners.results.PlanResult.save`). A candidate is done when its files load
+and are the same run (identity: problem fingerprint, proposer and checkpoint hash, seed, DGB, RS,
+budget); a damaged one is named in a warning and planned again; nothing finished is planned twice.
+
+Backends run the same unit of work, :func:`run_task` (one candidate, planned by
+:func:`~ditree_gym.planners.agents.plan_candidate` and saved before it returns), so a study killed
+at any moment (Ctrl-C, SIGTERM, SIGKILL, a machine change) loses at most the candidates in flight:
+
+* ``local``: a ``spawn`` process pool, one torch thread per worker, SIGINT ignored in the workers
+  so that the parent alone decides to stop (and terminates them);
+* ``ray``: Ray tasks on a local instance or an existing cluster (``address``), the optional
+  ``distributed`` extra; every worker writes into the same ``out`` folder, which must be shared.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import time
+import warnings
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from ditree_gym._io import check_out_folder, json_safe, read_json_object, remove_temp_files, write_json
+from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
+from ditree_gym.planners.agents import Agent, Candidate, ResultClash, make_agent, plan_candidate
+from ditree_gym.planners.results import (PlanResult, ResultLoadError, describe_mismatch, identity_mismatch, read_sidecar,
+                                         result_paths)
+from ditree_gym.planners.rrt import Budget
+
+#: The studies that plan, each from the agent preset that defines its candidates (planners/*.toml):
+#: Table I's factorial pool (its seed-only / DGB-only subsets are the ablation) and Table II's RS sweep.
+PLANNED_STUDIES = {"factorial": "factorial", "rs": "rs-sweep"}
+BACKENDS = ("local", "ray")
+MANIFEST = "study.json"
+
+
+class StudyError(ValueError):
+    """A study that cannot run as asked (bad settings, a folder of another study, an unreachable cluster)."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """One candidate of a study: plain values, so that it pickles to any worker."""
+
+    scenario: str
+    seed: int
+    dgb: float
+    rs: float | None
+    budget_seconds: float | None
+    budget_iterations: int | None
+    budget_clock: str
+    agent: str
+    proposer: str
+    edge_steps: int
+    batch: int
+    stem: str
+
+    @property
+    def label(self) -> str:
+        return Path(self.stem).name
+
+
+def study_agent(study: str, budget: float | None = None, iterations: int | None = None) -> Agent:
+    """The agent whose preset defines ``study``'s candidates, with the study's budget (default: the preset's)."""
+    if study not in PLANNED_STUDIES:
+        raise StudyError(f"unknown planned study {study!r}; known: {', '.join(PLANNED_STUDIES)}")
+    overrides = {"progress": False}
+    if budget is not None or iterations is not None:
+        overrides.update(budget=budget, iterations=iterations)
+    try:
+        return make_agent(PLANNED_STUDIES[study], **overrides)
+    except ValueError as err:
+        raise StudyError(f"study {study!r}: {err}") from None
+
+
+def resolve_scenarios(names: Iterable[str] | None) -> list[Scenario]:
+    """Benchmark scenarios by name (all 15 in table order when None); unknown or repeated names refused."""
+    if names is None:
+        return list(load_scenarios().values())
+    names = list(names)
+    if not names:
+        raise StudyError("no scenarios given")
+    seen = [n for i, n in enumerate(names) if n in names[:i]]
+    if seen:
+        raise StudyError(f"scenario {seen[0]!r} given more than once")
+    try:
+        return [get_scenario(n) for n in names]
+    except KeyError as err:
+        raise StudyError(err.args[0]) from None
+
+
+def manifest(study: str, agent: Agent, budget: Budget) -> dict:
+    """What makes a study folder this study: the preset's candidates, budget, proposer identity, edges."""
+    probe = agent.run_params(next(iter(load_scenarios().values())), agent.candidates()[0], budget)
+    return json_safe({"study": study, "agent": agent.name, "candidates": [c.label for c in agent.candidates()],
+                      "budget": budget.as_dict(), "proposer": agent.proposer_name,
+                      "proposer_identity": {k: v for k, v in probe["proposer_identity"].items() if k != "rs"},
+                      "edge_steps": agent.edge_steps, "batch": agent.batch, "env_revision": probe["env_revision"]})
+
+
+def open_study_folder(out, study: str, agent: Agent, budget: Budget) -> Path:
+    """``<out>/<study>`` checked and claimed: a folder of another study, budget or sampler is refused."""
+    folder = check_out_folder(check_out_folder(out) / study)
+    wanted = manifest(study, agent, budget)
+    path = folder / MANIFEST
+    if path.is_file():
+        try:
+            saved = read_json_object(path, "study manifest")
+        except ValueError as err:
+            raise StudyError(f"{err}; restore it or remove it to adopt the folder") from None
+        differ = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
+        if differ:
+            detail = "; ".join(f"{k}: folder has {a!r}, asked {b!r}" for k, (a, b) in differ.items())
+            raise StudyError(f"{folder} holds another study's results ({detail}); use another --out, or the folder's "
+                             f"settings (e.g. its --budget)")
+    else:
+        write_json(path, wanted)
+    return folder
+
+
+def study_tasks(study: str, agent: Agent, budget: Budget, scenarios: list[Scenario], folder: Path) -> list[Task]:
+    """Every candidate of the study on ``scenarios``, scenario-major (rows complete one after another)."""
+    return [Task(sc.name, c.seed, c.dgb, c.rs, budget.seconds, budget.iterations, budget.clock, agent.name, agent.proposer_name,
+                 agent.edge_steps, agent.batch, str(folder / sc.name / c.label))
+            for sc in scenarios for c in agent.candidates()]
+
+
+def task_state(task: Task, agent: Agent) -> str:
+    """``"done"`` (same run saved, checksum good), ``"todo"`` (absent or damaged: warned), or raises ResultClash."""
+    stem = Path(task.stem)
+    if not result_paths(stem)[1].is_file():
+        return "todo"
+    try:
+        meta = read_sidecar(stem)
+        PlanResult.load(stem, replay=False)  # checksum and shapes
+    except ResultLoadError as err:
+        warnings.warn(f"{err}; it will be planned again", stacklevel=2)
+        return "todo"
+    wanted = agent.run_params(get_scenario(task.scenario), Candidate(task.seed, task.dgb, task.rs),
+                              Budget(task.budget_seconds, task.budget_iterations, task.budget_clock))
+    differ = identity_mismatch(meta["params"], wanted)
+    if differ:
+        raise ResultClash(f"{stem}.json is another run ({describe_mismatch(differ)})")
+    return "done"
+
+
+def run_task(task: Task) -> dict:
+    """Plan one candidate (or load it when it is already saved) and save it compact; its summary row."""
+    from ditree_gym.planners.proposer import proposer_factory
+
+    _, factory = proposer_factory(task.proposer)
+    result = plan_candidate(get_scenario(task.scenario), Candidate(task.seed, task.dgb, task.rs),
+                            Budget(task.budget_seconds, task.budget_iterations, task.budget_clock), factory, agent=task.agent,
+                            proposer_name=task.proposer, edge_steps=task.edge_steps, batch=task.batch,
+                            stem=task.stem, compact=True)
+    return dict(result.summary(), label=task.label, scenario=task.scenario, worker=os.getpid())
+
+
+def _worker_init() -> None:
+    # One torch thread per worker (the workers are the parallelism); the parent alone handles Ctrl-C.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def run_local(tasks: list[Task], workers: int):
+    """Yield each task's summary as it finishes, on ``workers`` processes (in this process when 1)."""
+    if workers == 1:
+        import torch
+
+        torch.set_num_threads(1)
+        for t in tasks:
+            yield run_task(t)
+        return
+    import multiprocessing as mp
+
+    pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init, maxtasksperchild=None)
+    try:
+        yield from pool.imap_unordered(run_task, tasks, chunksize=1)
+        pool.close()
+    except BaseException:
+        pool.terminate()  # candidates in flight are lost; every finished one is already saved
+        raise
+    finally:
+        pool.join()
+
+
+def check_ray(address: str | None, timeout: float = 5.0) -> None:
+    """Ray importable and, with ``address``, something listening there; else a StudyError, within ``timeout`` s.
+
+    Checked before anything is planned: ``ray.init`` keeps retrying an address where nothing
+    answers for many minutes (20 tries of ~40 s each in Ray 2.x) before it fails.
+    """
+    try:
+        import ray.util
+    except ImportError:
+        raise StudyError("the ray backend needs Ray: pip install 'ditree-gym[distributed]'") from None
+    if not address or address in ("auto", "local"):
+        return
+    host, sep, port = address.split("://", 1)[-1].rpartition(":")
+    host = host.strip("[]")
+    if not (sep and host and port.isdigit()):
+        raise StudyError(f"bad Ray address {address!r}: expected host:port (or ray://host:port, auto)")
+    hosts = [host]
+    if host in ("localhost", "127.0.0.1", "::1"):  # Ray itself connects to this node's address instead
+        hosts.append(ray.util.get_node_ip_address())
+    for h in hosts:
+        try:
+            socket.create_connection((h, int(port)), timeout=timeout).close()
+            return
+        except OSError as err:
+            reason = err.strerror or type(err).__name__
+    raise StudyError(f"cannot reach the Ray cluster at {address!r}: nothing answers at {' or '.join(hosts)} "
+                     f"port {port} ({reason}); start it (ray start --head) or fix --address")
+
+
+def run_ray(tasks: list[Task], workers: int, address: str | None):
+    """Yield each task's summary as it finishes, as Ray tasks (``address``: a running cluster, else a local instance)."""
+    try:
+        import ray
+    except ImportError:
+        raise StudyError("the ray backend needs Ray: pip install 'ditree-gym[distributed]'") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        try:
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        except Exception as err:  # Ray raises ConnectionError, RuntimeError, ... for an unreachable address
+            raise StudyError(f"cannot reach the Ray cluster at {address!r}: {type(err).__name__}: {err}") from None
+    remote = ray.remote(num_cpus=1)(_ray_task)
+    pending = [remote.remote(t) for t in tasks]
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _ray_task(task: Task) -> dict:
+    import torch
+
+    torch.set_num_threads(1)
+    return run_task(task)
+
+
+def plan_study(study: str, out, *, scenarios: Iterable[str] | None = None, budget: float | None = None,
+               iterations: int | None = None, clock: str = "cpu", workers: int = 1, backend: str = "local",
+               address: str | None = None, progress: bool | None = None, log=None) -> dict:
+    """Plan every missing candidate of ``study`` (``"factorial"`` or ``"rs"``) into ``<out>/<study>``.
+
+    ``budget`` (seconds) / ``iterations`` per candidate (default: the preset's, 120 s factorial,
+    500 s RS, as the paper), the seconds counted on ``clock`` (``"cpu"``, default: the planning
+    process's CPU time, so that candidates planned side by side, or beside other work, each get the
+    compute of an idle core; ``"wall"``: elapsed time); ``workers`` processes (or Ray CPUs); ``backend`` ``"local"`` or
+    ``"ray"`` (``address``: an existing cluster). Everything is checked before the first candidate
+    starts. Returns ``{"folder", "planned", "reused", "interrupted"}``; each finished candidate is
+    also appended to ``<out>/<study>/progress.jsonl`` (time, label, status, length, wall time).
+    """
+    from tqdm.auto import tqdm
+
+    if backend not in BACKENDS:
+        raise StudyError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise StudyError(f"workers must be a positive integer, got {workers!r}")
+    if backend == "local" and address:
+        raise StudyError("a Ray address is only used with --backend ray")
+    if backend == "ray":
+        check_ray(address)
+    sc = resolve_scenarios(scenarios)
+    agent = study_agent(study, budget, iterations)
+    preset = agent._budget(None, None)
+    try:
+        plan_budget = Budget(preset.seconds, preset.iterations, clock)
+    except ValueError as err:
+        raise StudyError(str(err)) from None
+    folder = open_study_folder(out, study, agent, plan_budget)
+    tasks = study_tasks(study, agent, plan_budget, sc, folder)
+    for s in sc:
+        check_out_folder(folder / s.name)
+        remove_temp_files(folder / s.name)
+    todo = [t for t in tasks if task_state(t, agent) == "todo"]
+    show = progress
+    reused, planned, interrupted = len(tasks) - len(todo), 0, False
+    stream = run_ray(todo, workers, address) if backend == "ray" else run_local(todo, workers)
+    bar = tqdm(total=len(tasks), initial=reused, desc=f"study {study}", unit="cand",
+               disable=(None if show is None else not show), smoothing=0.05)
+    log_path = folder / "progress.jsonl"
+    try:
+        for row in stream:
+            planned += 1
+            bar.update(1)
+            bar.set_postfix_str(f"{row['scenario']} {row['label']} {row['status']}")
+            line = {"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "scenario": row["scenario"], "label": row["label"],
+                    "status": row["status"], "length": row["length"], "wall_time": round(row["wall_time"], 2)}
+            with open(log_path, "a") as fh:  # a log of progress, not a result: appended, not atomic
+                fh.write(json.dumps(json_safe(line)) + "\n")
+            if log is not None:
+                log(line)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        stream.close()  # now, not at garbage collection: stops the pool / cancels the Ray tasks in flight
+        bar.close()
+    return {"folder": str(folder), "planned": planned, "reused": reused, "total": len(tasks), "interrupted": interrupted}
