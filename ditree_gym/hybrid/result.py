@@ -216,7 +216,8 @@ def _replayed_states(side: Path, kwargs: dict, actions: np.ndarray, xy: np.ndarr
 
         return AntDynamics().initial_snapshot(scen.start_xy)[None]
     rep = replay(scen, actions)
-    if rep.status != kwargs.get("status") or not np.array_equal(rep.xy.astype(xy.dtype), xy):
+    # Compact files keep xy in float32 (and read_arrays widens it): compare at that precision.
+    if rep.status != kwargs.get("status") or not np.array_equal(rep.xy.astype(np.float32), xy.astype(np.float32)):
         raise HybridResultError(f"{side}: its actions replay to {rep.status!r} with other states than saved: not a valid result")
     return rep.snapshots
 
