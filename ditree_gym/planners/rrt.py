@@ -117,8 +117,10 @@ def check_seed(seed) -> int:
 class _Tree:
     """Nodes as parallel lists; xy in the nearest-neighbour index (node i is point i).
 
-    A node keeps its edge's full snapshots (64 x 150 float64, about 77 KB), so that the trajectory is
-    the concatenation of stored states along the parent chain: 10,000 nodes hold about 0.8 GB.
+    A node keeps what the search needs: its end-state snapshot (to grow from), the proposer's history,
+    its edge's actions and its edge's xy (for the figures and the replay check), about 3 KB; the
+    edge's full states (64 x 150 float64, 77 KB) are not kept, because the returned trajectory's
+    states are rebuilt by replaying its actions, which the result must pass anyway.
     """
 
     def __init__(self):
@@ -129,12 +131,12 @@ class _Tree:
         self.prev_action: list[np.ndarray] = []
         self.parent: list[int] = []
         self.edge_actions: list[np.ndarray] = []
-        self.edge_states: list[np.ndarray] = []
+        self.edge_xy: list[np.ndarray] = []
 
     def __len__(self) -> int:
         return len(self.parent)
 
-    def add(self, xy, snapshot, hist_qpos, hist_qvel, prev_action, parent, edge_actions, edge_states) -> int:
+    def add(self, xy, snapshot, hist_qpos, hist_qvel, prev_action, parent, edge_actions, edge_xy) -> int:
         i = self.nn.add(xy)
         self.snapshot.append(snapshot)
         self.hist_qpos.append(hist_qpos)
@@ -142,7 +144,7 @@ class _Tree:
         self.prev_action.append(prev_action)
         self.parent.append(int(parent))
         self.edge_actions.append(edge_actions)
-        self.edge_states.append(edge_states)
+        self.edge_xy.append(edge_xy)
         return i
 
     def chain(self, node: int) -> list[int]:
@@ -207,7 +209,7 @@ class KinodynamicRRT:
         tree = _Tree()
         root = dyn.initial_snapshot(self.scenario.start_xy)
         tree.add(root[x0 : x0 + 2], root, np.tile(root[qp], (H, 1)), np.tile(root[qv], (H, 1)), np.zeros(ACTION_DIM),
-                 -1, np.empty((0, ACTION_DIM)), np.empty((0, S)))
+                 -1, np.empty((0, ACTION_DIM)), np.empty((0, 2)))
 
         datas = [mujoco.MjData(model) for _ in range(B)]
         live = np.zeros(B, dtype=bool)
@@ -310,7 +312,8 @@ class KinodynamicRRT:
                     live[i] = False
                     kept += 1
                     node = tree.add(states[s1 - 1, x0 : x0 + 2], states[s1 - 1].copy(), slot_hq[i].copy(), slot_hv[i].copy(),
-                                    slot_prev[i].copy(), slot_node[i], slot_actions[i, :s1].copy(), states[:s1].copy())
+                                    slot_prev[i].copy(), slot_node[i], slot_actions[i, :s1].copy(),
+                                    states[:s1, x0 : x0 + 2].copy())
                     if goal.size:
                         goal_node = node
                         break
@@ -323,16 +326,17 @@ class KinodynamicRRT:
         success = goal_node is not None
         end = goal_node if success else tree.nn.brute_force(goal_xy)
         chain = tree.chain(end)
-        snapshots = np.concatenate([root[None]] + [tree.edge_states[c] for c in chain])
         actions = np.concatenate([np.empty((0, ACTION_DIM))] + [tree.edge_actions[c] for c in chain])
+        planned_xy = np.concatenate([root[None, x0 : x0 + 2]] + [tree.edge_xy[c] for c in chain])
+        ends = np.cumsum([len(tree.edge_actions[c]) for c in chain]).astype(np.int64)  # state index of each node
 
         t2 = time.perf_counter()
-        identical = self._verify(snapshots, actions, success)
+        snapshots, identical = self._verify(actions, planned_xy, ends, [tree.snapshot[c] for c in chain], success)
         t_replay = time.perf_counter() - t2
 
         xy = tree.nn.points.astype(np.float32)
-        offsets = np.concatenate([[0], np.cumsum([len(e) for e in tree.edge_states])]).astype(np.int64)
-        edge_xy = np.concatenate([e[:, x0 : x0 + 2] for e in tree.edge_states]).astype(np.float32)
+        offsets = np.concatenate([[0], np.cumsum([len(e) for e in tree.edge_xy])]).astype(np.int64)
+        edge_xy = np.concatenate(tree.edge_xy).astype(np.float32)
         wall = time.perf_counter() - t_start
         return PlanResult(
             success=success, status=status, snapshots=snapshots, actions=actions,
@@ -348,21 +352,29 @@ class KinodynamicRRT:
             tree_xy=xy, tree_parent=np.asarray(tree.parent, dtype=np.int32), tree_edge_xy=edge_xy, tree_edge_offsets=offsets,
         )
 
-    def _verify(self, snapshots: np.ndarray, actions: np.ndarray, success: bool) -> bool:
-        """Replay ``actions`` from the start in a fresh environment; raise unless it matches. Returns bit-identity."""
+    def _verify(self, actions: np.ndarray, planned_xy: np.ndarray, ends: np.ndarray, node_states: list,
+                success: bool) -> tuple[np.ndarray, bool]:
+        """Replay ``actions`` from the start in a fresh environment; raise unless it is the planned trajectory.
+
+        The planner kept each state's xy (``planned_xy``, (n + 1, 2)) and each tree node's full
+        snapshot (``node_states``, the states at indices ``ends``): the replay must match both.
+        Returns the replayed snapshots (the result's states) and whether they match bit for bit.
+        """
         rep = replay(self.scenario, actions)
         expected = "goal" if success else "running"
         where = f"{self.scenario.name}, seed {self.seed}, {len(actions)} actions"
         if rep.status != expected:
             raise ReplayMismatch(f"{where}: the planner's trajectory replays with status {rep.status!r}, expected {expected!r}")
-        if rep.snapshots.shape != snapshots.shape:
-            raise ReplayMismatch(f"{where}: replay has {rep.snapshots.shape} states, the planner {snapshots.shape}")
-        if np.array_equal(rep.snapshots, snapshots):
-            return True
-        diff = float(np.max(np.abs(rep.snapshots - snapshots)))
-        if not np.allclose(rep.snapshots, snapshots, rtol=0.0, atol=REPLAY_ATOL):
+        if len(rep.snapshots) != len(planned_xy):
+            raise ReplayMismatch(f"{where}: replay has {len(rep.snapshots)} states, the planner {len(planned_xy)}")
+        nodes = np.asarray(node_states, dtype=np.float64).reshape(len(ends), rep.snapshots.shape[1])
+        got_xy, got_nodes = rep.xy, rep.snapshots[ends]
+        if np.array_equal(got_xy, planned_xy) and np.array_equal(got_nodes, nodes):
+            return rep.snapshots, True
+        diff = max(float(np.max(np.abs(got_xy - planned_xy))), float(np.max(np.abs(got_nodes - nodes), initial=0.0)))
+        if diff > REPLAY_ATOL:
             raise ReplayMismatch(f"{where}: replayed states differ from the planner's by up to {diff:g}")
-        return False
+        return rep.snapshots, False
 
 
 def plan_rrt(scenario: "Scenario | str", proposer: ActionProposer, budget: "Budget | float | None" = None, *,

@@ -24,6 +24,7 @@ import json
 import os
 import signal
 import socket
+import threading
 import time
 import warnings
 from collections.abc import Iterable
@@ -180,9 +181,13 @@ def run_local(tasks: list[Task], workers: int):
     if workers == 1:
         import torch
 
-        torch.set_num_threads(1)
-        for t in tasks:
-            yield run_task(t)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # as a worker would; the caller's setting comes back afterwards
+        try:
+            for t in tasks:
+                yield run_task(t)
+        finally:
+            torch.set_num_threads(threads)
         return
     import multiprocessing as mp
 
@@ -234,6 +239,7 @@ def run_ray(tasks: list[Task], workers: int, address: str | None):
         raise StudyError("the ray backend needs Ray: pip install 'ditree-gym[distributed]'") from None
     started_here = not ray.is_initialized()
     if started_here:
+        on_term = signal.getsignal(signal.SIGTERM)
         try:
             if address:
                 ray.init(address=address, log_to_driver=False)
@@ -241,6 +247,10 @@ def run_ray(tasks: list[Task], workers: int, address: str | None):
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         except Exception as err:  # Ray raises ConnectionError, RuntimeError, ... for an unreachable address
             raise StudyError(f"cannot reach the Ray cluster at {address!r}: {type(err).__name__}: {err}") from None
+        finally:
+            # ray.init makes SIGTERM sys.exit(15); keep the caller's handler (the CLI's: stop like Ctrl-C).
+            if on_term is not None and threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, on_term)
     remote = ray.remote(num_cpus=1)(_ray_task)
     pending = [remote.remote(t) for t in tasks]
     try:
@@ -248,8 +258,12 @@ def run_ray(tasks: list[Task], workers: int, address: str | None):
             done, pending = ray.wait(pending, num_returns=1)
             yield ray.get(done[0])
     except BaseException:
-        for ref in pending:
-            ray.cancel(ref, force=True)
+        # A session started here is shut down below, which ends its tasks (a local instance whole; on
+        # a cluster, this job's workers); cancelling a dying local instance's tasks first can crash
+        # Ray's task manager. A caller's session stays up: stop this study's tasks in it.
+        if not started_here:
+            for ref in pending:
+                ray.cancel(ref, force=True)
         raise
     finally:
         if started_here:
