@@ -24,3 +24,32 @@ SMALL_MAP = [
 @pytest.fixture
 def small_map():
     return [row[:] for row in SMALL_MAP]
+
+
+class CountingProposer:
+    """Uniform controls that record their RS in ``calls`` when they first propose: one entry per
+    candidate actually planned (agents also build proposers to check saved results' identity,
+    which plans nothing)."""
+
+    def __init__(self, calls, rs):
+        from ditree_gym.planners import UniformControlProposer
+
+        self._inner = UniformControlProposer()
+        self.history, self.chunk, self.action_horizon = self._inner.history, self._inner.chunk, self._inner.action_horizon
+        self.name, self.identity = "uniform", self._inner.identity
+        self.calls, self.rs, self.used = calls, rs, False
+
+    def propose(self, query, rng):
+        if not self.used:
+            self.used = True
+            self.calls.append(self.rs)
+        return self._inner.propose(query, rng)
+
+
+def counting_factory(calls):
+    """A proposer factory (named "uniform") of :class:`CountingProposer`s appending to ``calls``."""
+    def factory(rs):
+        return CountingProposer(calls, rs)
+
+    factory.name = "uniform"
+    return factory

@@ -5,7 +5,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import SMALL_MAP
+from conftest import SMALL_MAP, counting_factory
 
 from ditree_gym.cli import main
 from ditree_gym.envs.planning import replay
@@ -31,29 +31,6 @@ from ditree_gym.planners import (
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
 SOLVING_SEED = 1  # a seed whose uniform-control run reaches TINY's goal within the budgets used here; the
 #                  tests that rely on it assert that success, so a change of the planner shows up as a failure
-
-
-class _CountingProposer(UniformControlProposer):
-    """Records its RS in ``calls`` when it first proposes: one entry per candidate actually planned
-    (agents also build proposers to check saved results' identity, which plans nothing)."""
-
-    def __init__(self, calls, rs):
-        super().__init__()
-        self.calls, self.rs, self.used = calls, rs, False
-
-    def propose(self, query, rng):
-        if not self.used:
-            self.used = True
-            self.calls.append(self.rs)
-        return super().propose(query, rng)
-
-
-def counting_factory(calls):
-    def factory(rs):
-        return _CountingProposer(calls, rs)
-
-    factory.name = "uniform"
-    return factory
 
 
 # ----- presets ---------------------------------------------------------------------------------------

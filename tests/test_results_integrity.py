@@ -4,11 +4,10 @@ damaged and mixed files. Each test is a regression test of a defect seen before 
 import json
 import math
 import os
-import warnings
 
 import numpy as np
 import pytest
-from conftest import SMALL_MAP
+from conftest import SMALL_MAP, counting_factory as counting
 
 from ditree_gym._io import write_json
 from ditree_gym.envs.planning import replay
@@ -18,28 +17,6 @@ from ditree_gym.planners import (Baseline, DGBOnly, PlanResult, PoolResult, Resu
 from ditree_gym.planners.results import candidate_label, exact_number, result_paths
 
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
-
-
-class Counting(UniformControlProposer):
-    """Uniform controls; records its RS in ``log`` when it first proposes (one entry per planned run)."""
-
-    def __init__(self, log, rs):
-        super().__init__()
-        self.log, self.rs, self.used = log, rs, False
-
-    def propose(self, query, rng):
-        if not self.used:
-            self.used = True
-            self.log.append(self.rs)
-        return super().propose(query, rng)
-
-
-def counting(log):
-    def factory(rs):
-        return Counting(log, rs)
-
-    factory.name = "uniform"
-    return factory
 
 
 # ----- what a saved result is matched on -----------------------------------------------------------

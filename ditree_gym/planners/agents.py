@@ -30,12 +30,12 @@ from typing import ClassVar
 import gymnasium as gym
 import numpy as np
 
+from ditree_gym._io import check_out_folder, read_json_object, remove_temp_files, write_json
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, SUCCESS_RADIUS
 from ditree_gym.planners.params import EDGE_BATCH, EDGE_STEPS
 from ditree_gym.planners.presets import PresetError, list_presets, load_preset
 from ditree_gym.planners.proposer import DEFAULT_PROPOSER, UNIFORM, ProposerFactory, check_proposer, proposer_factory
-from ditree_gym._io import check_out_folder, read_json_object, remove_temp_files, write_json
 from ditree_gym.planners.results import (PlanResult, PoolResult, ResultLoadError, candidate_label, describe_mismatch,
                                          identity_mismatch, read_sidecar, result_exists, result_paths)
 from ditree_gym.planners.rrt import Budget, KinodynamicRRT, check_positive_int, check_seed, check_unit_interval
