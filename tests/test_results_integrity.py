@@ -271,3 +271,12 @@ def test_the_learned_planner_is_bit_identical_under_a_seed_and_replays_to_the_go
     assert not (a.actions.shape == c.actions.shape and np.array_equal(a.actions, c.actions))
     rep = replay(GOAL_TWO_CELLS, a.actions)
     assert rep.status == "goal" and np.array_equal(rep.snapshots, a.snapshots) and rep.length == a.length
+
+
+def test_a_scenario_named_twice_on_the_command_line_is_refused(tmp_path, capsys):
+    from ditree_gym.cli import main
+
+    assert main(["plan", "--scenario", "Narrow", "Narrow", "--agent", "rrt", "--iterations", "2",
+                 "--out", str(tmp_path), "--no-video", "--no-progress"]) == 2
+    assert "Narrow more than once" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # refused before anything was planned or written
