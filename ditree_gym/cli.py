@@ -84,9 +84,18 @@ def cmd_rollout(args) -> int:
 
 
 def cmd_plan(args) -> int:
+    import torch
+
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.planners import AGENTS, hgraph_names, make_agent
     from ditree_gym.planners.artifacts import result_row, write_artifacts
+
+    if args.threads < 1:
+        raise ValueError(f"--threads must be at least 1, got {args.threads}")
+    # One torch thread by default, as the planner benchmarks run it: beside other load, torch's default
+    # of one thread per core oversubscribes the CPU (measured while a study loaded both cores:
+    # `plan --agent factorial --iterations 3` took 105 s with the default threads, 13 s with one).
+    torch.set_num_threads(args.threads)
 
     scenarios = [get_scenario(name) for name in args.scenario]  # unknown names fail before any planning
     twice = sorted({s.name for s in scenarios if sum(t.name == s.name for t in scenarios) > 1})
@@ -104,11 +113,14 @@ def cmd_plan(args) -> int:
     if args.budget is not None or args.iterations is not None:
         budget = {"budget": args.budget, "iterations": args.iterations}
     results = agent.study(scenarios, out=args.out, **budget)
+    from ditree_gym.render import VIDEO_EVERY
+
+    every = VIDEO_EVERY if args.video_every is None else args.video_every
     by_name = {s.name: s for s in scenarios}
     pools = getattr(agent, "pool_results", {})  # an H-Graph agent's pools, by scenario
     rows = []
     for name, res in results.items():
-        write_artifacts(by_name[name], res, args.out, video=not args.no_video, video_every=args.video_every,
+        write_artifacts(by_name[name], res, args.out, video=not args.no_video, video_every=every,
                         name=agent.name, pool=pools.get(name))
         rows.append(result_row(name, res))
     print(json.dumps({"agent": args.agent, "out": str(args.out), "results": rows}, indent=2))
@@ -147,6 +159,80 @@ def cmd_study(args) -> int:
     return 0
 
 
+def cmd_video(args) -> int:
+    """Videos from saved results, without planning: one per result, or with --compare one grid."""
+    from ditree_gym.hybrid.result import HybridResult
+    from ditree_gym.render import (VIDEO_EVERY, hybrid_frames, load_saved, plan_frames, saved_results, scenario_of,
+                                   comparison_frames, write_video)
+
+    every = VIDEO_EVERY if args.every is None else args.every
+    for name, value, low in (("--every", every, 1), ("--height", args.height, 64), ("--limit", args.limit, 1)):
+        if value is not None and value < low:
+            raise ValueError(f"{name} must be at least {low}, got {value}")
+    if args.compare and args.results:
+        raise ValueError("give results either as arguments (one video each) or after --compare (one grid), not both")
+    named = saved_results(args.compare or args.results)
+    if not named:
+        raise ValueError("no results: name result files or folders (see `ditree-gym video --help`)")
+    suffix = "." + args.format if args.format else None
+    jobs = []  # (out path, frames, n states)
+    if args.compare:
+        loaded = [(label, load_saved(stem)) for label, stem in named]
+        loaded = [(label, r) for label, r in loaded if args.all or r.success]
+        if not loaded:
+            raise ValueError("no successful result to compare (--all includes failed ones)")
+        loaded.sort(key=lambda item: item[1].length)
+        if len(loaded) > args.limit:
+            print(f"ditree-gym: comparing the {args.limit} shortest of {len(loaded)} results (--limit)", file=sys.stderr)
+            loaded = loaded[: args.limit]
+        scenarios = {scenario_of(r).name for _, r in loaded}
+        if len(scenarios) > 1:
+            raise ValueError(f"--compare needs results of one scenario, got {sorted(scenarios)}")
+        out = Path(args.out) if args.out else named[0][1].parent / "compare.mp4"
+        out = out.with_suffix(suffix) if suffix else out
+        frames = comparison_frames(scenario_of(loaded[0][1]), {label: r.snapshots for label, r in loaded}, every,
+                                   height=args.height or 360)
+        jobs.append((out, frames, max(len(r.snapshots) for _, r in loaded)))
+    else:
+        if args.out and len(named) > 1:
+            raise ValueError("--out names one file: give one result, or leave --out out (videos go beside the results)")
+        for label, stem in named:
+            result = load_saved(stem)
+            scenario = scenario_of(result)
+            out = Path(args.out) if args.out else stem.with_name(stem.name + ".video.mp4")
+            out = out.with_suffix(suffix) if suffix else out
+            height = args.height or 480
+            if isinstance(result, HybridResult):
+                cands = {}
+                for cand in result.labels:
+                    try:
+                        cands[cand] = load_saved(stem.parent / cand, replay=False).xy
+                    except (ValueError, OSError):
+                        pass  # a candidate not saved beside the fused result: drawn without it
+                frames = hybrid_frames(scenario, result, cands, agent=args.agent or stem.name, every=every,
+                                       height=height, follow=not args.no_follow)
+            else:
+                agent = args.agent or f"{result.params.get('agent', '')} {label}".strip()
+                frames = plan_frames(scenario, result.snapshots, agent, every, height, follow=not args.no_follow)
+            jobs.append((out, frames, len(result.snapshots)))
+    report = []
+    for out, frames, n_states in jobs:
+        count = [0]
+
+        def counted(frames=frames, count=count):
+            for f in frames:
+                count[0] += 1
+                yield f
+
+        t0 = time.perf_counter()
+        write_video(out, counted())
+        seconds = time.perf_counter() - t0
+        report.append({"out": str(out), "states": int(n_states), "every": every, "frames": count[0],
+                       "seconds": round(seconds, 2), "frames_per_s": round(count[0] / seconds, 2)})
+    print(json.dumps(report if len(report) > 1 else report[0], indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ditree-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -172,8 +258,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--proposer", default=None, help="uniform: classical uniform controls; flow: the learned sampler "
                                                     "(default: the preset's, flow for the DiTree agents)")
     p.add_argument("--out", default="runs/plan", help="output folder; a rerun resumes, skipping finished runs")
+    p.add_argument("--threads", type=int, default=1, help="torch threads for the sampler (default 1)")
     p.add_argument("--no-video", action="store_true", help="skip rendering the video")
-    p.add_argument("--video-every", type=int, default=1, help="render every n-th state (default 1: real time)")
+    p.add_argument("--video-every", type=int, default=None,
+                   help="render every n-th state (default: render.VIDEO_EVERY, 8; the video then plays 8x real time)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_plan)
     p = sub.add_parser("study", help="the paper's study: plan its candidates (resumable), fuse them, write Tables I-III, "
@@ -193,6 +281,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="with --backend ray: address of a running Ray cluster")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_study)
+    p = sub.add_parser("video", help="videos from saved results, without planning: whole maze with the growing trail "
+                                     "beside a follow view; H-Graph results with their candidates and bridges; "
+                                     "--compare: several results side by side, synchronised in simulated time")
+    p.add_argument("results", nargs="*", help="result files or stems (<label>.json/.npz) or folders of them: one video "
+                                              "each, written beside it as <label>.video.mp4 unless --out")
+    p.add_argument("--compare", nargs="+", metavar="DIR", default=None,
+                   help="folders or result files: one grid video of their successful results (default out: "
+                        "compare.mp4 in the first one's folder)")
+    p.add_argument("--out", default=None, help="output file (.mp4 or .gif)")
+    p.add_argument("--format", choices=["mp4", "gif"], default=None, help="override the output suffix")
+    p.add_argument("--every", type=int, default=None, help="render every n-th state (default: the render module's "
+                                                           "VIDEO_EVERY); the video plays n x real time")
+    p.add_argument("--height", type=int, default=None, help="pixels per view (default 480; 360 per --compare panel)")
+    p.add_argument("--agent", default=None, help="name in the title line (default: the result's agent and label)")
+    p.add_argument("--no-follow", action="store_true", help="the whole-maze view only")
+    p.add_argument("--limit", type=int, default=9, help="--compare: at most this many results, the shortest (default 9)")
+    p.add_argument("--all", action="store_true", help="--compare: include failed results too")
+    p.set_defaults(func=cmd_video)
     return parser
 
 
@@ -201,7 +307,7 @@ def main(argv=None) -> int:
     if getattr(args, "steps", 1) < 1:
         print("ditree-gym: error: --steps must be at least 1", file=sys.stderr)
         return 2
-    if getattr(args, "video_every", 1) < 1:
+    if getattr(args, "video_every", None) is not None and args.video_every < 1:
         print("ditree-gym: error: --video-every must be at least 1", file=sys.stderr)
         return 2
     from ditree_gym.planners.proposer import ProposerUnavailable

@@ -4,7 +4,7 @@
 fused trajectory (bold black) and the bridges it uses (a marker at each end: the candidate state it
 leaves and the one it joins); the title gives the best candidate's length, the H-Graph length and
 the gain, and says when the result fell back to the best candidate. :func:`write_hybrid_artifacts`
-writes that figure and the video of the fused trajectory's replay next to the saved result
+writes that figure and the H-Graph video of the fused trajectory's replay next to the saved result
 (``ditree-gym plan --agent hgraph-rs`` calls it through
 :func:`ditree_gym.planners.artifacts.write_artifacts`).
 """
@@ -105,11 +105,12 @@ def write_hybrid_artifacts(scenario: Scenario, result: HybridResult, pool, out, 
                            video: bool = True, video_every: int = 1) -> list[Path]:
     """Into ``out/<scenario>/``: ``<name>.npz`` + ``<name>.json`` (saved unless already there),
     ``<name>.png`` (:func:`plot_hybrid`) and, unless ``video`` is False or there is no trajectory,
-    ``<name>.mp4`` (the fused trajectory's replayed states, every ``video_every``-th; not rendered
-    again when newer than the json). Returns the paths."""
+    ``<name>.mp4`` (:func:`ditree_gym.render.write_hybrid_video`: the candidates faint, the fused
+    route bold, the ant walking its replayed states, every ``video_every``-th, bridges marked as
+    they are passed; not rendered again when newer than the json). Returns the paths."""
     import matplotlib.pyplot as plt
 
-    from ditree_gym.render import write_rollout_video
+    from ditree_gym.render import write_hybrid_video
 
     folder = Path(out) / scenario.name
     stem = folder / name
@@ -123,6 +124,7 @@ def write_hybrid_artifacts(scenario: Scenario, result: HybridResult, pool, out, 
     if video and len(result.actions):
         mp4 = with_extension(stem, ".mp4")
         if not (mp4.is_file() and mp4.stat().st_mtime >= sidecar.stat().st_mtime):
-            write_rollout_video(mp4, scenario, result.snapshots, every=video_every)
+            cands = {label: xy for label, xy in zip(result.labels, _kept_paths(result, pool)) if xy is not None}
+            write_hybrid_video(mp4, scenario, result, cands, agent=name, every=video_every)
         written.append(mp4)
     return written

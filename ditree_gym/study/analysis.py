@@ -329,7 +329,9 @@ def scenario_list(names=None) -> list[Scenario]:
 
 def pool_table(root, pool: str, scenarios: list[Scenario], out: Path) -> dict:
     """Rows, average, CSV and markdown of one pool kind (Table I, II or one ablation arm) into ``out``."""
-    rows = [pool_row(root, pool, sc, figure_dir=out / "figures") for sc in scenarios]
+    # One figure per pool of Tables I and II (the ablation's subsets are drawn in the factorial's).
+    figures = out / "figures" if pool in ("factorial", "rs") else None
+    rows = [pool_row(root, pool, sc, figure_dir=figures) for sc in scenarios]
     summary = summarise(rows)
     paper_name, prefix = ("table2_rs", "rs") if pool == "rs" else ("table1_factorial", "factorial")
     paper = paper_table(paper_name)

@@ -8,6 +8,11 @@ from pathlib import Path
 import numpy as np
 
 
+#: Resolution of the per-pool figures: 30 of them are committed with the study (results/ stays
+#: under 20 MB), and at 100 dpi the candidates, the fused path and the bridge markers stay legible.
+FIGURE_DPI = 100
+
+
 def _pyplot():
     import matplotlib
 
@@ -78,7 +83,9 @@ def pool_figure(scenario, result, candidates, title: str, path) -> Path:
     import matplotlib.pyplot as plt
 
     from ditree_gym.hybrid.plots import plot_hybrid
+    from ditree_gym.render import save_figure
 
-    fig = plot_hybrid(scenario, result, candidates, path=path, name=title)
+    fig = plot_hybrid(scenario, result, candidates, name=title)
+    save_figure(fig, path, dpi=FIGURE_DPI, tight=True)
     plt.close(fig)
     return Path(path)
