@@ -29,16 +29,22 @@ pytestmark = pytest.mark.skipif(not hasattr(os, "killpg"), reason="POSIX signals
 
 
 def _env() -> dict:
-    # One torch thread: the CLI's `plan` uses every core's worth of threads, which beside other
-    # load (a parallel test run) is several times slower than one.
+    # One torch thread (the CLI's default too), so that beside other load the runs stay quick.
     return dict(os.environ, MUJOCO_GL="egl", OMP_NUM_THREADS="1")
+
+
+def _interruptible() -> None:
+    # A test run started in the background (`cmd &`, nohup, some CI runners) inherits SIGINT ignored,
+    # and Python then never turns Ctrl-C into KeyboardInterrupt: give the CLI a terminal's default.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def start(args: list[str], tmp: Path, tag: str) -> tuple[subprocess.Popen, Path]:
     """The CLI in its own process group (so that a Ctrl-C can reach it and its workers, as a terminal's does)."""
     log = tmp / f"{tag}.log"
     proc = subprocess.Popen([sys.executable, "-m", "ditree_gym", *args, "--no-progress"], cwd=tmp, env=_env(),
-                            stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
+                            stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True,
+                            preexec_fn=_interruptible)
     return proc, log
 
 
