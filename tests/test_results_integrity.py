@@ -13,7 +13,7 @@ from ditree_gym._io import write_json
 from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import make_scenario
 from ditree_gym.planners import (Baseline, DGBOnly, PlanResult, PoolResult, ResultClash, ResultLoadError, SeedOnly,
-                                 UniformControlProposer, make_agent)
+                                 make_agent)
 from ditree_gym.planners.results import candidate_label, exact_number, result_paths
 
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
@@ -225,14 +225,15 @@ def test_a_compact_result_rebuilds_its_states_by_replay_and_refuses_edited_actio
     back = PlanResult.load(tmp_path / "c", scenario=TINY)
     assert np.array_equal(back.snapshots, res.snapshots) and back.length == res.length
     light = PlanResult.load(tmp_path / "c", replay=False)
-    # Without replay, xy is the stored float32 record of the executed states.
-    assert light.snapshots is None and np.array_equal(light.xy, res.xy.astype(np.float32))
+    # Without replay there are no states: a compact file holds the actions only.
+    assert light.snapshots is None and light.xy is None and np.array_equal(light.actions, res.actions)
     # Edited actions with a re-computed checksum still fail: the replay no longer reproduces the states.
     npz, js = result_paths(tmp_path / "c")
     with np.load(npz) as data:
-        actions, xy = data["actions"].copy(), data["xy"]
+        assert set(data.files) == {"actions"}
+        actions = data["actions"].copy()
     actions[5:] = 0.0
-    np.savez_compressed(npz, actions=actions, xy=xy)
+    np.savez_compressed(npz, actions=actions)
     from ditree_gym._io import sha256_file
 
     meta = json.loads(js.read_text())

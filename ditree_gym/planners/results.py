@@ -13,10 +13,11 @@ budget, edge length, batch). A study reuses a saved run only when all of them ma
 (:func:`identity_mismatch`); the agent that asked for it is not part of it, so the factorial study
 and its seed-only / DGB-only ablation share candidates.
 
-``save(stem, compact=True)`` keeps only the actions and the executed xy (no state snapshots, no
-tree): what a committed study result holds. Loading it replays the actions from the start in a
-fresh environment, which rebuilds the snapshots bit for bit and re-checks the result: a compact
-result that does not replay to the same states is refused.
+``save(stem, compact=True)`` keeps only the actions (no states, no xy, no tree: a long RS-0.25 run
+of 10,000 steps is 300 KB even so): what a committed study result holds. Loading it replays the
+actions from the start in a fresh environment, which rebuilds the states bit for bit and
+re-checks the result: a compact result whose replay does not end as saved, with the saved length
+and number of steps, is refused.
 """
 
 from __future__ import annotations
@@ -33,9 +34,10 @@ from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
 
 FORMAT_VERSION = 2
 
-#: Array fields of a full :class:`PlanResult` file; a compact one holds ``actions`` and ``xy``.
+#: Array fields of a full :class:`PlanResult` file; a compact one holds ``actions`` (and, if written
+#: before xy was dropped from compact files, ``xy``).
 _ARRAYS = ("snapshots", "actions", "tree_xy", "tree_parent", "tree_edge_xy", "tree_edge_offsets")
-_COMPACT_ARRAYS = ("actions", "xy")
+_COMPACT_ARRAYS = ("actions",)
 _SIDECAR_FIELDS = ("success", "status", "length", "steps", "wall_time", "time_to_solution", "iterations", "tree_size",
                    "time_breakdown", "params", "stats", "replay_identical", "arrays")
 
@@ -189,15 +191,13 @@ class PlanResult:
     def save(self, stem, *, compact: bool = False) -> tuple[Path, Path]:
         """Write ``stem.npz`` then ``stem.json`` atomically; returns both paths.
 
-        ``compact``: keep only ``actions`` (in float32 when that is exact, as the learned sampler's
-        are) and ``xy`` (float32: a record to read paths from, checked against the replay) (a
-        committed study result; :meth:`load` rebuilds the snapshots by replay). The sidecar records
-        the npz's SHA-256 and array shapes.
+        ``compact``: keep only ``actions``, in float32 when that is exact, as the learned sampler's
+        are (a committed study result; :meth:`load` rebuilds the states and xy by replay). The
+        sidecar records the npz's SHA-256 and array shapes.
         """
         npz, js = result_paths(stem)
         if compact:
-            arrays = {"actions": exact_float32(np.asarray(self.actions, dtype=np.float64)),
-                      "xy": np.asarray(self.xy, dtype=np.float32)}
+            arrays = {"actions": exact_float32(np.asarray(self.actions, dtype=np.float64))}
         else:
             if self.snapshots is None:
                 raise ValueError(f"{js.with_suffix('')}: this result was loaded without its snapshots; save it compact")
@@ -216,9 +216,10 @@ class PlanResult:
 
         A compact file's snapshots are rebuilt by replaying its actions from the start of
         ``scenario`` (default: the registered scenario of its ``params``, whose fingerprint must
-        match) in a fresh environment; the replay must reproduce the saved xy exactly and end as
-        saved (at the goal for a success). ``replay=False`` skips that: ``snapshots`` is then None
-        (``xy`` and ``actions`` are there), for tables that need no states.
+        match) in a fresh environment; the replay must end as saved (at the goal for a success)
+        with the saved number of steps and exactly the saved length (and xy, in older files that
+        hold it). ``replay=False`` skips that: ``snapshots`` is then None and ``xy`` too unless the
+        file holds it, for tables that need only the summary and the actions.
         """
         npz, js = result_paths(stem)
         meta = read_sidecar(stem)
@@ -244,18 +245,18 @@ class PlanResult:
         fields = {k: meta[k] for k in ("success", "status", "length", "wall_time", "time_to_solution", "iterations",
                                        "tree_size", "time_breakdown", "params", "stats", "replay_identical")}
         if compact:
-            xy, actions = arrays["xy"], arrays["actions"].astype(np.float64)
-            if xy.shape != (steps + 1, 2):
+            xy, actions = arrays.get("xy"), arrays["actions"].astype(np.float64)
+            if xy is not None and xy.shape != (steps + 1, 2):
                 raise ResultLoadError(f"{npz}: xy has shape {xy.shape}, expected {(steps + 1, 2)}")
             snapshots = _replay_compact(stem, meta, actions, xy, scenario) if replay else None
             return cls(**fields, snapshots=snapshots, actions=actions,
-                       stored_xy=None if replay else xy.astype(np.float64))
+                       stored_xy=None if replay or xy is None else xy.astype(np.float64))
         if arrays["snapshots"].shape[0] != steps + 1:
             raise ResultLoadError(f"{npz}: {arrays['snapshots'].shape[0]} states for {steps} actions")
         return cls(**fields, **{k: arrays[k] for k in _ARRAYS})
 
 
-def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray, scenario) -> np.ndarray:
+def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray | None, scenario) -> np.ndarray:
     """The snapshots of a compact result, rebuilt by replay and checked against what was saved."""
     from ditree_gym.envs.planning import replay
     from ditree_gym.envs.scenarios import get_scenario
@@ -271,10 +272,13 @@ def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray, scena
         raise ResultLoadError(f"{js}: saved for another problem than {scenario.name!r} (fingerprint differs)")
     rep = replay(scenario, actions)
     expected = "goal" if meta["success"] else "running"
-    same = len(rep.snapshots) == len(xy) and np.array_equal(rep.xy.astype(xy.dtype), xy)
-    if rep.status != expected or not same or rep.length != meta["length"]:
-        raise ResultLoadError(f"{js}: its actions replay to status {rep.status!r} and {len(rep.snapshots)} states, "
-                              f"not the saved {expected!r} and {len(xy)} states: not a valid result")
+    same = len(rep.snapshots) == meta["steps"] + 1 and rep.length == meta["length"]
+    if xy is not None:
+        same = same and np.array_equal(rep.xy.astype(xy.dtype), xy)
+    if rep.status != expected or not same:
+        raise ResultLoadError(f"{js}: its actions replay to status {rep.status!r}, {len(rep.snapshots)} states and length "
+                              f"{rep.length!r}, not the saved {expected!r}, {meta['steps'] + 1} and {meta['length']!r}: "
+                              f"not a valid result")
     return rep.snapshots
 
 
