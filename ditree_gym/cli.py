@@ -206,7 +206,7 @@ def cmd_video(args) -> int:
                 cands = {}
                 for cand in result.labels:
                     try:
-                        cands[cand] = load_saved(stem.parent / cand, replay=False).xy
+                        cands[cand] = load_saved(stem.parent / cand).xy  # compact files: xy by replay
                     except (ValueError, OSError):
                         pass  # a candidate not saved beside the fused result: drawn without it
                 frames = hybrid_frames(scenario, result, cands, agent=args.agent or stem.name, every=every,

@@ -697,8 +697,8 @@ _NOT_RESULTS = {"summary.json", "study.json"}
 
 def load_saved(path, replay: bool = True):
     """A saved result by its stem or either file: a PlanResult or, for a H-Graph sidecar, a
-    HybridResult. Compact files rebuild their states by replay (``replay=False``: PlanResults
-    without snapshots, xy only)."""
+    HybridResult. Compact files rebuild their states (and xy) by replay; ``replay=False`` gives
+    PlanResults without snapshots, and without xy unless the file holds it."""
     from ditree_gym._io import read_json_object
     from ditree_gym.hybrid.result import FORMAT as HYBRID_FORMAT
     from ditree_gym.hybrid.result import HybridResult

@@ -93,7 +93,7 @@ def test_homotopy_signatures_of_real_candidates_close_at_the_goal(study_copy):
     row = analysis.homotopy_row(study_copy, "factorial", scenario, gain=1.0)
     anchors = obstacle_anchors(scenario.maze)
     assert row["obstacles"] == len(anchors)
-    pool = analysis.load_pool(study_copy, "factorial", scenario)
+    pool = analysis.load_pool(study_copy, "factorial", scenario, replay=True)  # xy from the replay
     for c in pool.successes:
         assert row["signatures"][c.label] == list(h_signature(c.xy, anchors, scenario.goal_xy))
     assert row["classes"] == len({tuple(s) for s in row["signatures"].values()})

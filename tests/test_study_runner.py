@@ -81,9 +81,9 @@ def test_ray_backend_plans_the_same_candidates_as_the_local_one(local_study, tmp
     local, ray_stems = candidate_stems(out / "factorial"), candidate_stems(tmp_path / "factorial")
     assert [s.name for s in ray_stems] == [s.name for s in local] and len(local) == N_CANDIDATES
     for a, b in zip(local, ray_stems):
-        ra, rb = PlanResult.load(a, replay=False), PlanResult.load(b, replay=False)
+        ra, rb = PlanResult.load(a), PlanResult.load(b)  # states (and xy) rebuilt by replay
         assert np.array_equal(ra.actions, rb.actions), a.name
-        assert np.array_equal(ra.xy, rb.xy), a.name
+        assert np.array_equal(ra.snapshots, rb.snapshots), a.name
         assert ra.length == rb.length and ra.status == rb.status, a.name
     import ray
 
@@ -149,7 +149,7 @@ def test_a_damaged_candidate_alone_is_replanned(local_study, tmp_path):
     stems = candidate_stems(folder)
     victim = stems[3]
     npz = victim.with_name(victim.name + ".npz")
-    original = PlanResult.load(victim, replay=False)
+    original = PlanResult.load(victim)
     before = checksums(folder)
     npz.write_bytes(npz.read_bytes()[:100])  # truncated, as a full disk or a killed copy leaves it
     with pytest.warns(UserWarning, match=victim.name):
@@ -159,5 +159,5 @@ def test_a_damaged_candidate_alone_is_replanned(local_study, tmp_path):
     assert set(after) == set(before)
     changed = {k for k in before if after[k] != before[k]}
     assert changed <= {npz.name, victim.name + ".json"}  # every other candidate untouched
-    again = PlanResult.load(victim, replay=False)
-    assert np.array_equal(again.actions, original.actions) and np.array_equal(again.xy, original.xy)
+    again = PlanResult.load(victim)
+    assert np.array_equal(again.actions, original.actions) and np.array_equal(again.snapshots, original.snapshots)
