@@ -34,7 +34,7 @@ from pathlib import Path
 from ditree_gym._io import check_out_folder, json_safe, read_json_object, remove_temp_files, write_json
 from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
 from ditree_gym.planners.agents import Agent, Candidate, ResultClash, make_agent, plan_candidate
-from ditree_gym.planners.results import (PlanResult, ResultLoadError, describe_mismatch, identity_mismatch, read_sidecar,
+from ditree_gym.planners.results import (PlanResult, ResultLoadError, describe_mismatch, identity_mismatch,
                                          result_paths)
 from ditree_gym.planners.rrt import Budget
 
@@ -142,14 +142,13 @@ def task_state(task: Task, agent: Agent) -> str:
     if not result_paths(stem)[1].is_file():
         return "todo"
     try:
-        meta = read_sidecar(stem)
-        PlanResult.load(stem, replay=False)  # checksum and shapes
+        done = PlanResult.load(stem, replay=False)  # sidecar, checksum and shapes; no replay needed here
     except ResultLoadError as err:
         warnings.warn(f"{err}; it will be planned again", stacklevel=2)
         return "todo"
     wanted = agent.run_params(get_scenario(task.scenario), Candidate(task.seed, task.dgb, task.rs),
                               Budget(task.budget_seconds, task.budget_iterations, task.budget_clock))
-    differ = identity_mismatch(meta["params"], wanted)
+    differ = identity_mismatch(done.params, wanted)
     if differ:
         raise ResultClash(f"{stem}.json is another run ({describe_mismatch(differ)})")
     return "done"
