@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import math
 import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 
 def _umask() -> int:
@@ -38,7 +41,11 @@ def atomic_path(path):
 
 def json_safe(value):
     """``value`` with every NaN / inf float replaced by None (strict JSON has neither) and numpy
-    scalars, tuples and paths made plain, recursively."""
+    scalars and arrays, dataclasses, tuples and paths made plain, recursively."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        value = dataclasses.asdict(value)
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
     if isinstance(value, dict):
         return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -80,8 +87,6 @@ def read_json_object(path, what: str = "file") -> dict:
 def exact_float32(values):
     """``values`` as float32 when that loses nothing (the sampler's and the expert's torques are float32
     numbers carried in float64), else unchanged: halves a stored trajectory without changing a bit."""
-    import numpy as np
-
     a = np.asarray(values)
     f = a.astype(np.float32)
     return f if np.array_equal(f.astype(a.dtype), a) else a

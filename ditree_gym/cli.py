@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, write_json
+from ditree_gym._io import atomic_path, read_json_object, write_json
 
 
 def cmd_scenarios(args) -> int:
@@ -97,6 +97,12 @@ def cmd_plan(args) -> int:
     # `plan --agent factorial --iterations 3` took 105 s with the default threads, 13 s with one).
     torch.set_num_threads(args.threads)
 
+    if args.shortcut_rounds is not None:
+        if args.post != "shortcut":
+            raise ValueError("--shortcut-rounds applies with --post shortcut")
+        from ditree_gym.hybrid import ShortcutConfig
+
+        ShortcutConfig(rounds=args.shortcut_rounds)  # a bad value fails before any planning
     scenarios = [get_scenario(name) for name in args.scenario]  # unknown names fail before any planning
     twice = sorted({s.name for s in scenarios if sum(t.name == s.name for t in scenarios) > 1})
     if twice:
@@ -122,12 +128,55 @@ def cmd_plan(args) -> int:
     for name, res in results.items():
         write_artifacts(by_name[name], res, args.out, video=not args.no_video, video_every=every,
                         name=agent.name, pool=pools.get(name))
-        rows.append(result_row(name, res))
+        row = result_row(name, res)
+        if args.post == "shortcut":
+            row.update(_post_shortcut(by_name[name], res, Path(args.out), agent.name, args.shortcut_rounds,
+                                      video=not args.no_video, every=every))
+        rows.append(row)
     print(json.dumps({"agent": args.agent, "out": str(args.out), "results": rows}, indent=2))
     if len(results) < len(args.scenario) or any(r["interrupted"] for r in rows):
         print(f"ditree-gym: interrupted; finished runs are kept in {args.out} (rerun to resume)", file=sys.stderr)
         return 130
     return 0
+
+
+def _post_shortcut(scenario, result, out: Path, agent_name: str, rounds: int | None, *, video: bool, every: int) -> dict:
+    """``--post shortcut``: shorten the agent's trajectory (a pool's best, an H-Graph's fused one) by
+    kinodynamic shortcutting; saved as ``out/<scenario>/<agent>+shortcut.{npz,json,png,mp4}``.
+
+    A saved shortcut of the same input (same actions, same rounds) is reused, as planning resumes."""
+    import hashlib
+
+    from ditree_gym.hybrid import HybridResult, shortcut
+    from ditree_gym.hybrid.result import HybridResultError
+    from ditree_gym.planners.results import PoolResult
+    from ditree_gym.render import plot_trajectories, write_rollout_video
+
+    source = result.best if isinstance(result, PoolResult) else result
+    if source is None or not source.success:
+        return {"shortcut_length": None, "shortcut_note": "no successful trajectory to shorten"}
+    digest = hashlib.sha256(np.ascontiguousarray(source.actions, dtype=np.float64).tobytes()).hexdigest()[:16]
+    made_from = {"input_actions_sha256": digest, "requested_rounds": rounds, "agent": agent_name}
+    stem = out / scenario.name / f"{agent_name}+shortcut"
+    done = None
+    if stem.with_suffix(".json").is_file():
+        try:
+            side = read_json_object(stem.with_suffix(".json"), "shortcut result")
+            if all(side.get(k) == v for k, v in made_from.items()):
+                done = HybridResult.load(stem, scenario=scenario)
+        except (HybridResultError, ValueError) as err:
+            print(f"ditree-gym: {err}; shortcutting again", file=sys.stderr)
+    if done is None:
+        done = shortcut(source, scenario, **({} if rounds is None else {"rounds": rounds}))
+        done.save(stem, extra=made_from)
+        plot_trajectories(scenario, {"input": source.xy, "shortcut": done.xy}, highlight="shortcut",
+                          title=f"{scenario.name}: {done.input_length:.2f} -> {done.length:.2f} units "
+                                f"({done.shortcuts_accepted} shortcuts)", path=stem.with_suffix(".png"))
+        if video and len(done.actions):
+            write_rollout_video(stem.with_suffix(".mp4"), scenario, done.snapshots, every=every)
+    gain = None if done.input_length is None else 100.0 * (done.input_length - done.length) / done.input_length
+    return {"shortcut_length": round(done.length, 2), "shortcut_gain_pct": None if gain is None else round(gain, 2),
+            "shortcuts_accepted": done.shortcuts_accepted, "shortcut_s": round(done.time_s, 1)}
 
 
 def cmd_study(args) -> int:
@@ -263,6 +312,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video-every", type=int, default=None,
                    help="render every n-th state (default: render.VIDEO_EVERY, 8; the video then plays 8x real time)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--post", choices=["none", "shortcut"], default="none",
+                   help="post-process the agent's trajectory (a pool's best, an H-Graph's fused one): shortcut = "
+                        "kinodynamic shortcutting (ditree_gym.hybrid.shortcut), saved as <agent>+shortcut")
+    p.add_argument("--shortcut-rounds", type=int, default=None,
+                   help="with --post shortcut: attempts (default ditree_gym.hybrid.params.SHORTCUT_ROUNDS)")
     p.set_defaults(func=cmd_plan)
     p = sub.add_parser("study", help="the paper's study: plan its candidates (resumable), fuse them, write Tables I-III, "
                                      "the ablation and the homotopy / Frechet analysis beside the paper's numbers")

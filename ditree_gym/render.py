@@ -153,11 +153,33 @@ def maze_figure(scenario: Scenario, ax=None, title_room: float = 0.4):
     return fig, ax
 
 
+# Colours a png figure is reduced to. Maze figures are flat colours and thin antialiased lines, so a
+# 256-entry palette looks the same and is about a third of the size of matplotlib's RGBA output;
+# that is what keeps the study's committed figures (one per pool) inside its 20 MB for results/.
+PNG_PALETTE_COLOURS = 256
+
+
 def save_figure(fig, path, dpi: int = 150, tight: bool = False) -> Path:
-    """Write ``fig`` to ``path`` atomically, in the format its suffix names (png without one)."""
+    """Write ``fig`` to ``path`` atomically, in the format its suffix names (png without one).
+
+    A png is written with a palette of ``PNG_PALETTE_COLOURS`` colours (see there why)."""
+    import io
+
     path = Path(path)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    bbox = "tight" if tight else None
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png", bbox_inches="tight" if tight else None)
+        if fmt != "png":
+            fig.savefig(tmp, dpi=dpi, format=fmt, bbox_inches=bbox)
+        else:
+            from PIL import Image
+
+            buffer = io.BytesIO()
+            fig.savefig(buffer, dpi=dpi, format="png", bbox_inches=bbox)
+            buffer.seek(0)
+            with Image.open(buffer) as image:
+                paletted = image.convert("RGB").quantize(PNG_PALETTE_COLOURS, method=Image.Quantize.MEDIANCUT)
+            paletted.save(tmp, format="png", optimize=True)
     return path
 
 

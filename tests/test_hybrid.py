@@ -362,7 +362,7 @@ def test_make_agent_builds_the_hgraph_agents():
     assert {"hgraph-factorial", "hgraph-rs"} <= set(agent_names())
     with pytest.raises(KeyError, match="unknown agent 'hgraph-nope'; known: .*hgraph-factorial, hgraph-rs"):
         make_agent("hgraph-nope")
-    with pytest.raises(KeyError, match="known: .*rrt, hgraph-factorial"):
+    with pytest.raises(KeyError, match="known: .*rrt, .*hgraph-factorial"):
         make_agent("nope")
 
 

@@ -9,7 +9,8 @@ Modules: :mod:`~ditree_gym.hybrid.pool` (the input protocol, cleaning, pool file
 :mod:`~ditree_gym.hybrid.graph` (the H-Graph, bridge candidates by radius or by DP alignment, the
 lazy shortest-route search, the geometric :func:`hybridize_xy`), :mod:`~ditree_gym.hybrid.bridges`
 (kinodynamic verification: replay, re-tracking, the pluggable tracker), :mod:`~ditree_gym.hybrid.core`
-(:func:`hybridize`, :class:`HybridConfig`), :mod:`~ditree_gym.hybrid.result` (:class:`HybridResult`),
+(:func:`hybridize`, :class:`HybridConfig`), :mod:`~ditree_gym.hybrid.shortcut` (kinodynamic
+shortcutting of one trajectory, alone or after H-Graph), :mod:`~ditree_gym.hybrid.result` (:class:`HybridResult`),
 :mod:`~ditree_gym.hybrid.params` (tuning constants), :mod:`~ditree_gym.hybrid.agent` (the H-Graph
 agents, also ``ditree_gym.planners.make_agent("hgraph-rs")``), :mod:`~ditree_gym.hybrid.plots` (the
 paper-style figure and the files ``ditree-gym plan`` writes for a fused result).
@@ -22,10 +23,12 @@ from ditree_gym.hybrid.graph import (STRATEGIES, Bridge, FusedRoute, GeometricRe
                                      radius_bridges)
 from ditree_gym.hybrid.pool import Candidate, CandidateLike, PoolError, PreparedPool, load_pool, prepare_pool, save_pool
 from ditree_gym.hybrid.result import HybridResult, gain_pct
+from ditree_gym.hybrid.shortcut import ShortcutConfig, shortcut, track_route
 
 __all__ = [
     "STRATEGIES", "Bridge", "Candidate", "CandidateLike", "ExecutedRoute", "ExpertTracker", "FusedRoute",
     "GeometricResult", "HGraph", "HybridConfig", "HybridResult", "KinodynamicVerifier", "PoolError", "PreparedPool",
     "RouteFollower", "RouteVerifier", "SearchOutcome", "Segment", "Tracker", "Verdict", "align", "alignment_bridges",
-    "gain_pct", "hybridize", "hybridize_xy", "load_pool", "prepare_pool", "radius_bridges", "save_pool",
+    "ShortcutConfig", "gain_pct", "hybridize", "hybridize_xy", "load_pool", "prepare_pool", "radius_bridges",
+    "save_pool", "shortcut", "track_route",
 ]

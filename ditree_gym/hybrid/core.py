@@ -33,6 +33,36 @@ from ditree_gym.hybrid.result import HybridResult
 from ditree_gym.metrics import path_length
 
 
+def check_number(owner: str, name: str, value, low: float, high: float = math.inf, low_open: bool = True,
+                 allow_none: bool = False) -> None:
+    """A ValueError naming ``owner``'s ``name`` unless ``value`` is a finite number in (low, high] ([low, high] when not ``low_open``)."""
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not math.isfinite(value) \
+            or not (value > low if low_open else value >= low) or value > high:
+        bound = f"{'>' if low_open else '>='} {low:g}" + ("" if high == math.inf else f" and <= {high:g}")
+        raise ValueError(f"{owner} {name} must be a number {bound}, got {value!r}")
+
+
+def check_integer(owner: str, name: str, value, low: int) -> None:
+    """A ValueError naming ``owner``'s ``name`` unless ``value`` is an integer (not a bool) >= ``low``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{owner} {name} must be an integer >= {low}, got {value!r}")
+
+
+def replay_check(scenario: Scenario, actions, snapshots, verify: bool = True) -> tuple[np.ndarray, str, float, float | None]:
+    """``(states, status, length, state_error)`` of an executed trajectory as reported: with ``verify``,
+    those of ``actions`` (T, 8) replayed in a fresh full-maze environment, and the largest |qpos|
+    difference from the executed ``snapshots`` (T + 1, S) (0: reproduced exactly; inf: it stopped
+    elsewhere); without, the executed states themselves (status "goal", error None)."""
+    if not verify:
+        return snapshots, "goal", path_length(snapshot_xy(snapshots)), None
+    rep = replay(scenario, actions)
+    q = ant_layout().qpos
+    err = float(np.abs(rep.snapshots[:, q] - snapshots[:, q]).max()) if rep.snapshots.shape == snapshots.shape else float("inf")
+    return rep.snapshots, rep.status, rep.length, err
+
+
 @dataclass(frozen=True)
 class HybridConfig:
     """Parameters of :func:`hybridize`; defaults and their reasons are in :mod:`ditree_gym.hybrid.params`.
@@ -66,18 +96,10 @@ class HybridConfig:
             raise ValueError(f"H-Graph strategy: unknown bridge strategy {self.strategy!r}; choose one of {STRATEGIES}")
 
         def number(name, low, high=math.inf, low_open=True, allow_none=False):
-            v = getattr(self, name)
-            if v is None and allow_none:
-                return
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v) \
-                    or not (v > low if low_open else v >= low) or v > high:
-                bound = f"{'>' if low_open else '>='} {low:g}" + ("" if high == math.inf else f" and <= {high:g}")
-                raise ValueError(f"H-Graph {name} must be a number {bound}, got {v!r}")
+            check_number("H-Graph", name, getattr(self, name), low, high, low_open, allow_none)
 
         def integer(name, low):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise ValueError(f"H-Graph {name} must be an integer >= {low}, got {v!r}")
+            check_integer("H-Graph", name, getattr(self, name), low)
 
         number("delta", 0.0, allow_none=True)
         number("bridge_budget_fraction", 0.0, 1.0)
@@ -139,13 +161,7 @@ def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = No
     def finish(actions, snapshots, fallback_reason: str, source: str, route: list, stats: dict) -> HybridResult:
         t_search = time.perf_counter() - t0 - excluded[0]
         t1 = time.perf_counter()
-        if cfg.verify_replay:
-            rep = replay(scen, actions)
-            snaps, status, length = rep.snapshots, rep.status, rep.length
-            q = ant_layout().qpos  # the replay must reproduce the states the verifier executed
-            err = float(np.abs(snaps[:, q] - snapshots[:, q]).max()) if snaps.shape == snapshots.shape else float("inf")
-        else:
-            snaps, status, length, err = snapshots, "goal", path_length(snapshot_xy(snapshots)), None
+        snaps, status, length, err = replay_check(scen, actions, snapshots, cfg.verify_replay)
         return HybridResult(actions=np.asarray(actions, dtype=np.float64), snapshots=snaps, length=float(length),
                             status=status, fallback=bool(fallback_reason), fallback_reason=fallback_reason,
                             source=source, route=route, time_s=t_search, replay_time_s=time.perf_counter() - t1,

@@ -82,3 +82,36 @@ MAX_ROUNDS: int = 200
 #: Tolerance (qpos/qvel units) within which all candidates must share the start state: they are
 #: replayed from one start, and every planner run starts from the scenario's exact reset state.
 START_TOLERANCE: float = 1e-6
+
+# ----- kinodynamic shortcutting (ditree_gym.hybrid.shortcut) -------------------------------------
+
+#: Shortcut attempts per trajectory. An attempt re-executes the trajectory from its first state to
+#: the goal (a few hundred to 2,000 steps, 1-10 s here), so the budget is counted in attempts, not
+#: seconds: a result then does not depend on the machine's load. Measured on the 15 factorial pools
+#: (docs/postprocessing.md), most of the gain comes from the first, whole-path attempt; 8 more
+#: random pairs add little but cost most of the time.
+SHORTCUT_ROUNDS: int = 8
+
+#: Extra clearance (units, beyond the 1.2 collision disk) of the route a shortcut tracks, tried in
+#: this order. The tracker's pure pursuit cuts corners by up to its look-ahead and the torso sways
+#: 0.2-0.3 units, so a route at exactly 1.2 from a corner collides; measured on the best candidates
+#: of Narrow, Shapes, RandHugeMedium2 and RaceTrack, tracking the inflated geodesic reached the goal
+#: on 3 of 4 at +0.3 and 4 of 4 at +0.6 (and +0.3 is the shorter where both work).
+SHORTCUT_MARGINS: tuple = (0.3, 0.6)
+
+#: Two states closer than this many steps (1 s of walking, about 1.3 units) are not worth a
+#: shortcut: the ant's sway alone changes a re-executed path by more than such a connection saves.
+SHORTCUT_MIN_GAP: int = 20
+
+#: A pair is simulated only when its local route is at least this much (units) shorter than the
+#: trajectory between the two states; below it the tracking noise (the executed length of a re-tracked
+#: route differs from the route's own by about +-0.5 %) decides, not the shortcut. Half a delta.
+SHORTCUT_MIN_SAVING: float = 0.5 * DELTA
+
+#: Steps after the shortcut's first state during which the wider ``BRIDGE_DRIFT_TOLERANCE`` applies:
+#: the ant still carries its old heading and speed, as after a bridge; the bridge window's length,
+#: ceil(BRIDGE_BUDGET_FRACTION x EDGE_STEPS) = 7 steps.
+SHORTCUT_TURN_STEPS: int = 7
+
+#: Random pairs drawn per attempt to find one with a clear, shorter local route (geometry only, cheap).
+SHORTCUT_PAIR_DRAWS: int = 200

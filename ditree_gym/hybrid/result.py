@@ -16,12 +16,12 @@ to rebuild the states, and refuses one whose replay does not reproduce the saved
 from __future__ import annotations
 
 import math
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, exact_float32, sha256_file, with_extension, write_json
+from ditree_gym._io import atomic_path, exact_float32, json_safe, sha256_file, with_extension, write_json
 from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
 from ditree_gym.envs.registration import ENV_REVISION
 from ditree_gym.hybrid.pool import read_arrays, read_sidecar
@@ -101,6 +101,12 @@ class HybridResult:
     #: was executed to the goal): below the best candidate's it is the result; above it, the result
     #: falls back and this says by how much H-Graph alone would have lost (the paper's negative gains).
     fused_length: float | None = None
+    #: Kinodynamic shortcutting (``strategy="shortcut"``, :func:`ditree_gym.hybrid.shortcut`): the
+    #: shortcuts kept and the length of the trajectory it started from; there ``candidate_bridges``
+    #: counts the pairs with a shorter clear route, ``bridges_verified`` the executions tried and
+    #: ``bridges_rejected`` those that collided, flipped or lost the route.
+    shortcuts_accepted: int = 0
+    input_length: float | None = None
 
     # ----- derived ---------------------------------------------------------------------------
     @property
@@ -131,7 +137,7 @@ class HybridResult:
 
     def summary(self) -> dict:
         """Every field but the arrays, plus ``n_states``, ``success`` and the three gains (JSON-ready)."""
-        out = {f.name: _plain(getattr(self, f.name)) for f in fields(self) if f.name not in ("actions", "snapshots")}
+        out = {f.name: json_safe(getattr(self, f.name)) for f in fields(self) if f.name not in ("actions", "snapshots")}
         out.update(n_states=self.n_states, success=self.success, gain_vs_best_pct=self.gain_vs_best_pct,
                    gain_vs_pool_mean_pct=self.gain_vs_pool_mean_pct, gain_vs_baseline_pct=self.gain_vs_baseline_pct)
         return out
@@ -250,19 +256,3 @@ def _fields_of(side: Path, meta: dict) -> dict:
 
 def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-def _plain(value):
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None  # JSON has no NaN / inf
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if hasattr(value, "__dataclass_fields__"):
-        return _plain(asdict(value))
-    return value

@@ -108,6 +108,29 @@ def make_planner(scenario: Scenario, cand: Candidate, make_proposer: ProposerFac
                           record={"agent": agent, "rs": cand.rs, "proposer": proposer_name})
 
 
+def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay: bool = True) -> PlanResult | None:
+    """The result saved at ``stem`` when it is the run ``wanted`` (a planner's ``params``) describes.
+
+    ``None`` when nothing is saved there, or when the saved files are damaged (named in a warning:
+    the caller plans the candidate again). A saved result of another run raises :class:`ResultClash`
+    naming what differs. ``replay=False`` checks the sidecar, checksum and shapes only (enough to
+    decide what to plan); otherwise the result is replayed as :meth:`PlanResult.load` does. The one
+    resume rule of agents and studies.
+    """
+    if not result_exists(stem):
+        return None
+    try:
+        done = PlanResult.load(stem, scenario=scenario, replay=replay)
+    except ResultLoadError as err:
+        warnings.warn(f"{err}; it will be planned again", stacklevel=3)
+        return None
+    differ = identity_mismatch(done.params, wanted)
+    if differ:
+        raise ResultClash(f"{stem}.json is another run ({describe_mismatch(differ)}); use another output folder or "
+                          f"remove it")
+    return done
+
+
 def plan_candidate(scenario: Scenario, cand: Candidate, budget: Budget, make_proposer: ProposerFactory, *,
                    agent: str, proposer_name: str, edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH,
                    stem=None, compact: bool = False) -> PlanResult:
@@ -119,16 +142,9 @@ def plan_candidate(scenario: Scenario, cand: Candidate, budget: Budget, make_pro
     agents and studies alike.
     """
     planner = make_planner(scenario, cand, make_proposer, agent, proposer_name, edge_steps, batch)
-    if stem is not None and result_exists(stem):
-        try:
-            done = PlanResult.load(stem, scenario=scenario)
-        except ResultLoadError as err:
-            warnings.warn(f"{err}; planning it again", stacklevel=2)
-        else:
-            differ = identity_mismatch(done.params, planner.params(budget))
-            if differ:
-                raise ResultClash(f"{stem}.json is another run ({describe_mismatch(differ)}); use another output "
-                                  f"folder or remove it")
+    if stem is not None:
+        done = saved_result(stem, planner.params(budget), scenario=scenario)
+        if done is not None:
             return done
     result = planner.plan(budget)
     if stem is not None:

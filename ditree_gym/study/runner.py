@@ -26,16 +26,13 @@ import signal
 import socket
 import threading
 import time
-import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 from ditree_gym._io import check_out_folder, json_safe, read_json_object, remove_temp_files, write_json
 from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
-from ditree_gym.planners.agents import Agent, Candidate, ResultClash, make_agent, plan_candidate
-from ditree_gym.planners.results import (PlanResult, ResultLoadError, describe_mismatch, identity_mismatch,
-                                         result_paths)
+from ditree_gym.planners.agents import Agent, Candidate, make_agent, plan_candidate, saved_result
 from ditree_gym.planners.rrt import Budget
 
 #: The studies that plan, each from the agent preset that defines its candidates (planners/*.toml):
@@ -138,20 +135,9 @@ def study_tasks(study: str, agent: Agent, budget: Budget, scenarios: list[Scenar
 
 def task_state(task: Task, agent: Agent) -> str:
     """``"done"`` (same run saved, checksum good), ``"todo"`` (absent or damaged: warned), or raises ResultClash."""
-    stem = Path(task.stem)
-    if not result_paths(stem)[1].is_file():
-        return "todo"
-    try:
-        done = PlanResult.load(stem, replay=False)  # sidecar, checksum and shapes; no replay needed here
-    except ResultLoadError as err:
-        warnings.warn(f"{err}; it will be planned again", stacklevel=2)
-        return "todo"
     wanted = agent.run_params(get_scenario(task.scenario), Candidate(task.seed, task.dgb, task.rs),
                               Budget(task.budget_seconds, task.budget_iterations, task.budget_clock))
-    differ = identity_mismatch(done.params, wanted)
-    if differ:
-        raise ResultClash(f"{stem}.json is another run ({describe_mismatch(differ)})")
-    return "done"
+    return "todo" if saved_result(task.stem, wanted, replay=False) is None else "done"
 
 
 def run_task(task: Task) -> dict:

@@ -1,0 +1,122 @@
+"""Kinodynamic shortcutting: shorter or unchanged, replayed from the start, deterministic, never worse.
+
+The fixture is the committed factorial pool of Narrow (real candidates of the shipped sampler, see
+tests/test_study_analysis.py), its shortest candidate rebuilt by replay.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ditree_gym.cli import _post_shortcut, main
+from ditree_gym.envs.dynamics import Propagation
+from ditree_gym.envs.planning import replay
+from ditree_gym.envs.scenarios import get_scenario
+from ditree_gym.hybrid import HybridResult, ShortcutConfig, shortcut
+from ditree_gym.planners.results import PlanResult
+
+NARROW = Path(__file__).resolve().parent.parent / "results" / "study" / "factorial" / "Narrow"
+ROUNDS = 2  # the whole-path attempt plus one random pair: enough to see a shortcut kept, a few seconds
+
+
+@pytest.fixture(scope="module")
+def best():
+    if not NARROW.is_dir():
+        pytest.fail(f"the committed study results are missing ({NARROW}); they are part of the repository")
+    ok = []
+    for side in sorted(NARROW.glob("seed*.json")):
+        meta = json.loads(side.read_text())
+        if meta["status"] == "goal":
+            ok.append((meta["length"], side.with_suffix("")))
+    return PlanResult.load(min(ok)[1])
+
+
+@pytest.fixture(scope="module")
+def shortened(best):
+    return shortcut(best, "Narrow", rounds=ROUNDS)
+
+
+def test_a_shortcut_is_shorter_and_replays_to_the_goal_in_a_fresh_environment(best, shortened):
+    assert shortened.status == "goal" and not shortened.fallback, shortened.fallback_reason
+    assert shortened.shortcuts_accepted >= 1 and shortened.input_length == pytest.approx(best.length)
+    assert shortened.length < best.length
+    rep = replay("Narrow", shortened.actions)
+    assert rep.status == "goal" and rep.length == pytest.approx(shortened.length, abs=1e-12)
+    # The kept prefix is the candidate's own actions, bit for bit, up to the first shortcut's state.
+    first = shortened.route[0]["from"]
+    assert np.array_equal(shortened.actions[:first], best.actions[:first])
+    # Each kept shortcut shortened the trajectory it was applied to.
+    lengths = [best.length] + [s["length"] for s in shortened.route]
+    assert all(b < a for a, b in zip(lengths, lengths[1:]))
+
+
+def test_shortcutting_is_deterministic_under_its_seed(best, shortened):
+    again = shortcut(best, "Narrow", rounds=ROUNDS)
+    assert np.array_equal(again.actions, shortened.actions) and again.route == shortened.route
+
+
+class _FailingTracker:
+    """A tracker whose every execution collides at once: no shortcut can be kept."""
+
+    def track(self, snapshot, route_xy, dynamics, validity, max_steps, rng, *, stop_index=None, max_deviation=None):
+        prop = dynamics.propagate(snapshot, np.zeros((1, 8)), validity)
+        return Propagation(prop.snapshots, prop.actions, "collision", 0, prop.layout)
+
+
+def test_when_no_shortcut_survives_the_input_comes_back_unchanged(best):
+    res = shortcut(best, "Narrow", rounds=ROUNDS, tracker=_FailingTracker())
+    assert res.fallback and res.shortcuts_accepted == 0 and res.bridges_rejected == res.bridges_verified >= 1
+    assert np.array_equal(res.actions, best.actions) and res.length == pytest.approx(best.length, abs=1e-12)
+    assert "none of" in res.fallback_reason
+
+
+def test_hgraph_plus_shortcut_keeps_the_pools_references_and_is_never_longer():
+    scen = get_scenario("Narrow")
+    fused = HybridResult.load(NARROW / "hgraph", scenario=scen)
+    res = shortcut(fused, scen, rounds=1)
+    assert res.length <= fused.length + 1e-12 and res.status == "goal"
+    assert res.best_individual == fused.best_individual and res.labels == fused.labels
+    assert res.gain_vs_best_pct >= fused.gain_vs_best_pct - 1e-9
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"rounds": -1}, "rounds"), ({"rounds": 1.5}, "rounds"), ({"margins": []}, "margins"),
+    ({"margins": "0.3"}, "margins"), ({"margins": [0.3, float("nan")]}, "margins"), ({"min_gap": 0}, "min_gap"),
+    ({"min_saving": -0.1}, "min_saving"), ({"verify_replay": "yes"}, "verify_replay"),
+])
+def test_bad_shortcut_settings_are_refused_naming_the_field(bad, match):
+    with pytest.raises(ValueError, match=match):
+        ShortcutConfig(**bad)
+
+
+def test_an_unsuccessful_trajectory_is_refused(best):
+    class Cut:
+        actions = best.actions[:10]
+        snapshots = best.snapshots[:11]
+
+    with pytest.raises(ValueError, match="successful"):
+        shortcut(Cut(), "Narrow")
+
+
+def test_the_plan_commands_post_step_saves_replays_and_resumes(best, tmp_path):
+    scen = get_scenario("Narrow")
+    row = _post_shortcut(scen, best, tmp_path, "baseline", 1, video=False, every=8)
+    stem = tmp_path / "Narrow" / "baseline+shortcut"
+    assert row["shortcut_length"] <= round(best.length, 2) and stem.with_suffix(".png").is_file()
+    saved = HybridResult.load(stem, scenario=scen)  # a compact-free save: states as executed
+    assert replay(scen, saved.actions).status == "goal"
+    mtime = stem.with_suffix(".json").stat().st_mtime_ns
+    assert _post_shortcut(scen, best, tmp_path, "baseline", 1, video=False, every=8) == row
+    assert stem.with_suffix(".json").stat().st_mtime_ns == mtime  # reused, not made again
+    _post_shortcut(scen, best, tmp_path, "baseline", 2, video=False, every=8)  # other rounds: made again
+    assert stem.with_suffix(".json").stat().st_mtime_ns != mtime
+
+
+def test_shortcut_rounds_without_post_is_refused_before_planning(tmp_path, capsys):
+    code = main(["plan", "--scenario", "Narrow", "--shortcut-rounds", "2", "--out", str(tmp_path / "o")])
+    assert code == 2 and "--post shortcut" in capsys.readouterr().err and not (tmp_path / "o").exists()
+    code = main(["plan", "--scenario", "Narrow", "--post", "shortcut", "--shortcut-rounds", "-1",
+                 "--out", str(tmp_path / "o")])
+    assert code == 2 and "rounds" in capsys.readouterr().err and not (tmp_path / "o").exists()
