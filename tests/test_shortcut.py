@@ -14,7 +14,7 @@ from ditree_gym.cli import _post_shortcut, main
 from ditree_gym.envs.dynamics import Propagation
 from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import get_scenario
-from ditree_gym.hybrid import HybridResult, ShortcutConfig, shortcut
+from ditree_gym.hybrid import HybridResult, ShortcutConfig, hybridize, shortcut
 from ditree_gym.planners.results import PlanResult
 
 NARROW = Path(__file__).resolve().parent.parent / "results" / "study" / "factorial" / "Narrow"
@@ -74,7 +74,11 @@ def test_when_no_shortcut_survives_the_input_comes_back_unchanged(best):
 
 def test_hgraph_plus_shortcut_keeps_the_pools_references_and_is_never_longer():
     scen = get_scenario("Narrow")
-    fused = HybridResult.load(NARROW / "hgraph", scenario=scen)
+    # An H-Graph result of the pool's three shortest candidates (the committed study keeps only the
+    # fused result's sidecar, and three candidates fuse in seconds).
+    ok = sorted((json.loads(p.read_text())["length"], p.with_suffix("")) for p in NARROW.glob("seed*.json")
+                if json.loads(p.read_text())["status"] == "goal")
+    fused = hybridize([PlanResult.load(stem) for _, stem in ok[:3]], scen)
     res = shortcut(fused, scen, rounds=1)
     assert res.length <= fused.length + 1e-12 and res.status == "goal"
     assert res.best_individual == fused.best_individual and res.labels == fused.labels

@@ -507,3 +507,10 @@ def make_agent(name: str, *, preset_folder=None, **overrides) -> Agent:
         return AGENTS[name](**params)
     except TypeError as err:
         raise PresetError(f"agent {name!r}: bad parameters {sorted(params)} ({err})") from None
+
+
+# OMPL's control planners (ompl-rrt, ompl-kpiece, ompl-est): ditree_gym/planners/ompl_peers.py, which imports this
+# module; `ompl` itself is imported only when one of them plans.
+from ditree_gym.planners.ompl_peers import OMPL_AGENTS  # noqa: E402
+
+AGENTS.update(OMPL_AGENTS)

@@ -10,6 +10,8 @@ and plans nothing. Per scenario:
   fused result is saved compact beside the candidates (``hgraph*.npz/json``: actions, xy, every
   statistic) with the checksums of the candidate files it fused, so a rerun reuses it only while
   its inputs are unchanged; loading it replays its actions from the start in a fresh environment.
+  The committed study keeps only the sidecars (the numbers) of fused results; their arrays are
+  git-ignored and made again here when absent (a few minutes for the whole study).
 * **rows.** Best ind., Pool mean, Baseline len, H-Graph and the three gains as the paper defines
   them, beside the paper's numbers and the geodesic lower bound, plus what the paper lacks
   (successes, H-Graph / bound, bridges found / verified / rejected, hybridization time, the raw
@@ -36,7 +38,7 @@ from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
 from ditree_gym.hybrid.result import gain_pct
 from ditree_gym.metrics import frechet_spread, h_signature, homotopy_classes, obstacle_anchors
 from ditree_gym.planners.agents import Candidate, make_agent
-from ditree_gym.planners.results import PlanResult, ResultLoadError, result_paths
+from ditree_gym.planners.results import PlanResult, ResultLoadError, result_exists, result_paths
 
 #: The paper's tables as CSV (copied from ``../shared/paper/tables``), shipped with the package.
 PAPER_DIR = Path(__file__).resolve().parent / "paper"
@@ -128,7 +130,9 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
         return None
     stem = fused_path(root, pool, scenario)
     inputs = data.inputs()
-    if not force and result_paths(stem)[1].is_file():
+    # Both files: the committed study keeps a fused result's sidecar (its numbers) but not its
+    # arrays (git-ignored to keep results/ small), which this function makes again in minutes.
+    if not force and result_exists(stem):
         try:
             saved = read_json_object(result_paths(stem)[1], "fused result")
             if saved.get("inputs") == inputs:

@@ -1,0 +1,680 @@
+"""OMPL's control planners as classical peers of DiTree, in this project's harness.
+
+Agents ``ompl-rrt``, ``ompl-kpiece`` and ``ompl-est`` run ``ompl.control.RRT``, ``KPIECE1`` and
+``EST`` from OMPL's Python bindings (``pip install 'ditree-gym[ompl]'``, the ``ompl==2.0.1`` wheel)
+on the same problem as every other agent: the same true dynamics, the same collision disk and flip
+test at every physics sub-step, the same goal disk, and the same replay check from the start in a
+fresh full-maze environment. They return a :class:`~ditree_gym.planners.results.PlanResult`, so
+saving, resuming, ``predict`` and ``evaluate_policy`` work as for the other agents::
+
+    agent = make_agent("ompl-kpiece")                 # planners/ompl-kpiece.toml
+    result = agent.plan("Narrow", budget=120, out="runs/ompl")
+    result.success, result.status, result.length
+
+**SST and PDST are not reachable** with ompl 2.0.1. Its bindings define the classes
+``ompl.control.SST`` and ``PDST`` (as subclasses of ``ompl.base.Planner``) but bind no
+constructor: calling them raises ``TypeError: ... no constructor defined!``. The other routes were
+probed and lead nowhere: ``SimpleSetup.setPlannerAllocator`` and ``tools.Benchmark.addPlannerAllocator``
+take a Python callable that must itself return a planner object, which again needs the missing
+constructor; the planner ``SimpleSetup`` picks when none is set is KPIECE1 here (probed), not
+SST; ``ompl.geometric`` has no SST; and a planner cannot be handed over from C++ any other way
+(``libompl.so`` exports ``ompl::control::SST::SST(SpaceInformationPtr const&)``, but creating a
+shared-pointer-owned C++ object outside the bindings and passing it to ``setPlanner`` has no
+supported path). The binding source in OMPL's repository
+(``py-bindings/control/planners/sst/SST.cpp``) now binds a constructor, so a later wheel may expose it (:func:`probe_planners` says what the installed one constructs). SST is left out
+here; no SST is written in this project.
+
+**State space.** A compound space of two real-vector subspaces holding *all* of MuJoCo's
+integration state (``mjSTATE_INTEGRATION``, the snapshot of :mod:`ditree_gym.envs.dynamics`):
+
+* ``xy`` (2): the torso centre, maze units, world, bounded by the maze, weight 1;
+* ``mujoco`` (S - 2 + 2): every other snapshot entry in snapshot order (time, the rest of qpos,
+  qvel, the solver warm start, ctrl, applied forces), then two flags written by the propagator
+  (the sub-step verdict of the step that produced the state, and a goal latch, below); bounds
+  +-:data:`INTEGRATION_BOUND` ([0, 0] for the flags, so that states OMPL samples read "valid, not
+  at the goal"), weight 0.
+
+Why not qpos + qvel alone: restoring positions and velocities without the solver warm start
+changes later states in the last bits (see :mod:`ditree_gym.envs.dynamics`), so a state OMPL
+extends later would not be the state the env reaches by replaying the actions, and the replay
+check could only be approximate. Holding the whole integration state, every OMPL state is exactly
+the env's state after those actions, so the replay from the start must reproduce OMPL's states
+bit for bit; nothing of MuJoCo's state lives outside the OMPL state vector.
+
+Why weight 0 on everything but xy: the metric decides which tree state a planner extends toward a
+random sample. Our uniform-control RRT (``rrt``) and DiTree pick the tree node nearest in torso xy;
+giving OMPL the same metric compares the planners' search rules, not metric choices. A uniform
+random sample of the other 27 body dimensions (joint angles, velocities) cannot be steered toward
+by one random torque held for a few steps, and would otherwise dominate the distance. The planners'
+random samples in the ``mujoco`` subspace are drawn (OMPL samples every subspace) and never used.
+
+**Controls.** 8 torques in [-1, 1] (``RealVectorControlSpace``), sampled uniformly by OMPL's own
+control sampler, each held for a random number of env steps in
+[:data:`MIN_DURATION_STEPS`, :data:`MAX_DURATION_STEPS`]; OMPL's propagation step is one env step
+(``params.CONTROL_DT`` = 0.05 s), so a duration in steps is an integer number of env steps.
+
+**Propagation and validity.** The ``StatePropagator`` (a Python callable OMPL calls once per step)
+runs the step through :meth:`AntDynamics.propagate <ditree_gym.envs.dynamics.AntDynamics.propagate>`
+(the project's true dynamics, wall-free model) from the exact snapshot the OMPL state holds, which
+applies :class:`~ditree_gym.envs.validity.StateValidity` (1.2 disk against the walls, flip test)
+at each of the step's physics sub-steps. The verdict is written into the result state's flag;
+OMPL's validity checker reads it, so a step is rejected when any of its sub-steps collided or
+flipped, exactly as the env terminates. Because the propagator is called step by step, it
+simulates :data:`LOOKAHEAD_STEPS` steps of the control at once and serves the next calls from
+them while OMPL continues that control from the state they start from (the same physics, so the
+same bits; only the validity check's overhead is shared).
+
+**Goal.** A ``GoalRegion`` whose threshold is the success radius (1.8) around the goal point.
+OMPL tests the goal only at the end of a motion (a control held for several steps), while the env
+succeeds at the first step whose state is inside the disk. The propagator therefore sets a goal
+latch in every state after the motion passed through the disk, and the goal counts a latched state
+as satisfied; a solution's actions are cut at the first step inside the disk, where the replay ends.
+
+**Results.** Every OMPL path (exact or approximate) is turned into per-step actions (T, 8) and
+replayed from the start in a fresh full-maze environment (:func:`ditree_gym.envs.planning.replay`);
+the replay must end as OMPL claims (the goal for an exact solution, no event for an approximate one)
+with OMPL's states at every control boundary. Only such a replay-verified exact solution is a
+success. A mismatch is not raised away nor hidden: the result says ``status="replay_mismatch"``,
+``success=False``, with ``stats["replay_status"]`` and ``stats["replay_max_diff"]``, and a warning
+is issued.
+
+**Budgets and seeds.** Seconds on the wall or CPU clock and/or iterations, through a Python
+``PlannerTerminationCondition`` that OMPL evaluates once per planner iteration (one sampled motion);
+an iteration budget of N lets exactly N iterations run. ``ompl.util.RNG.setSeed(seed)`` is called
+before every run, so that all of OMPL's generators of that run (planner, state and control
+samplers) are seeded from it: under an iteration budget a seed fixes the run bit for bit, also
+when several runs share a process (``tests/test_ompl.py`` checks it). OMPL refuses seed 0, so the
+OMPL agents do too. With ompl 2.0.1 the goal bias can be set on RRT only (``KPIECE1`` and ``EST``
+bind no setter and no parameter set): they run at OMPL's default, 0.05.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+import warnings
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from ditree_gym.envs.dynamics import ACTION_DIM, AntDynamics
+from ditree_gym.envs.planning import replay
+from ditree_gym.envs.registration import ENV_REVISION
+from ditree_gym.envs.scenarios import Scenario, get_scenario
+from ditree_gym.envs.validity import COLLISION, FLIP, VALID, StateValidity
+from ditree_gym.metrics import path_length
+from ditree_gym.params import CONTROL_DT
+from ditree_gym.planners.agents import Agent, Candidate, saved_result
+from ditree_gym.planners.params import REPLAY_ATOL, UNIFORM_HOLD_STEPS
+from ditree_gym.planners.proposer import UNIFORM, ProposerUnavailable
+from ditree_gym.planners.results import PlanResult
+from ditree_gym.planners.rrt import _CLOCK_FUNCS, Budget, check_seed, check_unit_interval
+
+# ----- tuning constants (each with its reason) -------------------------------------------------------
+
+#: The OMPL release these peers are written and tested against (the ``ompl`` extra pins it): the
+#: Python bindings change between releases (2.0.1 binds no SST constructor, no parameter sets).
+OMPL_VERSION = "2.0.1"
+
+#: Shortest and longest time a sampled control is held, in env steps of 0.05 s (OMPL samples the
+#: duration uniformly in this range, both ends included). Our uniform-control RRT holds each draw
+#: for ``UNIFORM_HOLD_STEPS`` = 8 steps, the hold its measurement found to keep the coverage of
+#: per-step draws with fewer flips (``planners/params.py``); OMPL draws a duration per control
+#: instead, so the range is centred on that hold (mean 8 steps), from half of it (shorter holds
+#: flip more) to one and a half times it (one torque held much longer only folds the legs).
+MIN_DURATION_STEPS: int = UNIFORM_HOLD_STEPS // 2
+MAX_DURATION_STEPS: int = UNIFORM_HOLD_STEPS + UNIFORM_HOLD_STEPS // 2
+
+#: Env steps simulated ahead when OMPL starts (or leaves) a motion. OMPL calls the propagator once
+#: per env step, and one call of ``AntDynamics.propagate`` costs about as much in its validity check
+#: for several steps as for one (measured on Narrow while a study loaded both cores: 500 us for one
+#: step, 302 us per step for four); the steps ahead are kept and served, bit-identical, while OMPL
+#: continues the same control from the state they start from. A motion runs at least
+#: ``MIN_DURATION_STEPS`` steps unless it collides (where the look-ahead stops too), so the first
+#: chunk is never wasted and a later one wastes at most ``LOOKAHEAD_STEPS - 1`` steps.
+LOOKAHEAD_STEPS: int = MIN_DURATION_STEPS
+
+#: Side of a KPIECE / EST projection cell over torso xy (maze units). A quarter of a 4-unit maze
+#: cell: a motion of at most 12 steps moves the ant under one unit, so a cell holds the ends of a
+#: few motions, and a corridor is four cells wide, enough for the planners' coverage grid to tell
+#: its middle from its walls. OMPL's own default (a twentieth of each maze extent) would give cells
+#: of 1.2 to 5 units across the 15 scenarios, coarser than the corridors' free width on the largest.
+PROJECTION_CELL: float = 1.0
+
+#: Bounds of every non-xy dimension of the state space (time, joint angles, velocities, solver warm
+#: start, flags). They never bind: OMPL only needs finite bounds to accept the start state and to
+#: draw (unused) uniform samples; accelerations in the warm start stay far below 1e12.
+INTEGRATION_BOUND: float = 1e12
+
+#: OMPL's own default goal bias of its control RRT, KPIECE1 and EST (the only value ompl 2.0.1 lets
+#: KPIECE1 and EST run at); also the ``rrt`` agent's DGB.
+OMPL_GOAL_BIAS: float = 0.05
+
+#: Agent suffix -> ``ompl.control`` class for the planners that construct with ompl 2.0.1.
+PLANNERS: dict[str, str] = {"rrt": "RRT", "kpiece": "KPIECE1", "est": "EST"}
+#: Planners of ``ompl.control`` that exist in the bindings but cannot be constructed (see the module docstring).
+UNREACHABLE: dict[str, str] = {"sst": "SST", "pdst": "PDST"}
+#: Planners whose goal bias the 2.0.1 bindings let us set.
+GOAL_BIAS_SETTABLE = ("RRT",)
+
+# Layout of the ``mujoco`` subspace's two trailing flags.
+_FLAGS = 2
+_VERDICT, _LATCH = -2, -1
+
+
+class OMPLUnavailable(ProposerUnavailable, ImportError):
+    """OMPL's Python bindings are not installed (or not the version these peers need)."""
+
+
+def import_ompl():
+    """``(ompl.base, ompl.control, ompl.util)``, or :class:`OMPLUnavailable` naming the extra to install."""
+    try:
+        from ompl import base as ob
+        from ompl import control as oc
+        from ompl import util as ou
+    except ImportError as err:
+        raise OMPLUnavailable(f"the OMPL peers need OMPL's Python bindings, which are not installed here ({err}); "
+                              f"install them with: pip install 'ditree-gym[ompl]' (ompl=={OMPL_VERSION})") from None
+    return ob, oc, ou
+
+
+def ompl_version() -> str | None:
+    """The installed ``ompl`` distribution's version, or None."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ompl")
+    except PackageNotFoundError:
+        return None
+
+
+def planner_class_name(planner: str) -> str:
+    """The ``ompl.control`` class for ``planner`` (``"rrt"``, ``"kpiece"``, ``"est"`` or the class name itself).
+
+    Unknown names raise a KeyError listing the known ones; SST and PDST a ValueError saying why
+    they are left out.
+    """
+    if not isinstance(planner, str):
+        raise TypeError(f"an OMPL planner is named by a string, one of {', '.join(PLANNERS)}; got {planner!r}")
+    key = planner.lower()
+    by_class = {v.lower(): v for v in PLANNERS.values()}
+    if key in PLANNERS:
+        return PLANNERS[key]
+    if key in by_class:
+        return by_class[key]
+    if key in UNREACHABLE or key in (v.lower() for v in UNREACHABLE.values()):
+        cls = UNREACHABLE.get(key, planner.upper())
+        raise ValueError(f"OMPL planner {cls} cannot be constructed from ompl {OMPL_VERSION}'s Python bindings (the "
+                         f"class is bound without a constructor); known planners: {', '.join(PLANNERS)}")
+    raise KeyError(f"unknown OMPL planner {planner!r}; known: {', '.join(PLANNERS)} "
+                   f"(ompl.control {', '.join(PLANNERS.values())}); {', '.join(UNREACHABLE.values())} are not reachable "
+                   f"with ompl {OMPL_VERSION}")
+
+
+def probe_planners() -> dict[str, str]:
+    """Which ``ompl.control`` planners construct here: ``{class name: "ok" or the error}`` (needs ompl)."""
+    ob, oc, ou = import_ompl()
+    space = ob.RealVectorStateSpace(1)
+    bounds = ob.RealVectorBounds(1)
+    bounds.setLow(-1.0)
+    bounds.setHigh(1.0)
+    space.setBounds(bounds)
+    cspace = oc.RealVectorControlSpace(space, 1)
+    cspace.setBounds(bounds)
+    si = oc.SpaceInformation(space, cspace)
+    out = {}
+    for cls in list(PLANNERS.values()) + list(UNREACHABLE.values()):
+        try:
+            getattr(oc, cls)(si)
+            out[cls] = "ok"
+        except Exception as err:  # noqa: BLE001 - the probe reports whatever the bindings say
+            out[cls] = f"{type(err).__name__}: {err}"
+    return out
+
+
+def check_ompl_seed(seed) -> int:
+    """``seed`` as an int OMPL's RNG accepts (1 to 2**32 - 1: 0 is ignored by ``RNG.setSeed``), or a ValueError."""
+    seed = check_seed(seed)
+    if not 1 <= seed < 2**32:
+        raise ValueError(f"OMPL's RNG takes seeds from 1 to 2**32 - 1 (it ignores 0), got {seed}")
+    return seed
+
+
+def ompl_budget(budget=None, iterations=None) -> Budget:
+    """A :class:`Budget` OMPL can run under (seconds on the wall or CPU clock and/or iterations), or an error naming the problem."""
+    if budget is not None and (isinstance(budget, bool) or not isinstance(budget, (Budget, int, float, np.integer, np.floating))):
+        raise TypeError(f"an OMPL budget is a Budget or a number of seconds, got {type(budget).__name__} {budget!r}")
+    return Budget.of(budget, iterations)
+
+
+@contextlib.contextmanager
+def _ompl_log(ou, level):
+    """OMPL's log level set to ``level`` for the block (its Info lines would go to stdout, which the CLI prints JSON on)."""
+    previous = ou.getLogLevel()
+    ou.setLogLevel(level)
+    try:
+        yield
+    finally:
+        ou.setLogLevel(previous)
+
+
+class _AntProblem:
+    """The OMPL spaces, propagator, validity checker, goal and projection of one scenario (one planning run)."""
+
+    def __init__(self, scenario: Scenario, ob, oc):
+        self.scenario = scenario
+        self.validity = StateValidity(scenario.maze, scenario.goal_xy)
+        self.dynamics = AntDynamics()
+        layout = self.dynamics.layout
+        self.size = layout.size
+        x0 = layout.qpos.start
+        self.xy_index = np.array([x0, x0 + 1])
+        self.rest_index = np.array([i for i in range(layout.size) if i not in (x0, x0 + 1)])
+        self.n_rest = len(self.rest_index) + _FLAGS
+
+        space = ob.CompoundStateSpace()
+        xy = ob.RealVectorStateSpace(2)
+        lo, hi = scenario.maze.bounds
+        b = ob.RealVectorBounds(2)
+        for d in range(2):
+            b.setLow(d, float(lo[d]))
+            b.setHigh(d, float(hi[d]))
+        xy.setBounds(b)
+        rest = ob.RealVectorStateSpace(self.n_rest)
+        rb = ob.RealVectorBounds(self.n_rest)
+        rb.setLow(-INTEGRATION_BOUND)
+        rb.setHigh(INTEGRATION_BOUND)
+        for flag in (_VERDICT, _LATCH):
+            # [0, 0]: a state OMPL samples (EST's valid-state sampler draws its expansion targets)
+            # carries "valid, no goal"; only the propagator writes other values (see _is_valid).
+            rb.setLow(self.n_rest + flag, 0.0)
+            rb.setHigh(self.n_rest + flag, 0.0)
+        rest.setBounds(rb)
+        space.addSubspace(xy, 1.0)
+        space.addSubspace(rest, 0.0)
+        cspace = oc.RealVectorControlSpace(space, ACTION_DIM)
+        cb = ob.RealVectorBounds(ACTION_DIM)
+        cb.setLow(-1.0)
+        cb.setHigh(1.0)
+        cspace.setBounds(cb)
+
+        problem = self
+
+        class XYProjection(ob.ProjectionEvaluator):
+            def getDimension(self):
+                return 2
+
+            def project(self, state, projection):
+                s = state[0]
+                projection[0] = s[0]
+                projection[1] = s[1]
+
+        class SuccessDisk(ob.GoalRegion):
+            def distanceGoal(self, state):
+                if state[1][problem.n_rest + _LATCH] > 0.5:
+                    return 0.0  # the motion passed through the disk (the goal latch)
+                s = state[0]
+                return math.hypot(s[0] - problem.goal[0], s[1] - problem.goal[1])
+
+        self.goal = (float(scenario.goal_xy[0]), float(scenario.goal_xy[1]))
+        self.projection = XYProjection(space)
+        space.registerDefaultProjection(self.projection)
+        si = oc.SpaceInformation(space, cspace)
+        si.setStatePropagator(self._propagate)
+        si.setStateValidityChecker(self._is_valid)
+        si.setPropagationStepSize(CONTROL_DT)
+        si.setMinMaxControlDuration(MIN_DURATION_STEPS, MAX_DURATION_STEPS)
+        si.setup()
+        self.space, self.cspace, self.si = space, cspace, si
+        self.goal_region = SuccessDisk(si)
+        self.goal_region.setThreshold(self.validity.success_radius)
+        self.calls = self.simulated_steps = 0
+        self.t_physics = 0.0
+        # (snapshot bytes, action bytes) -> (next snapshot, verdict, in goal disk) for the steps simulated ahead.
+        self._ahead: dict = {}
+
+    # ----- state conversion ----------------------------------------------------------------------
+    def read(self, state) -> tuple[np.ndarray, int, bool]:
+        """``(snapshot (S,), verdict, goal latch)`` of an OMPL state."""
+        snap = np.empty(self.size)
+        s0, s1 = state[0], state[1]
+        snap[self.xy_index[0]], snap[self.xy_index[1]] = s0[0], s0[1]
+        n = self.n_rest
+        snap[self.rest_index] = [s1[i] for i in range(n - _FLAGS)]
+        return snap, int(s1[n + _VERDICT]), bool(s1[n + _LATCH] > 0.5)
+
+    def write(self, state, snapshot: np.ndarray, verdict: int, latch: bool) -> None:
+        s0, s1 = state[0], state[1]
+        s0[0], s0[1] = float(snapshot[self.xy_index[0]]), float(snapshot[self.xy_index[1]])
+        for i, v in enumerate(snapshot[self.rest_index].tolist()):
+            s1[i] = v
+        n = self.n_rest
+        s1[n + _VERDICT] = float(verdict)
+        s1[n + _LATCH] = 1.0 if latch else 0.0
+
+    def start_state(self, snapshot: np.ndarray):
+        st = self.space.allocState()
+        self.write(st, snapshot, VALID, bool(self.validity.at_goal(snapshot[self.xy_index])))
+        return st
+
+    # ----- OMPL callbacks --------------------------------------------------------------------------
+    def _propagate(self, state, control, duration, result) -> None:
+        t0 = time.perf_counter()
+        snap, _, latch = self.read(state)
+        steps = max(1, int(round(duration / CONTROL_DT)))  # OMPL passes one propagation step (one env step)
+        action = np.array([control[i] for i in range(ACTION_DIM)])
+        for _ in range(steps):
+            key = (snap.tobytes(), action.tobytes())
+            if key not in self._ahead:
+                self._simulate_ahead(snap, action)
+            snap, verdict, in_goal = self._ahead[key]
+            latch = latch or in_goal
+            if verdict != VALID:
+                break
+        self.write(result, snap, verdict, latch)
+        self.calls += 1
+        self.t_physics += time.perf_counter() - t0
+
+    def _simulate_ahead(self, snap: np.ndarray, action: np.ndarray) -> None:
+        """Hold ``action`` for ``LOOKAHEAD_STEPS`` steps from ``snap`` through ``AntDynamics.propagate`` (sub-step
+        validity included) and keep each step's outcome, keyed by the state it starts from."""
+        prop = self.dynamics.propagate(snap, np.tile(action, (LOOKAHEAD_STEPS, 1)), self.validity, stop_at_goal=False)
+        code = {"collision": COLLISION, "flip": FLIP}.get(prop.status, VALID)
+        in_goal = self.validity.at_goal(prop.snapshots[:, self.xy_index])
+        a = action.tobytes()
+        self._ahead = {}
+        before = snap
+        for i, after in enumerate(prop.snapshots):
+            verdict = code if i == prop.event_step else VALID
+            self._ahead[(before.tobytes(), a)] = (after, verdict, bool(in_goal[i]) and verdict == VALID)
+            before = after
+        self.simulated_steps += len(prop)
+
+    def _is_valid(self, state) -> bool:
+        # The verdict of every physics sub-step of the step that produced this state (the propagator's).
+        # States OMPL samples itself carry VALID (their flag's bounds are [0, 0]): they are only
+        # targets to steer toward (RRT's and EST's samples), never tree states, which all come from
+        # the propagator. Judging them by their xy disk too would cost a wall query per step.
+        return state[1][self.n_rest + _VERDICT] == VALID
+
+
+class OMPLPlanner:
+    """One OMPL control planner on one scenario (see the module docstring).
+
+    Arguments: ``scenario`` (name or :class:`Scenario`), ``planner`` (``"rrt"``, ``"kpiece"``,
+    ``"est"``), ``seed`` (1 to 2**32 - 1), ``goal_bias`` (in [0, 1]; RRT only, the others run at
+    OMPL's 0.05), ``record`` (extra entries for the result's ``params``, e.g. the agent).
+    """
+
+    def __init__(self, scenario: "Scenario | str", planner: str = "rrt", *, seed: int = 42,
+                 goal_bias: float = OMPL_GOAL_BIAS, record: dict | None = None):
+        self.scenario = get_scenario(scenario)
+        self.planner = planner_class_name(planner)
+        self.seed = check_ompl_seed(seed)
+        self.goal_bias = check_goal_bias(self.planner, goal_bias)
+        self.record = dict(record or {})
+
+    def identity(self) -> dict:
+        """The ``proposer_identity`` of this planner's results: what, besides seed and budget, makes its runs."""
+        return {"name": "ompl", "planner": self.planner, "ompl": OMPL_VERSION, "min_duration_steps": MIN_DURATION_STEPS,
+                "max_duration_steps": MAX_DURATION_STEPS, "projection_cell": PROJECTION_CELL,
+                "metric": "torso xy (full integration state held, weight 0)"}
+
+    def params(self, budget: Budget) -> dict:
+        return dict(self.record, scenario=self.scenario.name, seed=self.seed, dgb=self.goal_bias, rs=None,
+                    proposer=f"ompl-{self.planner}", ompl_planner=self.planner,
+                    budget_seconds=budget.seconds, budget_iterations=budget.iterations, budget_clock=budget.clock,
+                    edge_steps=MAX_DURATION_STEPS, batch=1, min_duration_steps=MIN_DURATION_STEPS,
+                    env_revision=ENV_REVISION, problem=self.scenario.identity(), proposer_identity=self.identity())
+
+    def plan(self, budget: "Budget | float | None" = None, iterations: int | None = None) -> PlanResult:
+        """Run the planner until it solves the problem or the budget is spent; return the replay-checked result."""
+        budget = ompl_budget(budget, iterations)
+        ob, oc, ou = import_ompl()
+        t_start, cpu_start = time.perf_counter(), time.process_time()
+        clock = _CLOCK_FUNCS[budget.clock]
+        deadline = clock() + budget.seconds if budget.seconds is not None else math.inf
+        max_iter = budget.iterations if budget.iterations is not None else math.inf
+
+        with _ompl_log(ou, ou.LOG_WARN):
+            with _ompl_log(ou, ou.LOG_NONE):
+                # Reseeds OMPL's seed generator; the generators of this run are all created below. OMPL
+                # logs an error when generators existed before (earlier runs in this process), although
+                # the new seed does take effect for every generator made afterwards (tested).
+                ou.RNG.setSeed(self.seed)
+            prob = _AntProblem(self.scenario, ob, oc)
+            root = prob.dynamics.initial_snapshot(self.scenario.start_xy)
+            pdef = ob.ProblemDefinition(prob.si)
+            pdef.addStartState(prob.start_state(root))
+            pdef.setGoal(prob.goal_region)
+            planner = getattr(oc, self.planner)(prob.si)
+            if self.planner in GOAL_BIAS_SETTABLE:
+                planner.setGoalBias(self.goal_bias)
+            planner.setProblemDefinition(pdef)
+            planner.setup()
+            # After setup: the planner's configuration step sizes the projection's cells first.
+            for d in range(2):
+                prob.projection.setCellSizes(d, PROJECTION_CELL)
+
+            counter = {"iterations": 0, "reason": None}
+
+            def terminate() -> bool:
+                if counter["iterations"] >= max_iter:
+                    counter["reason"] = "iterations"
+                    return True
+                if clock() >= deadline:
+                    counter["reason"] = "time"
+                    return True
+                counter["iterations"] += 1
+                return False
+
+            t_solve = time.perf_counter()
+            status = planner.solve(ob.PlannerTerminationCondition(terminate))
+            t_end_solve = time.perf_counter()
+            exact = bool(pdef.hasExactSolution())
+            path = pdef.getSolutionPath() if pdef.hasSolution() else None
+            controls, durations, boundary = self._path_arrays(prob, path)
+            tree_xy, tree_parent = self._tree(prob, planner, ob)
+
+        t_solution = (t_end_solve - t_start) if exact else None
+        actions = np.repeat(controls, durations, axis=0) if len(controls) else np.empty((0, ACTION_DIM))
+        ends = np.cumsum(durations).astype(np.int64)
+
+        t2 = time.perf_counter()
+        check = self._verify(actions, ends, boundary, exact, root)
+        t_replay = time.perf_counter() - t2
+        rep = check["replay"]
+        success = exact and check["ok"]
+        if not check["ok"]:
+            result_status = "replay_mismatch"
+            warnings.warn(f"{self.scenario.name}, OMPL {self.planner} seed {self.seed}: {check['why']}; reported as "
+                          f"status 'replay_mismatch', not as a success", stacklevel=2)
+        elif exact:
+            result_status = "goal"
+        else:
+            result_status = counter["reason"] or f"ompl:{status}"
+
+        wall = time.perf_counter() - t_start
+        search = t_end_solve - t_solve
+        edge_xy = tree_xy[1:].astype(np.float32) if len(tree_xy) else np.empty((0, 2), np.float32)
+        offsets = np.concatenate([[0, 0], np.arange(1, len(tree_xy))]).astype(np.int64) if len(tree_xy) else np.zeros(1, np.int64)
+        return PlanResult(
+            success=bool(success), status=result_status, snapshots=rep.snapshots, actions=rep.actions,
+            length=path_length(rep.xy), wall_time=wall, time_to_solution=t_solution if success else None,
+            iterations=int(counter["iterations"]), tree_size=int(len(tree_xy)),
+            time_breakdown={"planner": max(0.0, search - prob.t_physics), "physics": prob.t_physics, "replay": t_replay,
+                            "rest": max(0.0, wall - search - t_replay)},
+            params=self.params(budget),
+            stats={"ompl_status": str(status), "ompl_exact": exact, "propagations": prob.calls,
+                   "env_steps": prob.calls, "simulated_steps": prob.simulated_steps, "path_controls": int(len(controls)),
+                   "path_steps": int(ends[-1]) if len(ends) else 0, "replay_status": rep.status,
+                   "replay_max_diff": check["max_diff"], "cpu_time": time.process_time() - cpu_start,
+                   "search_time": search},
+            replay_identical=check["identical"],
+            tree_xy=tree_xy.astype(np.float32), tree_parent=tree_parent, tree_edge_xy=edge_xy, tree_edge_offsets=offsets,
+        )
+
+    # ----- helpers -----------------------------------------------------------------------------------
+    @staticmethod
+    def _path_arrays(prob: _AntProblem, path):
+        """``(controls (n, 8), durations (n,) env steps, boundary snapshots (n + 1, S))`` of an OMPL PathControl."""
+        if path is None:
+            return np.empty((0, ACTION_DIM)), np.empty(0, np.int64), np.empty((0, prob.size))
+        n = path.getControlCount()
+        controls = np.array([[path.getControl(i)[j] for j in range(ACTION_DIM)] for i in range(n)]).reshape(n, ACTION_DIM)
+        durations = np.array([int(round(path.getControlDuration(i) / CONTROL_DT)) for i in range(n)], dtype=np.int64)
+        boundary = np.array([prob.read(path.getState(i))[0] for i in range(path.getStateCount())]).reshape(-1, prob.size)
+        return controls, durations, boundary
+
+    @staticmethod
+    def _tree(prob: _AntProblem, planner, ob) -> tuple[np.ndarray, np.ndarray]:
+        """Tree node xy (N, 2) and parents (N,), the root first (parent -1), from OMPL's planner data.
+
+        OMPL keeps a motion's end state only, so the figures draw each edge straight from its parent.
+        """
+        data = ob.PlannerData(prob.si)
+        planner.getPlannerData(data)
+        n = data.numVertices()
+        if n == 0:
+            return np.empty((0, 2)), np.empty(0, np.int32)
+        roots = [data.getStartIndex(i) for i in range(data.numStartVertices())] or [0]
+        order, parent_of, seen = [], {}, set()
+        for r in roots:
+            stack = [r]
+            parent_of[r] = -1
+            while stack:
+                v = stack.pop()
+                if v in seen:
+                    continue
+                seen.add(v)
+                order.append(v)
+                for child in data.getEdges(v):
+                    if child not in seen:
+                        parent_of[child] = v
+                        stack.append(child)
+        position = {v: i for i, v in enumerate(order)}
+        xy = np.empty((len(order), 2))
+        for i, v in enumerate(order):
+            s = data.getVertex(v).getState()[0]
+            xy[i] = s[0], s[1]
+        parent = np.array([position.get(parent_of[v], -1) if parent_of[v] >= 0 else -1 for v in order], dtype=np.int32)
+        return xy, parent
+
+    def _verify(self, actions: np.ndarray, ends: np.ndarray, boundary: np.ndarray, exact: bool, root: np.ndarray) -> dict:
+        """Replay ``actions`` from the start in a fresh environment and compare it with OMPL's states.
+
+        ``boundary`` (n + 1, S): OMPL's states at the start and after each control, ``ends`` (n,) their
+        step indices. An exact solution must replay to the goal (at or before its last step, where
+        the goal latch was set), an approximate one without any event; every boundary state the
+        replay reaches must equal OMPL's (bit for bit, or within ``REPLAY_ATOL``).
+        """
+        rep = replay(self.scenario, actions)
+        expected = "goal" if exact else "running"
+        out = {"replay": rep, "identical": None, "max_diff": None, "ok": False, "why": ""}
+        if len(boundary) and not np.array_equal(boundary[0], root):
+            out["why"] = "OMPL's path does not start at the scenario's start state"
+            return out
+        reached = np.concatenate([[0], ends])[: len(boundary)]
+        reached = reached[reached < len(rep.snapshots)]
+        got, want = rep.snapshots[reached], boundary[: len(reached)]
+        diff = float(np.max(np.abs(got - want), initial=0.0))
+        out["max_diff"] = diff
+        out["identical"] = bool(np.array_equal(got, want))
+        if rep.status != expected:
+            out["why"] = f"OMPL's {'solution' if exact else 'path'} replays with status {rep.status!r}, expected {expected!r}"
+        elif exact and len(ends) and len(rep.snapshots) - 1 <= (ends[-2] if len(ends) > 1 else 0):
+            out["why"] = "the replay reached the goal before OMPL's last control (the goal latch was set earlier)"
+        elif diff > REPLAY_ATOL:
+            out["why"] = f"replayed states differ from OMPL's by up to {diff:g}"
+        else:
+            out["ok"] = True
+        return out
+
+
+def check_goal_bias(planner_cls: str, goal_bias) -> float:
+    """``goal_bias`` in [0, 1] when ``planner_cls`` can take it (ompl 2.0.1: RRT any, KPIECE1 / EST only 0.05)."""
+    value = check_unit_interval("goal bias (DGB)", goal_bias)
+    if planner_cls not in GOAL_BIAS_SETTABLE and value != OMPL_GOAL_BIAS:
+        raise ValueError(f"OMPL {planner_cls}'s goal bias cannot be set through ompl {OMPL_VERSION}'s Python bindings; "
+                         f"it runs at OMPL's default {OMPL_GOAL_BIAS} (got dgb={goal_bias!r})")
+    return value
+
+
+class OMPLPeer(Agent):
+    """Base of the OMPL agents: one run of an ``ompl.control`` planner (``planner``), a :class:`PlanResult`.
+
+    Arguments: ``seed`` (1 to 2**32 - 1), ``dgb`` (the goal bias; RRT only, see :func:`check_goal_bias`),
+    ``budget`` (seconds) and/or ``iterations`` (planner iterations), ``progress``. ``proposer`` may
+    only be ``"uniform"`` (or None): OMPL samples its controls itself, uniformly in [-1, 1]^8.
+    """
+
+    planner: ClassVar[str]
+    default_proposer = UNIFORM
+
+    def __init__(self, seed: int = 42, dgb: float = OMPL_GOAL_BIAS, *, proposer=None, budget: float | None = None,
+                 iterations: int | None = None, progress: bool | None = None):
+        if proposer not in (None, UNIFORM):
+            raise ValueError(f"agent {self.name!r}: OMPL samples its own controls (uniform in [-1, 1]^8); proposer "
+                             f"must be {UNIFORM!r} or left out, got {proposer!r}")
+        self.ompl_planner = planner_class_name(self.planner)
+        self.seed, self.dgb = check_ompl_seed(seed), check_goal_bias(self.ompl_planner, dgb)
+        super().__init__(proposer=UNIFORM, budget=budget, iterations=iterations, edge_steps=MAX_DURATION_STEPS, batch=1,
+                         progress=progress)
+        self.proposer_name = f"ompl-{self.ompl_planner}"
+
+    def candidates(self) -> list[Candidate]:
+        return [Candidate(self.seed, self.dgb, None)]
+
+    def reference(self) -> str | None:
+        return self.candidates()[0].label
+
+    def make_planner(self, scenario: Scenario, cand: Candidate) -> OMPLPlanner:
+        return OMPLPlanner(scenario, self.ompl_planner, seed=cand.seed, goal_bias=cand.dgb,
+                           record={"agent": self.name})
+
+    def run_params(self, scenario: Scenario, cand: Candidate, budget: Budget) -> dict:
+        return self.make_planner(scenario, cand).params(budget)
+
+    def _plan_candidate(self, scenario: Scenario, cand: Candidate, budget: Budget, folder: Path | None) -> PlanResult:
+        planner = self.make_planner(scenario, cand)
+        stem = None if folder is None else folder / cand.label
+        if stem is not None:
+            done = saved_result(stem, planner.params(budget), scenario=scenario)
+            if done is not None:
+                return done
+        result = planner.plan(budget)
+        if stem is not None:
+            result.save(stem)
+        return result
+
+
+class OMPLRRT(OMPLPeer):
+    """OMPL's control RRT (``ompl.control.RRT``): one random control from the state nearest (in xy) to a random sample."""
+
+    name = "ompl-rrt"
+    planner = "rrt"
+
+
+class OMPLKPIECE(OMPLPeer):
+    """OMPL's KPIECE1 (``ompl.control.KPIECE1``): grows from the exterior cells of a coverage grid over the xy projection."""
+
+    name = "ompl-kpiece"
+    planner = "kpiece"
+
+
+class OMPLEST(OMPLPeer):
+    """OMPL's control EST (``ompl.control.EST``): expands states from sparsely covered cells of the xy projection grid."""
+
+    name = "ompl-est"
+    planner = "est"
+
+
+#: The OMPL agents, by registry name (``agents.AGENTS`` takes them in).
+OMPL_AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (OMPLRRT, OMPLKPIECE, OMPLEST)}
+
+__all__ = ["GOAL_BIAS_SETTABLE", "INTEGRATION_BOUND", "LOOKAHEAD_STEPS", "MAX_DURATION_STEPS", "MIN_DURATION_STEPS", "OMPL_AGENTS",
+           "OMPL_GOAL_BIAS", "OMPL_VERSION", "OMPLEST", "OMPLKPIECE", "OMPLPeer", "OMPLPlanner", "OMPLRRT",
+           "OMPLUnavailable", "PLANNERS", "PROJECTION_CELL", "UNREACHABLE", "check_goal_bias", "check_ompl_seed",
+           "import_ompl", "ompl_budget", "ompl_version", "planner_class_name", "probe_planners"]

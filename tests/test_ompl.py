@@ -1,0 +1,252 @@
+"""OMPL's control planners as peers (ditree_gym/planners/ompl_peers.py): construction, honesty of their
+results, the propagator against the project's dynamics, determinism, and bad input."""
+
+import hashlib
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from ditree_gym.envs.dynamics import AntDynamics, smooth_random_actions
+from ditree_gym.envs.planning import replay
+from ditree_gym.envs.scenarios import make_scenario
+from ditree_gym.envs.validity import StateValidity
+from ditree_gym.planners import AGENTS, PlanResult, make_agent
+from ditree_gym.planners import ompl_peers
+from ditree_gym.planners.ompl_peers import (OMPL_AGENTS, OMPLPlanner, OMPLUnavailable, import_ompl, planner_class_name,
+                                            probe_planners)
+from ditree_gym.planners.params import REPLAY_ATOL
+
+from conftest import SMALL_MAP
+
+try:
+    import_ompl()
+    HAVE_OMPL = True
+except OMPLUnavailable:
+    HAVE_OMPL = False
+needs_ompl = pytest.mark.skipif(not HAVE_OMPL, reason="OMPL's Python bindings are not installed (pip install 'ditree-gym[ompl]')")
+
+TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
+#: Seed and iteration budget with which each planner reaches TINY's goal (measured; the runs are
+#: deterministic under an iteration budget, so a change of the peers shows up as a failure here).
+SOLVING = {"rrt": (1, 400), "kpiece": (1, 1300), "est": (1, 600)}
+
+
+def _digest(res: PlanResult) -> str:
+    h = hashlib.sha256()
+    for a in (res.actions, res.snapshots, res.tree_xy, res.tree_parent):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _check_honest(res: PlanResult):
+    """Whatever a run returns, it is what a fresh environment does with its actions."""
+    rep = replay(TINY, res.actions)
+    assert np.array_equal(rep.snapshots, res.snapshots)
+    assert res.length == rep.length
+    if res.success:
+        assert res.status == "goal" and rep.status == "goal" and res.replay_identical
+        assert res.stats["replay_max_diff"] == 0.0 and res.time_to_solution is not None
+        assert len(res.actions) <= res.stats["path_steps"]  # cut at the first step inside the disk
+    else:
+        assert res.status in ("iterations", "time", "replay_mismatch") and res.time_to_solution is None
+        assert rep.status != "goal" or res.status == "replay_mismatch"
+
+
+# ----- what the bindings offer -------------------------------------------------------------------------
+
+@needs_ompl
+def test_which_control_planners_construct():
+    probe = probe_planners()
+    assert {k: probe[k] for k in ("RRT", "KPIECE1", "EST")} == {"RRT": "ok", "KPIECE1": "ok", "EST": "ok"}
+    # The module docstring says SST and PDST are unreachable with ompl 2.0.1; a wheel that binds them fails here.
+    for cls in ("SST", "PDST"):
+        assert "no constructor defined" in probe[cls]
+    assert ompl_peers.ompl_version() == ompl_peers.OMPL_VERSION
+
+
+def test_every_ompl_agent_constructs_from_its_preset():
+    assert set(OMPL_AGENTS) == {"ompl-rrt", "ompl-kpiece", "ompl-est"} and set(OMPL_AGENTS) <= set(AGENTS)
+    for name in OMPL_AGENTS:
+        agent = make_agent(name)  # needs no ompl: it is imported when planning
+        assert [c.label for c in agent.candidates()] == ["seed42-dgb0.05"] and agent.reference() == "seed42-dgb0.05"
+        assert agent.budget.seconds == 120 and not agent.pool
+        assert agent.proposer_name == f"ompl-{agent.ompl_planner}"
+        params = agent.run_params(TINY, agent.candidates()[0], agent.budget)
+        assert params["proposer_identity"]["planner"] == agent.ompl_planner and params["agent"] == name
+    assert make_agent("ompl-rrt", seed=7, dgb=0.3, proposer="uniform").candidates()[0].label == "seed7-dgb0.3"
+
+
+# ----- bad input ---------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("make, error, message", [
+    (lambda: OMPLPlanner(TINY, "prm"), KeyError, "unknown OMPL planner 'prm'; known: rrt, kpiece, est"),
+    (lambda: planner_class_name(3), TypeError, "named by a string"),
+    (lambda: OMPLPlanner(TINY, "sst"), ValueError, "SST cannot be constructed from ompl 2.0.1"),
+    (lambda: OMPLPlanner(TINY, "PDST"), ValueError, "PDST cannot be constructed"),
+    (lambda: make_agent("ompl-sst"), KeyError, "unknown agent 'ompl-sst'; known: .*ompl-rrt, ompl-kpiece, ompl-est"),
+    (lambda: make_agent("ompl-rrt", seed=0), ValueError, "OMPL's RNG takes seeds from 1"),
+    (lambda: make_agent("ompl-kpiece", dgb=0.5), ValueError, "KPIECE1's goal bias cannot be set"),
+    (lambda: make_agent("ompl-est", dgb=0.5), ValueError, "EST's goal bias cannot be set"),
+    (lambda: make_agent("ompl-rrt", dgb=1.5), ValueError, r"goal bias \(DGB\) must be a number in \[0, 1\]"),
+    (lambda: make_agent("ompl-rrt", proposer="flow"), ValueError, "OMPL samples its own controls"),
+    (lambda: make_agent("ompl-rrt", budget=0), ValueError, "positive number of seconds"),
+    (lambda: make_agent("ompl-rrt", iterations=2.5), ValueError, "positive integer"),
+    (lambda: OMPLPlanner(TINY).plan("ten"), TypeError, "an OMPL budget is a Budget or a number of seconds"),
+    (lambda: OMPLPlanner(TINY).plan(None), ValueError, "no planning budget"),
+    (lambda: make_agent("ompl-rrt").plan(TINY, budget=-1), ValueError, "positive number of seconds"),
+])
+def test_bad_input_is_a_clear_error(make, error, message):
+    with pytest.raises(error, match=message):
+        make()
+
+
+def test_a_missing_ompl_names_the_extra(monkeypatch):
+    for mod in ("ompl", "ompl.base", "ompl.control", "ompl.util"):
+        monkeypatch.setitem(sys.modules, mod, None)  # `import ompl` now raises ImportError
+    with pytest.raises(ImportError, match=r"pip install 'ditree-gym\[ompl\]'"):
+        import_ompl()
+    agent = make_agent("ompl-rrt")  # constructing needs no ompl
+    with pytest.raises(OMPLUnavailable, match=r"ditree-gym\[ompl\]"):
+        agent.plan(TINY, iterations=5)
+
+
+# ----- the propagator is the project's dynamics ------------------------------------------------------
+
+@needs_ompl
+def test_ompl_propagation_is_ant_dynamics_propagate():
+    ob, oc, ou = import_ompl()
+    prob = ompl_peers._AntProblem(TINY, ob, oc)
+    dyn, validity = AntDynamics(), StateValidity(TINY.maze, TINY.goal_xy)
+    root = dyn.initial_snapshot(TINY.start_xy)
+    action = smooth_random_actions(np.random.default_rng(0), 1)[0]
+    control = prob.si.allocControl()
+    for j in range(8):
+        control[j] = float(action[j])
+    start, result = prob.start_state(root), prob.space.allocState()
+    prob.si.propagate(start, control, 10, result)  # OMPL: 10 steps of one env step each
+    want = dyn.propagate(root, np.tile(action, (10, 1)), validity, stop_at_goal=False)
+    assert want.status == "running"
+    snap, verdict, latch = prob.read(result)
+    assert np.array_equal(snap, want.snapshots[-1]) and verdict == 0 and not latch  # the full integration state
+    assert prob.si.isValid(result)
+
+    # Beside a wall: OMPL stops at the step whose sub-steps put the 1.2 disk into the wall, as AntDynamics does.
+    near = dyn.initial_snapshot(TINY.start_xy + np.array([0.0, 0.75]))  # 0.05 clear of the top wall
+    push = np.tile(np.array([1.0, 1.0, -1.0, -1.0, 1.0, 1.0, -1.0, -1.0]), (40, 1))
+    want = dyn.propagate(near, push, validity, stop_at_goal=False)
+    assert want.status in ("collision", "flip")
+    for j in range(8):
+        control[j] = float(push[0, j])
+    steps = prob.si.propagateWhileValid(prob.start_state(near), control, 40, result)
+    assert steps == want.event_step  # the valid prefix
+    if steps:
+        assert np.array_equal(prob.read(result)[0], want.snapshots[steps - 1])
+    stepped = prob.space.allocState()
+    prob.si.propagate(prob.start_state(want.snapshots[steps - 1] if steps else near), control, 1, stepped)
+    assert not prob.si.isValid(stepped) and prob.read(stepped)[1] in (1, 2)
+
+
+# ----- planning: honest results, determinism, files -------------------------------------------------
+
+@needs_ompl
+@pytest.mark.parametrize("planner", ["rrt", "kpiece", "est"])
+def test_each_planner_solves_tiny_and_its_success_replays(planner):
+    seed, iterations = SOLVING[planner]
+    res = OMPLPlanner(TINY, planner, seed=seed).plan(120, iterations=iterations)
+    assert res.success, (planner, res.status, res.iterations)
+    _check_honest(res)
+    assert res.iterations <= iterations and res.tree_size >= 2 and res.tree_parent[0] == -1
+    assert res.stats["env_steps"] > 0 and res.params["ompl_planner"] == planner_class_name(planner)
+
+
+@needs_ompl
+def test_a_failure_says_so_and_replays_as_reported():
+    res = OMPLPlanner(TINY, "kpiece", seed=5).plan(120, iterations=30)
+    assert not res.success and res.status == "iterations" and res.iterations == 30
+    _check_honest(res)
+    assert res.stats["replay_status"] == "running"
+
+
+@needs_ompl
+def test_a_time_budget_ends_the_run():
+    res = OMPLPlanner("Narrow", "est", seed=3).plan(2.0)  # Narrow is far out of reach in 2 s
+    assert not res.success and res.status == "time"
+    assert res.wall_time >= 2.0 and res.stats["search_time"] < 6.0 and res.iterations > 0  # the budget counts from the call
+
+
+@needs_ompl
+def test_a_seed_and_an_iteration_budget_fix_the_run_bit_for_bit():
+    runs = {}
+    for seed in (3, 7, 3):
+        res = OMPLPlanner(TINY, "rrt", seed=seed).plan(120, iterations=60)
+        runs.setdefault(seed, []).append(_digest(res))
+    assert runs[3][0] == runs[3][1] != runs[7][0]
+    # A fresh process (where OMPL's generators start from scratch) gives the same run.
+    here = Path(__file__).resolve().parent
+    code = (f"import sys; sys.path.insert(0, {str(here)!r}); from test_ompl import TINY, _digest; "
+            "from ditree_gym.planners.ompl_peers import OMPLPlanner; "
+            "print('DIGEST', _digest(OMPLPlanner(TINY, 'rrt', seed=3).plan(120, iterations=60)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True,
+                         cwd=here.parent).stdout
+    assert f"DIGEST {runs[3][0]}" in out
+
+
+@needs_ompl
+def test_a_replay_mismatch_is_reported_not_hidden(monkeypatch):
+    def drifting_replay(scenario, actions, seed=0):
+        rep = replay(scenario, actions, seed)
+        rep.snapshots[1:] += 1e-6  # as if the env diverged from OMPL's states
+        return rep
+
+    monkeypatch.setattr(ompl_peers, "replay", drifting_replay)
+    seed, iterations = SOLVING["rrt"]
+    with pytest.warns(UserWarning, match="replay_mismatch"):
+        res = OMPLPlanner(TINY, "rrt", seed=seed).plan(120, iterations=iterations)
+    assert not res.success and res.status == "replay_mismatch" and res.time_to_solution is None
+    assert res.stats["ompl_exact"] and res.stats["replay_max_diff"] > REPLAY_ATOL and res.replay_identical is False
+
+
+@needs_ompl
+def test_an_ompl_agent_saves_resumes_and_acts(tmp_path):
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    seed, iterations = SOLVING["est"]
+    agent = make_agent("ompl-est", seed=seed, progress=False)
+    res = agent.plan(TINY, iterations=iterations, out=tmp_path)
+    assert res.success and (tmp_path / "Tiny" / "seed1-dgb0.05.npz").is_file()
+    loaded = PlanResult.load(tmp_path / "Tiny" / "seed1-dgb0.05", scenario=TINY)
+    assert np.array_equal(loaded.actions, res.actions) and loaded.status == "goal"
+    again = make_agent("ompl-est", seed=seed, progress=False).plan(TINY, iterations=iterations, out=tmp_path)
+    assert again.wall_time == res.wall_time  # loaded, not planned again
+    from ditree_gym.planners import ResultClash
+
+    with pytest.raises(ResultClash):  # the same label by another planner is another run
+        make_agent("ompl-rrt", seed=seed, progress=False).plan(TINY, iterations=iterations, out=tmp_path)
+
+    env = Monitor(gym.make("DiTreeAntMaze-Custom", maze_map=SMALL_MAP, start_cell=(1, 1), goal_cell=(1, 2)))
+    rewards, lengths = evaluate_policy(agent, env, n_eval_episodes=1, return_episode_rewards=True)
+    assert rewards == [1.0] and lengths == [len(res.actions)]
+
+
+@needs_ompl
+def test_the_plan_command_runs_an_ompl_agent(tmp_path, capfd):
+    from ditree_gym.cli import main
+
+    rc = main(["plan", "--scenario", "Narrow", "--agent", "ompl-kpiece", "--iterations", "20", "--no-video",
+               "--no-progress", "--out", str(tmp_path)])
+    out = capfd.readouterr().out
+    assert rc == 0
+    rows = json.loads(out)["results"]  # OMPL's own log lines stay off stdout
+    assert rows == [{"scenario": "Narrow", "solved": "no", "length": None, "interrupted": False}]
+    res = PlanResult.load(tmp_path / "Narrow" / "seed42-dgb0.05")
+    assert res.status == "iterations" and res.iterations == 20 and (tmp_path / "Narrow" / "seed42-dgb0.05.png").is_file()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _ = replay("Narrow", res.actions)  # the saved path replays
