@@ -214,7 +214,12 @@ def main(argv=None) -> int:
     if args.unseen < 0 or args.unseen > len(UNSEEN_SPECS) or args.workers < 1 or args.pool_budget <= 0:
         ap.error(f"need 0 <= --unseen <= {len(UNSEEN_SPECS)}, --workers >= 1 and --pool-budget > 0")
     rounds = SHORTCUT_ROUNDS if args.rounds is None else args.rounds
-    config = {"rounds": rounds, "pool_budget_cpu_s": args.pool_budget, "workers": args.workers}
+    from ditree_gym.hybrid import ShortcutConfig
+
+    defaults = ShortcutConfig()
+    # What the rows depend on (a row made with other settings is run again); workers do not change them.
+    config = {"rounds": rounds, "suffix_attempts": defaults.suffix_attempts, "margins": list(defaults.margins),
+              "pool_budget_cpu_s": args.pool_budget}
     out = Path(args.out)
     (out / "rows").mkdir(parents=True, exist_ok=True)
     problems = list(args.scenarios) + [f"Unseen{k}" for k in range(args.unseen)]

@@ -92,6 +92,11 @@ START_TOLERANCE: float = 1e-6
 #: random pairs add little but cost most of the time.
 SHORTCUT_ROUNDS: int = 8
 
+#: Of those, the attempts after the first that keep a prefix (up to 1/4, 1/2, 3/4 of the length)
+#: and re-route the rest to the end: where the whole-path attempt fails at one tight spot (the
+#: tracker collides at a corner near the start), a later start skips it.
+SHORTCUT_SUFFIX_ATTEMPTS: int = 3
+
 #: Extra clearance (units, beyond the 1.2 collision disk) of the route a shortcut tracks, tried in
 #: this order. The tracker's pure pursuit cuts corners by up to its look-ahead and the torso sways
 #: 0.2-0.3 units, so a route at exactly 1.2 from a corner collides; measured on the best candidates

@@ -8,8 +8,9 @@ to *execute* it: from the exact state ``i`` the closed-loop tracker of the H-Gra
 trajectory into the goal region, through the true dynamics, with collisions and flips checked at
 every physics sub-step. The state reached at ``j`` is not the trajectory's own, so the remainder is
 re-tracked, not replayed; the attempt is kept only when it reaches the goal and its executed length
-is shorter than the current trajectory's. Repeated for a fixed number of attempts; the first one
-spans the whole trajectory (start to goal), later ones are random pairs.
+is shorter than the current trajectory's. Repeated for a fixed number of attempts: the first spans
+the whole trajectory (start to goal), the next few keep a growing prefix and re-route the rest to
+the end (a tight spot early on then no longer blocks the rest), the others are random pairs.
 
     from ditree_gym.hybrid import shortcut
     result = shortcut(plan_result, "Shapes2")         # or shortcut(hgraph_result, ...): H-Graph + shortcut
@@ -46,7 +47,9 @@ from ditree_gym.params import CONTROL_DT
 class ShortcutConfig:
     """Parameters of :func:`shortcut`; defaults and their reasons are in :mod:`ditree_gym.hybrid.params`.
 
-    ``rounds``: attempts (each simulates at most ``len(margins)`` executions); ``margins``: extra
+    ``rounds``: attempts (each simulates at most ``len(margins)`` executions); ``suffix_attempts``:
+    how many of them, after the whole-trajectory one, re-route from a later state to the end
+    (see :func:`shortcut`); ``margins``: extra
     clearance of the tracked route, units, tried in order; ``min_gap``: fewest steps between the two
     states; ``min_saving``: units the local route must save to be tried; ``pair_draws``: random pairs
     drawn per attempt; tracking tolerances and budgets as for H-Graph bridges; ``verify_replay`` as
@@ -54,6 +57,7 @@ class ShortcutConfig:
     """
 
     rounds: int = P.SHORTCUT_ROUNDS
+    suffix_attempts: int = P.SHORTCUT_SUFFIX_ATTEMPTS
     margins: tuple = P.SHORTCUT_MARGINS
     min_gap: int = P.SHORTCUT_MIN_GAP
     min_saving: float = P.SHORTCUT_MIN_SAVING
@@ -67,7 +71,7 @@ class ShortcutConfig:
     seed: int = 0
 
     def __post_init__(self):
-        for name, low in (("rounds", 0), ("min_gap", 1), ("pair_draws", 1), ("turn_steps", 0), ("grace_steps", 0),
+        for name, low in (("rounds", 0), ("suffix_attempts", 0), ("min_gap", 1), ("pair_draws", 1), ("turn_steps", 0), ("grace_steps", 0),
                           ("seed", 0)):
             check_integer("shortcut", name, getattr(self, name), low)
         for name in ("drift_tolerance", "turn_tolerance", "min_track_speed"):
@@ -146,7 +150,14 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
     for attempt in range(cfg.rounds):
         # One pair per attempt, its ends clear for the widest margin; the margins are then tried
         # tightest first (the shorter route), the next one only when the execution failed.
-        pair = _pick_pair(cur, walls, scale, validity.collision_radius + max(cfg.margins), cfg, rng, whole=attempt == 0)
+        # Attempt 0 spans the whole trajectory; the next ``suffix_attempts`` keep a growing prefix
+        # (the state at 1/(n+1), 2/(n+1), ... of the length) and re-route the rest to the end, so
+        # that one tight spot early on does not stop the rest from being shortened; then random pairs.
+        if attempt <= cfg.suffix_attempts:
+            fraction = attempt / (cfg.suffix_attempts + 1)
+        else:
+            fraction = None
+        pair = _pick_pair(cur, walls, scale, validity.collision_radius + max(cfg.margins), cfg, rng, fraction)
         if pair is None:
             continue
         i, j = pair
@@ -225,19 +236,21 @@ def _pool_statistics(trajectory, scen: Scenario, name: str, length: float) -> di
 
 
 def _pick_pair(cur: _Trajectory, walls, scale: float, need: float, cfg: ShortcutConfig, rng: np.random.Generator,
-               whole: bool) -> tuple[int, int] | None:
+               fraction: float | None) -> tuple[int, int] | None:
     """``(i, j)``: two states worth connecting, or None.
 
     Both must stand ``need`` clear of the walls (a geodesic among walls inflated by ``need`` starts
     and ends only there), at least ``cfg.min_gap`` steps apart, with the trajectory between them at
-    least ``cfg.min_saving`` longer than the straight line. ``whole``: the first and last such
-    states (the whole trajectory); else the first of ``cfg.pair_draws`` random pairs that qualifies.
+    least ``cfg.min_saving`` longer than the straight line. ``fraction`` (0 to 1): ``j`` is the last
+    such state and ``i`` the first at or after that fraction of the trajectory's length (0: the
+    whole trajectory); None: the first of ``cfg.pair_draws`` random pairs that qualifies.
     """
     clear = np.flatnonzero(segment_clearance(walls, cur.xy, cur.xy, scale) >= need + 1e-9)
     if len(clear) < 2:
         return None
-    if whole:
-        draws = [(clear[0], clear[-1])]
+    if fraction is not None:
+        later = clear[cur.arc[clear] >= fraction * cur.length]
+        draws = [(later[0], clear[-1])] if len(later) else []
     else:
         draws = zip(rng.choice(clear, cfg.pair_draws), rng.choice(clear, cfg.pair_draws))
     for a, b in draws:
