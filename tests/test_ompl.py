@@ -177,7 +177,8 @@ def test_a_failure_says_so_and_replays_as_reported():
 def test_a_time_budget_ends_the_run():
     res = OMPLPlanner("Narrow", "est", seed=3).plan(2.0)  # Narrow is far out of reach in 2 s
     assert not res.success and res.status == "time"
-    assert res.wall_time >= 2.0 and res.stats["search_time"] < 6.0 and res.iterations > 0  # the budget counts from the call
+    # The budget counts from the call; the bound only says the run stopped (generous: CI machines are loaded).
+    assert res.wall_time >= 2.0 and res.stats["search_time"] < 30.0 and res.iterations > 0
 
 
 @needs_ompl

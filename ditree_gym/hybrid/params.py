@@ -87,9 +87,10 @@ START_TOLERANCE: float = 1e-6
 
 #: Shortcut attempts per trajectory. An attempt re-executes the trajectory from its first state to
 #: the goal (a few hundred to 2,000 steps, 1-10 s here), so the budget is counted in attempts, not
-#: seconds: a result then does not depend on the machine's load. Measured on the 15 factorial pools
-#: (docs/postprocessing.md), most of the gain comes from the first, whole-path attempt; 8 more
-#: random pairs add little but cost most of the time.
+#: seconds: a result then does not depend on the machine's load. Most of the gain comes from the
+#: first attempts (measured on the best factorial candidates: Narrow saved 0.79 units on the
+#: whole-path attempt, then 0.07, 0.04 and 0.09 on random pairs; RaceTrack 4.88, then 0.52 and
+#: 0.14), so a handful of attempts is enough; 8 keeps a 15-scenario comparison within an hour here.
 SHORTCUT_ROUNDS: int = 8
 
 #: Of those, the attempts after the first that keep a prefix (up to 1/4, 1/2, 3/4 of the length)
