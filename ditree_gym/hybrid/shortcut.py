@@ -130,7 +130,7 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
         cfg = replace(cfg, **overrides)
     scen = get_scenario(scenario)
     validity = validity or StateValidity(scen.maze, scen.goal_xy)
-    cur = _Trajectory(*_check_input(trajectory, validity))
+    cur = original = _Trajectory(*_check_input(trajectory, validity))
     name = label or getattr(trajectory, "label", None) or getattr(trajectory, "source", None) or "input"
     input_length = cur.length
     base = _pool_statistics(trajectory, scen, name, input_length)
@@ -198,7 +198,6 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
                             source=source, route=route, time_s=t_search, replay_time_s=time.perf_counter() - t1,
                             replay_state_error=err, **stats)
 
-    original = _Trajectory(*_check_input(trajectory, validity))
     if not accepted:
         why = (f"none of {tried} executed shortcuts was valid and shorter" if tried else
                f"no pair of states {cfg.min_gap}+ steps apart has a clear route {cfg.min_saving:g}+ units shorter")
