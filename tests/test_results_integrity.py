@@ -243,6 +243,25 @@ def test_a_compact_result_rebuilds_its_states_by_replay_and_refuses_edited_actio
         PlanResult.load(tmp_path / "c", scenario=TINY)
 
 
+def test_a_compact_failure_keeps_its_summary_but_no_trajectory(tmp_path):
+    res = Baseline(proposer="uniform", seed=1).plan(TINY, iterations=8)  # ends on a node one edge out
+    assert not res.success and len(res.actions) > 0
+    res.save(tmp_path / "f", compact=True)
+    npz, js = result_paths(tmp_path / "f")
+    with np.load(npz) as data:
+        assert data["actions"].shape == (0, 8)
+    back = PlanResult.load(tmp_path / "f", scenario=TINY)
+    assert not back.success and back.status == res.status and back.length == res.length
+    assert back.actions.shape == (0, 8) and np.array_equal(back.snapshots, res.snapshots[:1])
+    assert json.loads(js.read_text())["steps"] == len(res.actions)  # the summary is the run's own
+    # A sidecar that claims a success without its trajectory is refused.
+    meta = json.loads(js.read_text())
+    meta["success"], meta["status"] = True, "goal"
+    js.write_text(json.dumps(meta))
+    with pytest.raises(ResultLoadError, match="without its trajectory"):
+        PlanResult.load(tmp_path / "f", scenario=TINY)
+
+
 # ----- the learned sampler under an iteration budget -------------------------------------------------
 
 GOAL_TWO_CELLS = make_scenario(SMALL_MAP, (1, 1), (1, 3), name="TwoCells")
@@ -256,7 +275,8 @@ def test_compact_files_keep_float32_actions_only_when_that_is_exact(tmp_path):
     back = PlanResult.load(tmp_path / "flow", scenario=GOAL_TWO_CELLS)
     assert back.actions.dtype == np.float64 and np.array_equal(back.actions, res.actions)
     assert np.array_equal(back.snapshots, res.snapshots)
-    uni = Baseline(proposer="uniform", seed=1).plan(TINY, iterations=5)
+    uni = Baseline(proposer="uniform", seed=1).plan(TINY, iterations=40)
+    assert uni.success  # a failure would keep no actions at all
     uni.save(tmp_path / "uniform", compact=True)
     with np.load(tmp_path / "uniform.npz") as data:
         assert data["actions"].dtype == np.float64  # uniform draws need all 64 bits

@@ -192,11 +192,18 @@ class PlanResult:
         """Write ``stem.npz`` then ``stem.json`` atomically; returns both paths.
 
         ``compact``: keep only ``actions``, in float32 when that is exact, as the learned sampler's
-        are (a committed study result; :meth:`load` rebuilds the states and xy by replay). The
-        sidecar records the npz's SHA-256 and array shapes.
+        are (a committed study result; :meth:`load` rebuilds the states and xy by replay); a
+        failure keeps no trajectory at all, only its summary (loaded back with no actions and the
+        start state). The sidecar records the npz's SHA-256 and array shapes.
         """
         npz, js = result_paths(stem)
-        if compact:
+        omitted = compact and not self.success
+        if omitted:
+            # A failure's partial path (to the node nearest the goal) is never reported or fused, so
+            # a compact file keeps only its summary: the study's four failed 500 s runs held 1.5 MB
+            # of such paths, which would have taken results/ past its 20 MB.
+            arrays = {"actions": np.zeros((0, ACTION_DIM), dtype=np.float32)}
+        elif compact:
             arrays = {"actions": exact_float32(np.asarray(self.actions, dtype=np.float64))}
         else:
             if self.snapshots is None:
@@ -207,6 +214,8 @@ class PlanResult:
             digest = sha256_file(tmp)
         record = {"file": npz.name, "compact": bool(compact), "sha256": digest,
                   "shapes": {k: list(np.shape(v)) for k, v in arrays.items()}}
+        if omitted:
+            record["trajectory_omitted"] = True
         write_json(js, dict(self.summary(), format_version=FORMAT_VERSION, arrays=record))
         return npz, js
 
@@ -238,12 +247,18 @@ class PlanResult:
         if missing:
             raise ResultLoadError(f"{npz}: missing arrays {sorted(missing)}")
         steps = meta["steps"]
+        omitted = compact and bool(record.get("trajectory_omitted", False))
+        if omitted and meta["success"]:
+            raise ResultLoadError(f"{js}: a success saved without its trajectory: not a valid result")
         shapes = {k: list(v.shape) for k, v in arrays.items()}
-        if shapes != record["shapes"] or arrays["actions"].shape != (steps, ACTION_DIM):
+        if shapes != record["shapes"] or arrays["actions"].shape != (0 if omitted else steps, ACTION_DIM):
             raise ResultLoadError(f"{npz}: array shapes {shapes} do not match the sidecar's {record['shapes']} "
                                   f"and {steps} steps")
         fields = {k: meta[k] for k in ("success", "status", "length", "wall_time", "time_to_solution", "iterations",
                                        "tree_size", "time_breakdown", "params", "stats", "replay_identical")}
+        if omitted:  # a failure's summary only (see save): the start state, nothing to replay
+            start = _start_state(stem, meta, scenario) if replay else None
+            return cls(**fields, snapshots=start, actions=np.zeros((0, ACTION_DIM)))
         if compact:
             xy, actions = arrays.get("xy"), arrays["actions"].astype(np.float64)
             if xy is not None and xy.shape != (steps + 1, 2):
@@ -256,9 +271,8 @@ class PlanResult:
         return cls(**fields, **{k: arrays[k] for k in _ARRAYS})
 
 
-def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray | None, scenario) -> np.ndarray:
-    """The snapshots of a compact result, rebuilt by replay and checked against what was saved."""
-    from ditree_gym.envs.planning import replay
+def _saved_scenario(stem, meta: dict, scenario):
+    """The scenario a compact result was saved for (``scenario``, default its registered one), fingerprint checked."""
     from ditree_gym.envs.scenarios import get_scenario
 
     js = result_paths(stem)[1]
@@ -270,6 +284,22 @@ def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray | None
         raise ResultLoadError(f"{js}: cannot rebuild its states, the scenario is unknown here ({err}); pass scenario=") from None
     if problem.get("fingerprint") != scenario.fingerprint:
         raise ResultLoadError(f"{js}: saved for another problem than {scenario.name!r} (fingerprint differs)")
+    return scenario
+
+
+def _start_state(stem, meta: dict, scenario) -> np.ndarray:
+    """(1, S): the start state of the scenario a result was saved for."""
+    from ditree_gym.envs.dynamics import AntDynamics
+
+    return AntDynamics().initial_snapshot(_saved_scenario(stem, meta, scenario).start_xy)[None]
+
+
+def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray | None, scenario) -> np.ndarray:
+    """The snapshots of a compact result, rebuilt by replay and checked against what was saved."""
+    from ditree_gym.envs.planning import replay
+
+    js = result_paths(stem)[1]
+    scenario = _saved_scenario(stem, meta, scenario)
     rep = replay(scenario, actions)
     expected = "goal" if meta["success"] else "running"
     same = len(rep.snapshots) == meta["steps"] + 1 and rep.length == meta["length"]
