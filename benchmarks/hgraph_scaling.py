@@ -42,12 +42,13 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from ditree_gym._io import atomic_path, write_json
+    from ditree_gym._io import atomic_path, write_csv, write_json
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.hybrid import hybridize
     from ditree_gym.planners import make_agent
     from ditree_gym.planners.results import PlanResult
     from ditree_gym.planners.rrt import Budget
+    from ditree_gym.study.analysis import markdown_table
 
     scen = get_scenario(args.scenario)
     n_seeds = -(-max(args.sizes) // len(DGBS))
@@ -80,11 +81,10 @@ def main(argv=None) -> int:
                      "gain_vs_best_pct": round(res.gain_vs_best_pct, 2), "fallback": res.fallback})
         print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     cols = list(rows[0])
-    with atomic_path(out / "scaling.csv") as tmp:
-        tmp.write_text(",".join(cols) + "\n" + "\n".join(",".join(str(r[c]) for c in cols) for r in rows) + "\n")
-    md = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)] + ["| " + " | ".join(str(r[c]) for c in cols) + " |" for r in rows]
+    write_csv(out / "scaling.csv", rows, cols)
     with atomic_path(out / "scaling.md") as tmp:
-        tmp.write_text(f"{scen.name}, {args.budget:g} CPU-s per candidate, one core.\n\n" + "\n".join(md) + "\n")
+        tmp.write_text(f"{scen.name}, {args.budget:g} CPU-s per candidate, one core.\n\n"
+                       + markdown_table(cols, [[r[c] for c in cols] for r in rows]))
     write_json(out / "scaling.json", {"scenario": scen.name, "budget_cpu_s": args.budget, "rows": rows})
     return 0
 

@@ -23,8 +23,6 @@ and ``<out>/hybrid.json`` atomically (and ``<out>/<pool>-<strategy>.png`` with `
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import sys
 from pathlib import Path
@@ -182,7 +180,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from ditree_gym._io import atomic_path, write_json
+    from ditree_gym._io import write_csv, write_json
 
     jobs = [(folder.name, lambda folder=folder: folder_pool(folder, args.scenario)) for folder in args.pools]
     if args.demo:
@@ -193,12 +191,7 @@ def main(argv=None) -> int:
     for pool_name, build in jobs:
         scenario, pool, baseline = build()
         rows += bench(pool_name, scenario, pool, baseline, args.strategies, args.out, args.figures)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(rows)
-    with atomic_path(args.out / "hybrid.csv") as tmp:
-        tmp.write_text(buf.getvalue())
+    write_csv(args.out / "hybrid.csv", rows, COLUMNS)
     out = write_json(args.out / "hybrid.json", {"python": sys.version.split()[0], "rows": rows})
     print(f"wrote {out} and {args.out / 'hybrid.csv'}")
     return 0

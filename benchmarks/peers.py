@@ -38,7 +38,6 @@ Time to solution is wall-clock seconds from the start of the planning call (the 
 from __future__ import annotations
 
 import argparse
-import csv
 import io
 import math
 import os
@@ -286,16 +285,11 @@ def ompl_log(scenario: str, rows: list[dict], planners: list[str], config: dict)
 
 
 def write_outputs(rows: list[dict], folder: Path, config: dict) -> None:
-    from ditree_gym._io import atomic_path, json_safe, write_json
+    from ditree_gym._io import atomic_path, json_safe, write_csv, write_json
 
     order = {s: i for i, s in enumerate(config["scenarios"])}
     rows = sorted(rows, key=lambda r: (config["planners"].index(r["planner"]), order.get(r["scenario"], 0), r["seed"]))
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS)
-    writer.writeheader()
-    writer.writerows(rows)
-    with atomic_path(folder / "peers.csv") as tmp:
-        tmp.write_text(buf.getvalue())
+    write_csv(folder / "peers.csv", rows, COLUMNS)
     write_json(folder / "peers.json", {"config": config, "runs": rows})
     summary = summarise(rows, config["planners"])
     write_json(folder / "summary.json", json_safe({"config": config, **summary}))

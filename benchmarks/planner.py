@@ -16,8 +16,6 @@ the machine: compare runs made with the same ``--workers``).
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -56,16 +54,11 @@ def run_one(scenario: str, seed: int, proposer: str, budget: float, out: str) ->
 
 
 def write_tables(rows: list[dict], folder: Path, config: dict) -> None:
-    from ditree_gym._io import atomic_path, write_json
+    from ditree_gym._io import write_csv, write_json
 
     rows = sorted(rows, key=lambda r: (DEFAULT_SCENARIOS.index(r["scenario"]) if r["scenario"] in DEFAULT_SCENARIOS
                                        else len(DEFAULT_SCENARIOS), r["scenario"], r["seed"]))
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS)
-    writer.writeheader()
-    writer.writerows(rows)
-    with atomic_path(folder / "planner.csv") as tmp:
-        tmp.write_text(buf.getvalue())
+    write_csv(folder / "planner.csv", rows, COLUMNS)
     write_json(folder / "planner.json", {"config": config, "runs": rows})
 
 

@@ -147,19 +147,10 @@ def _overhead(r: dict) -> str:
 
 
 def write_tables(rows: list[dict], out: Path, config: dict) -> None:
-    import csv
-    import io
-
-    from ditree_gym._io import atomic_path, write_json
+    from ditree_gym._io import atomic_path, write_csv, write_json
 
     rows = sorted(rows, key=lambda r: (r["problem"].startswith("Unseen"), r["problem"]))
-    cols = sorted({k for r in rows for k in r}, key=lambda k: (k != "problem", k))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=cols)
-    w.writeheader()
-    w.writerows(rows)
-    with atomic_path(out / "postprocess.csv") as tmp:
-        tmp.write_text(buf.getvalue())
+    write_csv(out / "postprocess.csv", rows, sorted({k for r in rows for k in r}, key=lambda k: (k != "problem", k)))
     lines = ["| problem | N | best | shortcut | H-Graph (raw) | H-Graph + shortcut | shortcut s | H-Graph s | "
              "H-Graph+shortcut s | executions tried (sc / hg / hg+sc) | tracking overhead |", "|" + "---|" * 11]
     groups: dict = {"benchmark": [], "unseen": []}

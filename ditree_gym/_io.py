@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import csv
 import dataclasses
 import hashlib
 import json
@@ -145,3 +146,16 @@ def with_extension(stem, extension: str) -> Path:
     which result labels have (``seed42-dgb0.15-rs1`` + ``.npz``, not ``seed42-dgb0.npz``)."""
     stem = Path(stem)
     return stem.with_name(stem.name + extension)
+
+
+def write_csv(path, rows: list[dict], columns: list[str] | None = None) -> Path:
+    """Write ``rows`` as CSV with ``columns`` (default: every key with a scalar value, in first-seen
+    order; other keys are left out), None as an empty cell, atomically."""
+    columns = columns or list(dict.fromkeys(k for r in rows for k in r if not isinstance(r[k], (dict, list))))
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
+    return Path(path)

@@ -148,7 +148,7 @@ def _post_shortcut(scenario, result, out: Path, agent_name: str, rounds: int | N
     import hashlib
 
     from ditree_gym.hybrid import HybridResult, shortcut
-    from ditree_gym.hybrid.result import HybridResultError
+    from ditree_gym.hybrid.result import HybridResultError, gain_pct
     from ditree_gym.planners.results import PoolResult
     from ditree_gym.render import plot_trajectories, write_rollout_video
 
@@ -174,7 +174,7 @@ def _post_shortcut(scenario, result, out: Path, agent_name: str, rounds: int | N
                                 f"({done.shortcuts_accepted} shortcuts)", path=stem.with_suffix(".png"))
         if video and len(done.actions):
             write_rollout_video(stem.with_suffix(".mp4"), scenario, done.snapshots, every=every)
-    gain = None if done.input_length is None else 100.0 * (done.input_length - done.length) / done.input_length
+    gain = gain_pct(done.input_length, done.length)
     return {"shortcut_length": round(done.length, 2), "shortcut_gain_pct": None if gain is None else round(gain, 2),
             "shortcuts_accepted": done.shortcuts_accepted, "shortcut_s": round(done.time_s, 1)}
 

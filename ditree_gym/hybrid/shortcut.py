@@ -146,6 +146,8 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
     accepted: list[dict] = []
     tried = failed = considered = simulated = 0
     reasons: list[str] = []
+    need = validity.collision_radius + max(cfg.margins)
+    clear = _clear_states(cur, walls, scale, need)
 
     for attempt in range(cfg.rounds):
         # One pair per attempt, its ends clear for the widest margin; the margins are then tried
@@ -157,7 +159,7 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
             fraction = attempt / (cfg.suffix_attempts + 1)
         else:
             fraction = None
-        pair = _pick_pair(cur, walls, scale, validity.collision_radius + max(cfg.margins), cfg, rng, fraction)
+        pair = _pick_pair(cur, clear, cfg, rng, fraction)
         if pair is None:
             continue
         i, j = pair
@@ -182,6 +184,7 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
                 accepted.append({"from": i, "to": j, "margin": margin, "route_saving": round(float(through - length), 4),
                                  "saved": round(cur.length - new.length, 4), "length": round(new.length, 4)})
                 cur = new
+                clear = _clear_states(cur, walls, scale, need)
                 break  # the next attempt draws from the new trajectory
             reasons.append(f"{i}->{j} (+{margin:g}): executed {new.length:.2f}, not shorter than {cur.length:.2f}")
 
@@ -234,17 +237,22 @@ def _pool_statistics(trajectory, scen: Scenario, name: str, length: float) -> di
                 best_individual=length, pool_mean=length)
 
 
-def _pick_pair(cur: _Trajectory, walls, scale: float, need: float, cfg: ShortcutConfig, rng: np.random.Generator,
+def _clear_states(cur: _Trajectory, walls, scale: float, need: float) -> np.ndarray:
+    """Indices of the states of ``cur`` that stand ``need`` clear of the walls (a geodesic among walls
+    inflated by ``need`` starts and ends only there)."""
+    return np.flatnonzero(segment_clearance(walls, cur.xy, cur.xy, scale) >= need + 1e-9)
+
+
+def _pick_pair(cur: _Trajectory, clear: np.ndarray, cfg: ShortcutConfig, rng: np.random.Generator,
                fraction: float | None) -> tuple[int, int] | None:
     """``(i, j)``: two states worth connecting, or None.
 
-    Both must stand ``need`` clear of the walls (a geodesic among walls inflated by ``need`` starts
-    and ends only there), at least ``cfg.min_gap`` steps apart, with the trajectory between them at
-    least ``cfg.min_saving`` longer than the straight line. ``fraction`` (0 to 1): ``j`` is the last
-    such state and ``i`` the first at or after that fraction of the trajectory's length (0: the
-    whole trajectory); None: the first of ``cfg.pair_draws`` random pairs that qualifies.
+    Both must be among ``clear`` (:func:`_clear_states`), at least ``cfg.min_gap`` steps apart,
+    with the trajectory between them at least ``cfg.min_saving`` longer than the straight line.
+    ``fraction`` (0 to 1): ``j`` is the last such state and ``i`` the first at or after that
+    fraction of the trajectory's length (0: the whole trajectory); None: the first of
+    ``cfg.pair_draws`` random pairs that qualifies.
     """
-    clear = np.flatnonzero(segment_clearance(walls, cur.xy, cur.xy, scale) >= need + 1e-9)
     if len(clear) < 2:
         return None
     if fraction is not None:

@@ -142,6 +142,13 @@ def plan_candidate(scenario: Scenario, cand: Candidate, budget: Budget, make_pro
     agents and studies alike.
     """
     planner = make_planner(scenario, cand, make_proposer, agent, proposer_name, edge_steps, batch)
+    return plan_or_resume(planner, budget, stem, scenario, compact=compact)
+
+
+def plan_or_resume(planner, budget: Budget, stem, scenario: Scenario, *, compact: bool = False) -> PlanResult:
+    """``planner``'s result under ``budget`` (anything with ``params(budget)`` and ``plan(budget)``):
+    the one saved at ``stem`` when it is the same run (:func:`saved_result`), else planned now and
+    saved there (``compact``: see :meth:`PlanResult.save`); ``stem`` None plans without files."""
     if stem is not None:
         done = saved_result(stem, planner.params(budget), scenario=scenario)
         if done is not None:

@@ -106,7 +106,7 @@ from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.envs.validity import COLLISION, FLIP, VALID, StateValidity
 from ditree_gym.metrics import path_length
 from ditree_gym.params import CONTROL_DT
-from ditree_gym.planners.agents import Agent, Candidate, saved_result
+from ditree_gym.planners.agents import Agent, Candidate, plan_or_resume
 from ditree_gym.planners.params import REPLAY_ATOL, UNIFORM_HOLD_STEPS
 from ditree_gym.planners.proposer import UNIFORM, ProposerUnavailable
 from ditree_gym.planners.results import PlanResult
@@ -638,16 +638,8 @@ class OMPLPeer(Agent):
         return self.make_planner(scenario, cand).params(budget)
 
     def _plan_candidate(self, scenario: Scenario, cand: Candidate, budget: Budget, folder: Path | None) -> PlanResult:
-        planner = self.make_planner(scenario, cand)
         stem = None if folder is None else folder / cand.label
-        if stem is not None:
-            done = saved_result(stem, planner.params(budget), scenario=scenario)
-            if done is not None:
-                return done
-        result = planner.plan(budget)
-        if stem is not None:
-            result.save(stem)
-        return result
+        return plan_or_resume(self.make_planner(scenario, cand), budget, stem, scenario)
 
 
 class OMPLRRT(OMPLPeer):

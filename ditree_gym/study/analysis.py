@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, json_safe, read_json_object, sha256_file, write_json
+from ditree_gym._io import atomic_path, json_safe, read_json_object, sha256_file, write_csv, write_json
 from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
 from ditree_gym.hybrid.result import gain_pct
 from ditree_gym.metrics import frechet_spread, h_signature, homotopy_classes, obstacle_anchors
@@ -275,17 +275,6 @@ def correlation(rows: list[dict]) -> dict:
 
 
 # ----- files ----------------------------------------------------------------------------------------
-
-def write_csv(path, rows: list[dict], columns: list[str] | None = None) -> Path:
-    columns = columns or list(dict.fromkeys(k for r in rows for k in r if not isinstance(r[k], (dict, list))))
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
-            w.writeheader()
-            for r in rows:
-                w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
-    return Path(path)
-
 
 def _fmt(x, pct=False, nd=1):
     if x is None:
