@@ -1,19 +1,23 @@
 """Classical peers benchmark: DiTree, our uniform-control RRT and OMPL's control planners (a benchmark, not a test).
 
     python benchmarks/peers.py [--planners ditree rrt ompl-rrt ompl-kpiece ompl-est] [--scenarios Narrow ...]
-                               [--seeds 42 142 242] [--budget 120] [--clock wall|cpu] [--workers 2]
-                               [--out runs/benchmarks/peers]
+                               [--seeds 42 142 242] [--planner-seeds ompl-rrt=42 ...] [--budget 120]
+                               [--clock wall|cpu] [--workers 2] [--out runs/benchmarks/peers]
 
 Planners: ``ditree`` (the baseline agent, ``planners/baseline.toml``: the learned flow sampler, DGB
 0.85, RS 1), ``rrt`` (``planners/rrt.toml``: uniform controls, DGB 0.05) and the OMPL agents
 (``ompl-rrt``, ``ompl-kpiece``, ``ompl-est``; ``ditree_gym/planners/ompl_peers.py``; SST is not
 reachable with ompl 2.0.1, see there). Every planner runs each scenario x seed once with
 ``--budget`` seconds on ``--clock`` and stops at its first solution; every success is a trajectory
-replayed from the start in a fresh environment. ``--workers`` runs side by side, one process each
-(timings then share the machine: compare runs made with the same ``--workers`` on the same machine).
+replayed from the start in a fresh environment. ``--planner-seeds`` gives a planner fewer (or
+other) seeds than ``--seeds``, for planners too slow for every seed (stated in the summary). Runs
+are planned planner by planner in the order given, so an interrupted benchmark has whole planners'
+rows first. ``--workers`` runs side by side, one process each.
 
-Resumable: each run is saved as it finishes (atomically) to ``<out>/runs/<planner>/<scenario>/<label>.{npz,json}``;
-a rerun loads every run already there that is the same run (problem, planner, seed, budget: the
+Resumable: each run is saved compact as it finishes (atomically) to
+``<out>/runs/<planner>/<scenario>/<label>.{npz,json}`` (actions only; a failure keeps only its
+summary), small enough to commit, so a benchmark can be split across sessions and machines; a
+rerun loads every run already there that is the same run (problem, planner, seed, budget: the
 agents' resume rule) and plans only the others. Ctrl-C keeps the finished runs.
 
 Outputs in ``<out>`` (rewritten atomically after each run):
@@ -31,8 +35,10 @@ Outputs in ``<out>`` (rewritten atomically after each run):
   ``ompl_benchmark_statistics.py <out>/ompl/*.log -d peers.db`` (the ``ompl`` wheel ships it, as
   ``ompl.tools.readBenchmarkLog``) reads into the database Planner Arena plots.
 
-Time to solution is wall-clock seconds from the start of the planning call (the budget's clock is
-``--clock``; ``cpu`` gives every run its process's CPU seconds, the same on a loaded machine).
+Times (time to solution, search time, env steps per second) are on the budget's clock,
+``--clock``: ``cpu`` counts each run's process CPU seconds, the same on a loaded machine as on an
+idle one, so runs made beside other work compare with each other; ``wall`` counts elapsed seconds.
+``wall_time`` and ``wall_time_to_solution`` are always elapsed seconds.
 """
 
 from __future__ import annotations
@@ -58,7 +64,8 @@ DEFAULT_SCENARIOS = ["RandXLargeEasy", "Boxes", "Boxes2", "Boxes3", "Narrow", "S
 PLANNERS = {"ditree": ("baseline", "ditree_flow"), "rrt": ("rrt", "ditree_RRT_uniform"),
             "ompl-rrt": ("ompl-rrt", "control_RRT"), "ompl-kpiece": ("ompl-kpiece", "control_KPIECE1"),
             "ompl-est": ("ompl-est", "control_EST")}
-COLUMNS = ["planner", "scenario", "seed", "success", "status", "time_to_solution", "wall_time", "budget_s", "clock",
+COLUMNS = ["planner", "scenario", "seed", "success", "status", "time_to_solution", "wall_time_to_solution", "wall_time",
+           "budget_s", "clock",
            "iterations", "tree_size", "length", "geodesic_to_goal_region", "length_over_bound", "steps", "env_steps",
            "search_s", "env_steps_per_s", "replay_identical"]
 
@@ -73,6 +80,21 @@ def _stem(out: str, planner: str, scenario: str, agent) -> Path:
     return Path(out) / "runs" / planner / scenario / agent.candidates()[0].label
 
 
+def clock_times(res, clock: str) -> tuple[float | None, float]:
+    """``(time to solution, search seconds)`` of a run on ``clock``; the time is None for a failure.
+
+    Search seconds: the planning call less its replay check (on the CPU clock the replay's elapsed
+    time is taken as its CPU time: it runs on one thread). A run saved without its CPU time to
+    solution (before it was recorded) has no CPU time: a ValueError.
+    """
+    replay = res.time_breakdown.get("replay", 0.0)
+    if clock == "wall":
+        return res.time_to_solution, max(1e-9, res.wall_time - replay)
+    if "cpu_time" not in res.stats or (res.success and res.stats.get("cpu_time_to_solution") is None):
+        raise ValueError("the run records no CPU time to solution")
+    return (res.stats["cpu_time_to_solution"] if res.success else None), max(1e-9, res.stats["cpu_time"] - replay)
+
+
 def row_of(planner: str, scenario: str, seed: int, res, budget) -> dict:
     """The table row of one run's :class:`~ditree_gym.planners.PlanResult`."""
     from ditree_gym.envs.scenarios import get_scenario
@@ -80,11 +102,12 @@ def row_of(planner: str, scenario: str, seed: int, res, budget) -> dict:
 
     bound = get_scenario(scenario).geodesic_lower_bound()
     bound = max(0.0, bound - SUCCESS_RADIUS) if math.isfinite(bound) else None  # no success is shorter
-    search = max(1e-9, res.wall_time - res.time_breakdown.get("replay", 0.0))
+    tts, search = clock_times(res, budget.clock)
     steps_sim = int(res.stats.get("env_steps", 0))
     return {
         "planner": planner, "scenario": scenario, "seed": seed, "success": bool(res.success), "status": res.status,
-        "time_to_solution": None if res.time_to_solution is None else round(res.time_to_solution, 3),
+        "time_to_solution": None if tts is None else round(tts, 3),
+        "wall_time_to_solution": None if res.time_to_solution is None else round(res.time_to_solution, 3),
         "wall_time": round(res.wall_time, 3), "budget_s": budget.seconds, "clock": budget.clock,
         "iterations": res.iterations, "tree_size": res.tree_size,
         "length": round(res.length, 3) if res.success else None,
@@ -105,12 +128,16 @@ def run_one(planner: str, scenario: str, seed: int, seconds: float, clock: str, 
 
     budget = Budget(seconds, None, clock)
     agent = _agent(planner, seed)
-    res = agent.plan(scenario, budget, out=Path(out) / "runs" / planner)
+    res = agent.plan(scenario, budget)
+    res.save(_stem(out, planner, scenario, agent), compact=True)
     return row_of(planner, scenario, seed, res, budget)
 
 
 def saved_row(planner: str, scenario: str, seed: int, seconds: float, clock: str, out: str) -> dict | None:
-    """The row of a finished run saved under ``out`` (the same run by the agents' rule), else None."""
+    """The row of a finished run saved under ``out`` (the same run by the agents' rule), else None.
+
+    None too for a run saved before its CPU time to solution was recorded: it is planned again.
+    """
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.planners import Budget
     from ditree_gym.planners.agents import saved_result
@@ -120,7 +147,10 @@ def saved_row(planner: str, scenario: str, seed: int, seconds: float, clock: str
     sc = get_scenario(scenario)
     stem = _stem(out, planner, scenario, agent)
     done = saved_result(stem, agent.run_params(sc, agent.candidates()[0], budget), scenario=sc, replay=False)
-    return None if done is None else row_of(planner, scenario, seed, done, budget)
+    try:
+        return None if done is None else row_of(planner, scenario, seed, done, budget)
+    except ValueError:
+        return None
 
 
 # ----- tables, figure, OMPL log ------------------------------------------------------------------------
@@ -177,8 +207,10 @@ def _fmt(x, digits=1, budget=None) -> str:
 
 def summary_markdown(summary: dict, config: dict) -> str:
     b = config["budget"]
+    fewer = config.get("planner_seeds") or {}
     lines = [f"Budget {b:g} s ({config['clock']} clock) per run, stop at the first solution; "
-             f"{len(config['scenarios'])} scenarios x {len(config['seeds'])} seeds; {config['workers']} worker(s).", "",
+             f"{len(config['scenarios'])} scenarios x {len(config['seeds'])} seeds (seeds {config['seeds']}"
+             + "".join(f"; {p}: seeds {v} only" for p, v in fewer.items()) + f"); {config['workers']} worker(s).", "",
              "| planner | runs | solved | success | TTS q1 | TTS median | TTS q3 | TTS median (solved) | length / bound | env steps/s |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for p, s in summary["planners"].items():
@@ -192,13 +224,14 @@ def summary_markdown(summary: dict, config: dict) -> str:
         for p, v in summary["ditree_vs"].items():
             lines.append(f"| {p} | {v['paired_runs']} | {v['both_solved']} | {_fmt(v['success_pp_ditree_minus_peer'], 0)} | "
                          f"{_fmt(v['median_tts_ratio_peer_over_ditree'], 2)} |")
-    lines += ["", "TTS: wall-clock seconds to the first solution; quartiles over all runs, an unsolved run counting as "
+    clock = "CPU" if config["clock"] == "cpu" else "wall-clock"
+    lines += ["", f"TTS: {clock} seconds to the first solution; quartiles over all runs, an unsolved run counting as "
                   f"never solved (>{b:g}). Length / bound: the replayed length over the geodesic lower bound to the goal "
                   "region (no success can be shorter)."]
     return "\n".join(lines) + "\n"
 
 
-def write_profile(rows: list[dict], planners: list[str], budget: float, path: Path) -> None:
+def write_profile(rows: list[dict], planners: list[str], budget: float, path: Path, clock: str = "wall") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -215,7 +248,7 @@ def write_profile(rows: list[dict], planners: list[str], budget: float, path: Pa
         tts = np.array([r["time_to_solution"] for r in rs if r["success"]], dtype=float)
         frac = np.array([(tts <= x).sum() for x in t]) / len(rs)
         ax.step(t, frac, where="post", label=f"{p} ({int(frac[-1] * len(rs))}/{len(rs)})")
-    ax.set_xlabel("wall-clock time (s)")
+    ax.set_xlabel("CPU time (s)" if clock == "cpu" else "wall-clock time (s)")
     ax.set_ylabel("fraction of runs solved")
     ax.set_xlim(0, budget)
     ax.set_ylim(0, 1.02)
@@ -296,10 +329,29 @@ def write_outputs(rows: list[dict], folder: Path, config: dict) -> None:
     with atomic_path(folder / "summary.md") as tmp:
         tmp.write_text(summary_markdown(summary, config))
     if rows:
-        write_profile(rows, config["planners"], config["budget"], folder / "profile.png")
+        write_profile(rows, config["planners"], config["budget"], folder / "profile.png", config["clock"])
     for sc in sorted({r["scenario"] for r in rows}):
         with atomic_path(folder / "ompl" / f"{sc}.log") as tmp:
             tmp.write_text(ompl_log(sc, rows, config["planners"], config))
+
+
+def parse_planner_seeds(specs: list[str], planners: list[str]) -> dict[str, list[int]]:
+    """``["ompl-rrt=42", "ompl-est=42,142"]`` -> ``{"ompl-rrt": [42], "ompl-est": [42, 142]}``; a ValueError naming a bad one."""
+    out: dict[str, list[int]] = {}
+    for spec in specs:
+        name, sep, values = spec.partition("=")
+        if not sep or name not in planners:
+            raise ValueError(f"--planner-seeds {spec!r}: expected PLANNER=SEED[,SEED...] with PLANNER one of {planners}")
+        if name in out:
+            raise ValueError(f"--planner-seeds gives {name!r} twice")
+        try:
+            seeds = [int(v) for v in values.split(",")]
+        except ValueError:
+            raise ValueError(f"--planner-seeds {spec!r}: seeds must be integers") from None
+        if not seeds or len(set(seeds)) < len(seeds):
+            raise ValueError(f"--planner-seeds {spec!r}: give distinct seeds")
+        out[name] = seeds
+    return out
 
 
 def main(argv=None) -> int:
@@ -307,6 +359,8 @@ def main(argv=None) -> int:
     parser.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=list(PLANNERS))
     parser.add_argument("--scenarios", nargs="+", default=DEFAULT_SCENARIOS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[42, 142, 242])
+    parser.add_argument("--planner-seeds", nargs="+", default=[], metavar="PLANNER=SEED[,SEED...]",
+                        help="seeds for one planner instead of --seeds, e.g. ompl-rrt=42 for a planner too slow for all")
     parser.add_argument("--budget", type=float, default=120.0, help="seconds per run (default 120)")
     parser.add_argument("--clock", choices=["wall", "cpu"], default="wall", help="what --budget counts (default wall)")
     parser.add_argument("--workers", type=int, default=2, help="runs side by side, one process each (default 2)")
@@ -317,6 +371,11 @@ def main(argv=None) -> int:
     if len(set(args.planners)) < len(args.planners) or len(set(args.scenarios)) < len(args.scenarios) \
             or len(set(args.seeds)) < len(args.seeds):
         parser.error("--planners, --scenarios and --seeds must not repeat a value")
+    try:
+        planner_seeds = parse_planner_seeds(args.planner_seeds, args.planners)
+    except ValueError as err:
+        parser.error(str(err))
+    seeds_of = {p: planner_seeds.get(p, args.seeds) for p in args.planners}
 
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.planners.proposer import ProposerUnavailable
@@ -325,7 +384,7 @@ def main(argv=None) -> int:
         for name in args.scenarios:
             get_scenario(name)  # an unknown name fails before anything runs
         for p in args.planners:
-            for seed in args.seeds:
+            for seed in seeds_of[p]:
                 _agent(p, seed)  # bad seeds (OMPL refuses 0) fail now too
         if any(p.startswith("ompl-") for p in args.planners):
             from ditree_gym.planners.ompl_peers import import_ompl
@@ -341,8 +400,8 @@ def main(argv=None) -> int:
 
     folder = Path(args.out)
     config = {"planners": args.planners, "scenarios": args.scenarios, "seeds": args.seeds, "budget": args.budget,
-              "clock": args.clock, "workers": args.workers, "torch_threads": 1}
-    jobs = [(p, s, seed) for s in args.scenarios for seed in args.seeds for p in args.planners]
+              "planner_seeds": planner_seeds, "clock": args.clock, "workers": args.workers, "torch_threads": 1}
+    jobs = [(p, s, seed) for p in args.planners for seed in seeds_of[p] for s in args.scenarios]
     rows, todo = [], []
     for p, s, seed in jobs:
         done = saved_row(p, s, seed, args.budget, args.clock, str(folder))

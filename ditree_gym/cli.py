@@ -144,10 +144,12 @@ def _post_shortcut(scenario, result, out: Path, agent_name: str, rounds: int | N
     """``--post shortcut``: shorten the agent's trajectory (a pool's best, an H-Graph's fused one) by
     kinodynamic shortcutting; saved as ``out/<scenario>/<agent>+shortcut.{npz,json,png,mp4}``.
 
-    A saved shortcut of the same input (same actions, same rounds) is reused, as planning resumes."""
+    A saved shortcut of the same input (same actions) made by the same code and settings
+    (:func:`~ditree_gym.hybrid.core.made_with`) is reused, as planning resumes."""
     import hashlib
 
-    from ditree_gym.hybrid import HybridResult, shortcut
+    from ditree_gym.hybrid import HybridResult, ShortcutConfig, shortcut
+    from ditree_gym.hybrid.core import made_with
     from ditree_gym.hybrid.result import HybridResultError, gain_pct
     from ditree_gym.planners.results import PoolResult
     from ditree_gym.render import plot_trajectories, write_rollout_video
@@ -156,7 +158,8 @@ def _post_shortcut(scenario, result, out: Path, agent_name: str, rounds: int | N
     if source is None or not source.success:
         return {"shortcut_length": None, "shortcut_note": "no successful trajectory to shorten"}
     digest = hashlib.sha256(np.ascontiguousarray(source.actions, dtype=np.float64).tobytes()).hexdigest()[:16]
-    made_from = {"input_actions_sha256": digest, "requested_rounds": rounds, "agent": agent_name}
+    config = ShortcutConfig() if rounds is None else ShortcutConfig(rounds=rounds)
+    made_from = {"input_actions_sha256": digest, "agent": agent_name, "made_with": made_with(config)}
     stem = out / scenario.name / f"{agent_name}+shortcut"
     done = None
     if stem.with_suffix(".json").is_file():
@@ -167,7 +170,7 @@ def _post_shortcut(scenario, result, out: Path, agent_name: str, rounds: int | N
         except (HybridResultError, ValueError) as err:
             print(f"ditree-gym: {err}; shortcutting again", file=sys.stderr)
     if done is None:
-        done = shortcut(source, scenario, **({} if rounds is None else {"rounds": rounds}))
+        done = shortcut(source, scenario, config)
         done.save(stem, extra=made_from)
         plot_trajectories(scenario, {"input": source.xy, "shortcut": done.xy}, highlight="shortcut",
                           title=f"{scenario.name}: {done.input_length:.2f} -> {done.length:.2f} units "

@@ -243,6 +243,36 @@ def test_a_compact_result_rebuilds_its_states_by_replay_and_refuses_edited_actio
         PlanResult.load(tmp_path / "c", scenario=TINY)
 
 
+def test_a_result_that_no_longer_replays_names_the_mujoco_versions(tmp_path):
+    import mujoco
+
+    from ditree_gym.planners.results import mujoco_hint
+
+    res = Baseline(proposer="uniform", seed=1).plan(TINY, iterations=40)
+    assert res.params["mujoco"] == mujoco.__version__  # recorded with every run (provenance, not identity)
+    res.save(tmp_path / "c", compact=True)
+    npz, js = result_paths(tmp_path / "c")
+    meta = json.loads(js.read_text())
+    meta["length"] += 1.0  # as if the arithmetic had changed: the replay no longer gives the saved length
+    meta["params"]["mujoco"] = "0.0.1"
+    js.write_text(json.dumps(meta))
+    with pytest.raises(ResultLoadError, match=r"planned under MuJoCo 0\.0\.1, replayed under " + mujoco.__version__):
+        PlanResult.load(tmp_path / "c", scenario=TINY)
+    assert mujoco_hint({"mujoco": mujoco.__version__}) == ""
+    assert "does not record" in mujoco_hint({})
+
+
+def test_the_committed_study_replays_under_the_pinned_mujoco():
+    """Committed results are replayed bit for bit; a MuJoCo release that changes the integrator's
+    arithmetic (4.1.0 did) turns them into collisions. pyproject.toml pins the version they replay under."""
+    from pathlib import Path
+
+    study = Path(__file__).resolve().parent.parent / "results" / "study"
+    for stem in (study / "factorial" / "Shapes2" / "seed42-dgb0.85-rs1", study / "rs" / "Narrow" / "seed42-dgb0.85-rs0"):
+        res = PlanResult.load(stem)  # raises, naming the versions, when it does not replay
+        assert res.success and res.snapshots.shape[0] == res.steps + 1
+
+
 def test_a_compact_failure_keeps_its_summary_but_no_trajectory(tmp_path):
     res = Baseline(proposer="uniform", seed=1).plan(TINY, iterations=8)  # ends on a node one edge out
     assert not res.success and len(res.actions) > 0

@@ -94,7 +94,7 @@ def test_bad_proposers_are_refused():
 
 @pytest.mark.parametrize("kwargs, message", [
     ({"dgb": -0.1}, "DGB must be a number in \\[0, 1\\]"), ({"dgb": 1.5}, "DGB"), ({"seed": -1}, "seed"),
-    ({"edge_steps": 0}, "edge_steps"), ({"batch": 0}, "batch"),
+    ({"edge_steps": 0}, "edge_steps"), ({"batch": 0}, "batch"), ({"anytime": "yes"}, "anytime must be True or False"),
 ])
 def test_bad_planner_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -135,6 +135,28 @@ def test_a_time_budget_run_is_a_prefix_of_the_iteration_run():
     counted = plan_rrt(TINY, UniformControlProposer(), iterations=timed.iterations, seed=3, dgb=0.0)
     k = timed.tree_size
     assert counted.tree_size >= k and np.array_equal(counted.tree_xy[:k], timed.tree_xy)
+
+
+def test_an_anytime_run_keeps_the_shortest_solution_and_is_seeded():
+    first = plan_rrt(TINY, UniformControlProposer(), iterations=400, seed=SOLVING_SEED)
+    runs = [KinodynamicRRT(TINY, UniformControlProposer(), seed=SOLVING_SEED, anytime=True).plan(iterations=400)
+            for _ in range(2)]
+    a, b = runs
+    assert first.success and first.params.get("anytime") is None  # first-solution runs keep their identity
+    assert a.success and a.status == "goal" and a.stats["ended_by"] == "iterations" and a.iterations == 400
+    assert a.params["anytime"] is True and a.identity != first.identity
+    assert np.array_equal(a.actions, b.actions)
+    assert [i[2] for i in a.stats["improvements"]] == [i[2] for i in b.stats["improvements"]]  # [cpu s, wall s, length]
+    # The first solution is the first-solution run's; each improvement is shorter than the one before.
+    imp = a.stats["improvements"]
+    assert imp[0][2] == pytest.approx(first.length, rel=1e-9)
+    assert all(later[2] < earlier[2] for earlier, later in zip(imp, imp[1:]))
+    assert a.length == pytest.approx(imp[-1][2], rel=1e-9) and a.length <= first.length
+    # The returned trajectory is the replay of its actions, to the goal.
+    rep = replay(TINY, a.actions)
+    assert rep.status == "goal" and np.array_equal(rep.snapshots, a.snapshots)
+    # Goal edges are solutions, not nodes: nothing grows from inside the goal disk.
+    assert a.tree_size < a.stats["edges_kept"] + 1
 
 
 # ----- success and its verification -------------------------------------------------------------------

@@ -116,6 +116,15 @@ def test_the_plan_commands_post_step_saves_replays_and_resumes(best, tmp_path):
     assert stem.with_suffix(".json").stat().st_mtime_ns == mtime  # reused, not made again
     _post_shortcut(scen, best, tmp_path, "baseline", 2, video=False, every=8)  # other rounds: made again
     assert stem.with_suffix(".json").stat().st_mtime_ns != mtime
+    mtime = stem.with_suffix(".json").stat().st_mtime_ns
+    from ditree_gym.hybrid import params as P
+
+    P.POSTPROCESS_REVISION += 1  # new shortcutting code: the same input and rounds are shortcut again
+    try:
+        _post_shortcut(scen, best, tmp_path, "baseline", 2, video=False, every=8)
+    finally:
+        P.POSTPROCESS_REVISION -= 1
+    assert stem.with_suffix(".json").stat().st_mtime_ns != mtime
 
 
 def test_shortcut_rounds_without_post_is_refused_before_planning(tmp_path, capsys):

@@ -79,6 +79,33 @@ def test_a_fused_result_is_reused_only_while_its_inputs_are_unchanged(study_copy
     assert set(saved["inputs"]) == {c.label for c in analysis.load_pool(study_copy, "factorial", scenario).successes}
 
 
+def test_a_fused_result_is_not_reused_after_a_code_or_mujoco_change(study_copy, monkeypatch):
+    """The inputs' checksums are not enough: new fusion code (its revision) or another MuJoCo would
+    make another result from the same candidates, so the saved one is made again."""
+    import mujoco
+
+    from ditree_gym.hybrid import params as P
+
+    scenario = get_scenario("Narrow")
+    analysis.fuse(study_copy, "factorial", scenario)
+    side = study_copy / "factorial" / "Narrow" / "hgraph.json"
+    saved = json.loads(side.read_text())
+    assert saved["made_with"]["revision"] == P.POSTPROCESS_REVISION and saved["made_with"]["mujoco"] == mujoco.__version__
+    assert saved["made_with"]["config"]["delta"] is None and saved["made_with"]["kind"] == "HybridConfig"
+    stamp = side.stat().st_mtime_ns
+    with monkeypatch.context() as m:
+        m.setattr(mujoco, "__version__", "0.0.1")
+        analysis.fuse(study_copy, "factorial", scenario)
+    assert side.stat().st_mtime_ns != stamp  # fused again
+    from ditree_gym.hybrid import HybridConfig
+    from ditree_gym.hybrid.core import made_with
+
+    key = made_with(HybridConfig())
+    monkeypatch.setattr(P, "POSTPROCESS_REVISION", P.POSTPROCESS_REVISION + 1)
+    assert made_with(HybridConfig()) != key  # new code: another key, so no reuse either
+    assert made_with(HybridConfig(max_rounds=3)) != made_with(HybridConfig())
+
+
 def test_the_ablation_uses_subsets_of_the_same_files(study_copy):
     scenario = get_scenario("Narrow")
     seed_only = analysis.load_pool(study_copy, "seed-only", scenario)

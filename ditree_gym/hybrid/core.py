@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -119,6 +119,22 @@ class HybridConfig:
 
     def delta_for(self, scenario: Scenario) -> float:
         return float(self.delta) if self.delta is not None else P.DELTA_CELLS * scenario.maze.scale
+
+
+def made_with(config) -> dict:
+    """What, besides its inputs, determines a post-processing result: ``config``'s fields (a
+    :class:`HybridConfig` or :class:`~ditree_gym.hybrid.ShortcutConfig`), the code's
+    :data:`~ditree_gym.hybrid.params.POSTPROCESS_REVISION` and the MuJoCo version (JSON-normalised,
+    so it compares equal to what a sidecar stores). A saved result is reused only when this matches."""
+    import json
+
+    import mujoco
+
+    from ditree_gym._io import json_safe
+
+    key = {"kind": type(config).__name__, "config": asdict(config), "revision": P.POSTPROCESS_REVISION,
+           "mujoco": mujoco.__version__}
+    return json.loads(json.dumps(json_safe(key)))
 
 
 def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = None, *,

@@ -9,6 +9,12 @@ from __future__ import annotations
 from ditree_gym.params import MAZE_SCALE
 from ditree_gym.planners.params import EDGE_STEPS  # noqa: F401  (re-exported: HybridConfig's default)
 
+#: Revision of the post-processing code's behaviour (H-Graph fusion and shortcutting). Bump it with
+#: any change that alters a result for the same inputs and configuration: a saved fused or shortcut
+#: result is reused only when it was made by the same revision, configuration and MuJoCo version
+#: (:func:`ditree_gym.hybrid.core.made_with`), never on its inputs' checksums alone.
+POSTPROCESS_REVISION: int = 1
+
 #: Bridge neighbourhood as a fraction of the maze scale: the paper's delta = 0.03 x s, so that it is
 #: a fixed fraction of a cell (0.12 units at s = 4) rather than a fixed distance.
 DELTA_CELLS: float = 0.03

@@ -97,6 +97,7 @@ import warnings
 from pathlib import Path
 from typing import ClassVar
 
+import mujoco
 import numpy as np
 
 from ditree_gym.envs.dynamics import ACTION_DIM, AntDynamics
@@ -427,7 +428,7 @@ class OMPLPlanner:
                     proposer=f"ompl-{self.planner}", ompl_planner=self.planner,
                     budget_seconds=budget.seconds, budget_iterations=budget.iterations, budget_clock=budget.clock,
                     edge_steps=MAX_DURATION_STEPS, batch=1, min_duration_steps=MIN_DURATION_STEPS,
-                    env_revision=ENV_REVISION, problem=self.scenario.identity(), proposer_identity=self.identity())
+                    env_revision=ENV_REVISION, mujoco=mujoco.__version__, problem=self.scenario.identity(), proposer_identity=self.identity())
 
     def plan(self, budget: "Budget | float | None" = None, iterations: int | None = None) -> PlanResult:
         """Run the planner until it solves the problem or the budget is spent; return the replay-checked result."""
@@ -472,7 +473,7 @@ class OMPLPlanner:
 
             t_solve = time.perf_counter()
             status = planner.solve(ob.PlannerTerminationCondition(terminate))
-            t_end_solve = time.perf_counter()
+            t_end_solve, cpu_end_solve = time.perf_counter(), time.process_time()
             exact = bool(pdef.hasExactSolution())
             path = pdef.getSolutionPath() if pdef.hasSolution() else None
             controls, durations, boundary = self._path_arrays(prob, path)
@@ -511,6 +512,7 @@ class OMPLPlanner:
                    "env_steps": prob.calls, "simulated_steps": prob.simulated_steps, "path_controls": int(len(controls)),
                    "path_steps": int(ends[-1]) if len(ends) else 0, "replay_status": rep.status,
                    "replay_max_diff": check["max_diff"], "cpu_time": time.process_time() - cpu_start,
+                   "cpu_time_to_solution": (cpu_end_solve - cpu_start) if success else None,
                    "search_time": search},
             replay_identical=check["identical"],
             tree_xy=tree_xy.astype(np.float32), tree_parent=tree_parent, tree_edge_xy=edge_xy, tree_edge_offsets=offsets,

@@ -43,8 +43,11 @@ _SIDECAR_FIELDS = ("success", "status", "length", "steps", "wall_time", "time_to
 
 #: The entries of a run's ``params`` that say what the run is: equal keys, equal run (under an
 #: iteration budget bit for bit; under a time budget the same run cut at the same wall-clock limit).
+#: ``mujoco`` is the MuJoCo version: releases change the integrator's arithmetic, so a run planned
+#: under another version is another run (and need not replay here); ``anytime`` is set only for
+#: runs that went on past their first solution.
 IDENTITY_KEYS = ("problem", "proposer_identity", "seed", "dgb", "rs", "budget_seconds", "budget_iterations",
-                 "budget_clock", "edge_steps", "batch", "env_revision")
+                 "budget_clock", "edge_steps", "batch", "env_revision", "mujoco", "anytime")
 
 
 class ResultLoadError(ValueError):
@@ -294,6 +297,20 @@ def _start_state(stem, meta: dict, scenario) -> np.ndarray:
     return AntDynamics().initial_snapshot(_saved_scenario(stem, meta, scenario).start_xy)[None]
 
 
+def mujoco_hint(params: dict) -> str:
+    """What to say about MuJoCo's version when a saved trajectory does not replay (its arithmetic
+    changes between releases: 4.1.0 replays 4.0.x trajectories into collisions)."""
+    import mujoco
+
+    saved, here = params.get("mujoco"), mujoco.__version__
+    if saved == here:
+        return ""
+    if saved is None:
+        return (f" (MuJoCo {here} here; the file does not record the version it was planned under: the project pins "
+                f"the one its committed results replay under, see pyproject.toml)")
+    return f" (planned under MuJoCo {saved}, replayed under {here}: install mujoco=={saved} or plan it again)"
+
+
 def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray | None, scenario) -> np.ndarray:
     """The snapshots of a compact result, rebuilt by replay and checked against what was saved."""
     from ditree_gym.envs.planning import replay
@@ -308,7 +325,7 @@ def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray | None
     if rep.status != expected or not same:
         raise ResultLoadError(f"{js}: its actions replay to status {rep.status!r}, {len(rep.snapshots)} states and length "
                               f"{rep.length!r}, not the saved {expected!r}, {meta['steps'] + 1} and {meta['length']!r}: "
-                              f"not a valid result")
+                              f"not a valid result{mujoco_hint(meta['params'])}")
     return rep.snapshots
 
 

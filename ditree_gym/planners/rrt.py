@@ -8,7 +8,9 @@ state (its last H states, the previous action, the target and the local map), an
 ``action_horizon`` of them are executed through the true dynamics with the collision disk and
 the flip test checked at every physics sub-step. An edge that collides or flips is discarded
 whole; one that completes adds its end state to the tree; one that reaches the goal ends the
-search.
+search, unless the planner is *anytime*: then it goes on growing the tree until the budget is
+spent and returns the shortest path to the goal it found (an RRT does not rewire, so later
+solutions are other branches, found by more search; the equal-compute comparison's "one long run").
 
 Batching. ``batch`` edges are grown side by side in slots. In each *round* one ``propose`` call
 answers every live edge, then each live edge executes its actions in its own persistent
@@ -162,12 +164,18 @@ class KinodynamicRRT:
     Arguments: ``scenario`` (name or :class:`~ditree_gym.envs.scenarios.Scenario`), ``proposer``
     (an :class:`~ditree_gym.planners.proposer.ActionProposer`), ``dgb`` (probability of steering to
     the goal, in [0, 1]), ``seed``, ``edge_steps`` (env steps per edge), ``batch`` (edges grown side
-    by side), ``record`` (extra entries for the result's ``params``, e.g. agent and rs).
+    by side), ``record`` (extra entries for the result's ``params``, e.g. agent and rs), ``anytime``
+    (keep searching after the first solution until the budget is spent and return the shortest
+    solution; ``stats["improvements"]`` lists each new best as ``[cpu s, wall s, length]``).
     """
 
     def __init__(self, scenario: "Scenario | str", proposer: ActionProposer, *, dgb: float = 0.85, seed: int = 42,
-                 edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH, record: dict | None = None):
+                 edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH, record: dict | None = None,
+                 anytime: bool = False):
         self.scenario = get_scenario(scenario)
+        if not isinstance(anytime, (bool, np.bool_)):
+            raise ValueError(f"anytime must be True or False, got {anytime!r}")
+        self.anytime = bool(anytime)
         check_proposer(proposer)
         self.proposer = proposer
         self.dgb = check_unit_interval("DGB", dgb)
@@ -179,12 +187,14 @@ class KinodynamicRRT:
 
     def params(self, budget: Budget) -> dict:
         p = self.proposer
+        # ``anytime`` is recorded only when set, so first-solution runs keep the identity they always had.
+        extra = {"anytime": True} if self.anytime else {}
         return dict(
-            self.record, scenario=self.scenario.name, seed=self.seed, dgb=self.dgb, proposer=self.record.get("proposer", proposer_name(p)),
+            self.record, **extra, scenario=self.scenario.name, seed=self.seed, dgb=self.dgb, proposer=self.record.get("proposer", proposer_name(p)),
             budget_seconds=budget.seconds, budget_iterations=budget.iterations, budget_clock=budget.clock,
             edge_steps=self.edge_steps,
             batch=self.batch, history=int(p.history), chunk=int(p.chunk), action_horizon=int(p.action_horizon),
-            env_revision=ENV_REVISION, problem=self.scenario.identity(), proposer_identity=proposer_identity(p),
+            env_revision=ENV_REVISION, mujoco=mujoco.__version__, problem=self.scenario.identity(), proposer_identity=proposer_identity(p),
         )
 
     # ----- the search ----------------------------------------------------------------------------
@@ -226,7 +236,10 @@ class KinodynamicRRT:
 
         t_prop = t_phys = 0.0
         n_iter = rounds = kept = collided = flipped = env_steps = 0
-        goal_node, t_solution, status = None, None, None
+        goal_node, t_solution, cpu_solution, status = None, None, None, None
+        best = None  # anytime mode: the shortest goal edge so far (parent, actions, xy, end snapshot, path cost)
+        cost = [0.0]  # xy length of the path from the root to each node (anytime mode keeps the shortest)
+        improvements: list[list[float]] = []
 
         while True:
             if clock() >= deadline:
@@ -311,27 +324,47 @@ class KinodynamicRRT:
                 if goal.size or s1 == L:
                     live[i] = False
                     kept += 1
+                    edge_xy, parent = states[:s1, x0 : x0 + 2].copy(), int(slot_node[i])
+                    edge_cost = cost[parent] + path_length(np.concatenate([tree.nn.points[parent][None], edge_xy]))
+                    if goal.size and self.anytime:
+                        # A goal edge is a solution, not a node: growing from inside the goal disk would
+                        # only waste the goal-biased iterations that follow.
+                        if best is None or edge_cost < best["cost"]:
+                            if best is None:
+                                t_solution, cpu_solution = time.perf_counter() - t_start, time.process_time() - cpu_start
+                            best = {"parent": parent, "actions": slot_actions[i, :s1].copy(), "xy": edge_xy,
+                                    "snapshot": states[s1 - 1].copy(), "cost": edge_cost}
+                            improvements.append([time.process_time() - cpu_start, time.perf_counter() - t_start, edge_cost])
+                        continue
                     node = tree.add(states[s1 - 1, x0 : x0 + 2], states[s1 - 1].copy(), slot_hq[i].copy(), slot_hv[i].copy(),
-                                    slot_prev[i].copy(), slot_node[i], slot_actions[i, :s1].copy(),
-                                    states[:s1, x0 : x0 + 2].copy())
+                                    slot_prev[i].copy(), parent, slot_actions[i, :s1].copy(), edge_xy)
+                    cost.append(edge_cost)
                     if goal.size:
                         goal_node = node
+                        t_solution, cpu_solution = time.perf_counter() - t_start, time.process_time() - cpu_start
+                        improvements.append([cpu_solution, t_solution, edge_cost])
                         break
             if goal_node is not None:
                 status = "goal"
-                t_solution = time.perf_counter() - t_start
                 break
 
-        # The trajectory: to the goal, or to the node nearest the goal.
-        success = goal_node is not None
-        end = goal_node if success else tree.nn.brute_force(goal_xy)
+        ended_by = status  # what stopped the search; an anytime run that found the goal still reports "goal"
+
+        # The trajectory: to the goal (an anytime run's shortest goal edge), or to the node nearest the goal.
+        success = goal_node is not None or best is not None
+        if best is not None:
+            status = "goal"
+        end = goal_node if goal_node is not None else best["parent"] if best is not None else tree.nn.brute_force(goal_xy)
         chain = tree.chain(end)
-        actions = np.concatenate([np.empty((0, ACTION_DIM))] + [tree.edge_actions[c] for c in chain])
-        planned_xy = np.concatenate([root[None, x0 : x0 + 2]] + [tree.edge_xy[c] for c in chain])
-        ends = np.cumsum([len(tree.edge_actions[c]) for c in chain]).astype(np.int64)  # state index of each node
+        edges_a = [tree.edge_actions[c] for c in chain] + ([best["actions"]] if best is not None else [])
+        edges_xy = [tree.edge_xy[c] for c in chain] + ([best["xy"]] if best is not None else [])
+        node_states = [tree.snapshot[c] for c in chain] + ([best["snapshot"]] if best is not None else [])
+        actions = np.concatenate([np.empty((0, ACTION_DIM))] + edges_a)
+        planned_xy = np.concatenate([root[None, x0 : x0 + 2]] + edges_xy)
+        ends = np.cumsum([len(a) for a in edges_a]).astype(np.int64)  # state index of each node
 
         t2 = time.perf_counter()
-        snapshots, identical = self._verify(actions, planned_xy, ends, [tree.snapshot[c] for c in chain], success)
+        snapshots, identical = self._verify(actions, planned_xy, ends, node_states, success)
         t_replay = time.perf_counter() - t2
 
         xy = tree.nn.points.astype(np.float32)
@@ -347,7 +380,8 @@ class KinodynamicRRT:
             params=self.params(budget),
             stats={"rounds": rounds, "proposer_calls": rounds, "edges_kept": kept, "edges_collided": collided,
                    "edges_flipped": flipped, "edges_abandoned": int(live.sum()), "env_steps": env_steps,
-                   "cpu_time": time.process_time() - cpu_start},
+                   "cpu_time": time.process_time() - cpu_start, "cpu_time_to_solution": cpu_solution,
+                   **({"improvements": improvements, "ended_by": ended_by} if self.anytime else {})},
             replay_identical=identical,
             tree_xy=xy, tree_parent=np.asarray(tree.parent, dtype=np.int32), tree_edge_xy=edge_xy, tree_edge_offsets=offsets,
         )

@@ -123,19 +123,22 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
     """The H-Graph result of ``pool`` on ``scenario`` (a :class:`~ditree_gym.hybrid.HybridResult`), or None
     when the pool is incomplete or has no successful candidate. Reused from disk while its inputs are unchanged."""
     from ditree_gym.hybrid import HybridConfig, hybridize
+    from ditree_gym.hybrid.core import made_with
     from ditree_gym.hybrid.result import HybridResult
 
     data = data or load_pool(root, pool, scenario)
     if not data.complete or not data.successes:
         return None
     stem = fused_path(root, pool, scenario)
-    inputs = data.inputs()
+    inputs, config = data.inputs(), HybridConfig()
+    key = made_with(config)
     # Both files: the committed study keeps a fused result's sidecar (its numbers) but not its
     # arrays (git-ignored to keep results/ small), which this function makes again in minutes.
+    # Reused only when made from the same candidates by the same code, config and MuJoCo.
     if not force and result_exists(stem):
         try:
             saved = read_json_object(result_paths(stem)[1], "fused result")
-            if saved.get("inputs") == inputs:
+            if saved.get("inputs") == inputs and saved.get("made_with") == key:
                 return HybridResult.load(stem, scenario=scenario)
         except ValueError as err:
             warnings.warn(f"{err}; fusing again", stacklevel=2)
@@ -143,8 +146,8 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
     cands = [_load(data.folder / c.label, scenario, True) for c in data.successes]
     ref = data.results.get(data.reference)
     baseline = ref.length if ref is not None and ref.success else None
-    result = hybridize(cands, scenario, HybridConfig(), baseline_length=baseline)
-    result.save(stem, compact=True, extra={"inputs": inputs, "pool": pool})
+    result = hybridize(cands, scenario, config, baseline_length=baseline)
+    result.save(stem, compact=True, extra={"inputs": inputs, "pool": pool, "made_with": key})
     return result
 
 

@@ -1,0 +1,270 @@
+"""Equal-compute comparison: a 15-candidate pool fused by H-Graph against one long planner run (a benchmark).
+
+    python benchmarks/equal_compute.py [--study results/study] [--scenarios RaceTrack ...] [--seed 42]
+                                       [--rounds 8] [--workers 2] [--out results/equal_compute]
+
+The question: given the compute a pool costs, is it better spent on 15 short runs and H-Graph, or
+on one run that keeps improving? For each scenario the compute is the committed factorial pool's
+(``--study``): the sum of its 15 candidates' CPU seconds (each ran at most 120 CPU-s and stopped at
+its first solution, so the pool spent far less than 15 x 120 s). Against it, on the same CPU clock:
+
+* ``best of k``: the shortest of the pool's first k candidates (preset order), at their summed CPU;
+* ``H-Graph of k`` (k = 5, 10, 15): H-Graph over those candidates, at their CPU plus the fusion's;
+* ``one long run``: the baseline (seed ``--seed``, DGB 0.85, RS 1) continued past its first solution
+  for the pool's whole compute (:class:`~ditree_gym.planners.rrt.KinodynamicRRT` with
+  ``anytime=True``: our RRT, which does not rewire; SST, the planner that would, is not reachable
+  from ompl 2.0.1's bindings, see ``ditree_gym/planners/ompl_peers.py``); its curve is the shortest
+  solution found by each CPU time (as the planner measured it; the final one is replayed);
+* ``shortcut``: kinodynamic shortcutting (:func:`ditree_gym.hybrid.shortcut`) of the pool's best,
+  of the H-Graph result and of the long run's result, at their inputs' CPU plus the shortcut's.
+
+Every final length is that of a trajectory replayed from the start in a fresh environment to the
+goal, over the scenario's geodesic lower bound. Default scenarios: the six whose factorial best
+candidate leaves the most slack over the bound (so there is something to gain).
+
+Resumable: the long runs are saved compact to ``<out>/runs/<scenario>/`` (the agents' resume rule),
+each scenario's row to ``<out>/rows/<scenario>.json``; ``equal_compute.csv``/``.md``/``.png`` are
+rewritten after each scenario.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+SCENARIOS = ["RaceTrack", "RandXLarge3", "RandLarge3", "RandXLargeEasy", "Shapes", "Boxes3"]
+#: Pool prefixes fused by H-Graph (the full pool last).
+HGRAPH_PREFIXES = (5, 10, 15)
+COLUMNS = ["scenario", "bound", "pool_cpu_s", "best_over_bound", "hgraph_over_bound", "hgraph_cpu_s",
+           "shortcut_over_bound", "shortcut_cpu_s", "hgraph+shortcut_over_bound", "hgraph+shortcut_cpu_s",
+           "long_first_over_bound", "long_first_cpu_s", "long_over_bound", "long_improvements", "long_tree_size",
+           "long+shortcut_over_bound", "long+shortcut_cpu_s"]
+
+
+def _cpu(fn, *args, **kwargs):
+    """``(fn(...), CPU seconds it took)``."""
+    t = time.process_time()
+    out = fn(*args, **kwargs)
+    return out, time.process_time() - t
+
+
+def run_scenario(name: str, study: str, out: str, seed: int, rounds: int) -> dict:
+    """One scenario's row and curves (in a worker process)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)  # the planner benchmarks' setting: a CPU second is one core's
+    import numpy as np
+
+    from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.hybrid import HybridConfig, hybridize, shortcut
+    from ditree_gym.planners import proposer_factory
+    from ditree_gym.planners.agents import plan_or_resume
+    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+    from ditree_gym.study import analysis
+
+    scen = get_scenario(name)
+    bound = scen.geodesic_lower_bound()
+    data = analysis.load_pool(study, "factorial", scen, replay=True)
+    if not data.complete:
+        raise ValueError(f"{name}: the factorial pool under {study} is incomplete ({len(data.results)}/{len(data.labels)})")
+    cands = [data.results[label] for label in data.labels]
+    cpu = np.cumsum([c.stats["cpu_time"] for c in cands])
+    pool_cpu = float(cpu[-1])
+
+    best_curve = []  # [cpu s, best length / bound] after each candidate
+    best = None
+    for c, t in zip(cands, cpu):
+        if c.success and (best is None or c.length < best.length):
+            best = c
+        best_curve.append([float(t), None if best is None else best.length / bound])
+    ref = data.results.get(data.reference)
+    baseline = ref.length if ref is not None and ref.success else None
+
+    hgraph_curve, hg = [], None
+    for k in HGRAPH_PREFIXES:
+        succ = [c for c in cands[:k] if c.success]
+        if not succ:
+            continue
+        # Fused here, not loaded from the study, so that its compute is measured (the full pool's
+        # result is the study's: same candidates, same config, deterministic).
+        hg, t = _cpu(hybridize, succ, scen, HybridConfig(), baseline_length=baseline)
+        hgraph_curve.append([float(cpu[k - 1] + t), hg.length / bound, k])
+    hg_cpu = hgraph_curve[-1][0] - pool_cpu
+
+    sc_best, t_sc = _cpu(shortcut, best, scen, rounds=rounds)
+    sc_hg, t_schg = _cpu(shortcut, hg, scen, rounds=rounds)
+
+    proposer = proposer_factory("flow")[1](1.0)
+    planner = KinodynamicRRT(scen, proposer, dgb=0.85, seed=seed, anytime=True,
+                             record={"agent": "baseline-anytime", "rs": 1.0, "proposer": "flow"})
+    budget = Budget(round(pool_cpu, 1), None, "cpu")
+    long = plan_or_resume(planner, budget, Path(out) / "runs" / name / f"anytime-seed{seed}", scen, compact=True)
+    improvements = long.stats.get("improvements", [])
+    long_curve = [[float(c), float(length) / bound] for c, _, length in improvements]
+    row = {"scenario": name, "bound": bound, "pool_cpu_s": pool_cpu, "best_over_bound": best.length / bound,
+           "hgraph_over_bound": hg.length / bound, "hgraph_cpu_s": pool_cpu + hg_cpu,
+           "shortcut_over_bound": sc_best.length / bound, "shortcut_cpu_s": pool_cpu + t_sc,
+           "hgraph+shortcut_over_bound": sc_hg.length / bound, "hgraph+shortcut_cpu_s": pool_cpu + hg_cpu + t_schg,
+           "long_first_over_bound": long_curve[0][1] if long_curve else None,
+           "long_first_cpu_s": long_curve[0][0] if long_curve else None,
+           "long_over_bound": long.length / bound if long.success else None,
+           "long_improvements": len(improvements), "long_tree_size": long.tree_size}
+    if long.success:
+        sc_long, t_scl = _cpu(shortcut, long, scen, rounds=rounds)
+        row.update({"long+shortcut_over_bound": sc_long.length / bound, "long+shortcut_cpu_s": budget.seconds + t_scl})
+    else:
+        row.update({"long+shortcut_over_bound": None, "long+shortcut_cpu_s": None})
+    return {"row": row, "curves": {"best": best_curve, "hgraph": hgraph_curve, "long": long_curve,
+                                   "long_budget_s": budget.seconds}}
+
+
+def _fmt(x, nd=3):
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def write_outputs(results: dict, out: Path, scenarios: list[str], config: dict) -> None:
+    from ditree_gym._io import atomic_path, write_csv, write_json
+
+    names = [s for s in scenarios if s in results]
+    rows = [results[s]["row"] for s in names]
+    write_csv(out / "equal_compute.csv", rows, COLUMNS)
+    write_json(out / "equal_compute.json", {"config": config, "scenarios": {s: results[s] for s in names}})
+    lines = ["Length / geodesic lower bound at equal compute (CPU seconds on one core; lower is better). The pool's "
+             "compute is its 15 candidates' CPU; every method below spends that plus its own post-processing.", "",
+             "| scenario | pool CPU s | best of 15 | H-Graph | shortcut of best | H-Graph + shortcut | long run: first | "
+             "long run at pool CPU | long run + shortcut | long-run improvements |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['scenario']} | {r['pool_cpu_s']:.0f} | {_fmt(r['best_over_bound'])} | "
+                     f"{_fmt(r['hgraph_over_bound'])} (+{r['hgraph_cpu_s'] - r['pool_cpu_s']:.0f} s) | "
+                     f"{_fmt(r['shortcut_over_bound'])} (+{r['shortcut_cpu_s'] - r['pool_cpu_s']:.0f} s) | "
+                     f"{_fmt(r['hgraph+shortcut_over_bound'])} (+{r['hgraph+shortcut_cpu_s'] - r['pool_cpu_s']:.0f} s) | "
+                     f"{_fmt(r['long_first_over_bound'])} at {_fmt(r['long_first_cpu_s'], 0)} s | "
+                     f"{_fmt(r['long_over_bound'])} | {_fmt(r['long+shortcut_over_bound'])} | {r['long_improvements']} |")
+    if rows:
+        def mean(k):
+            v = [r[k] for r in rows if r[k] is not None]
+            return sum(v) / len(v) if v else None
+
+        lines.append(f"| **mean ({len(rows)})** | {mean('pool_cpu_s'):.0f} | {_fmt(mean('best_over_bound'))} | "
+                     f"{_fmt(mean('hgraph_over_bound'))} | {_fmt(mean('shortcut_over_bound'))} | "
+                     f"{_fmt(mean('hgraph+shortcut_over_bound'))} | {_fmt(mean('long_first_over_bound'))} | "
+                     f"{_fmt(mean('long_over_bound'))} | {_fmt(mean('long+shortcut_over_bound'))} | |")
+    with atomic_path(out / "equal_compute.md") as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    if names:
+        write_figure({s: results[s] for s in names}, out / "equal_compute.png")
+
+
+def write_figure(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ditree_gym.render import save_figure
+
+    n = len(results)
+    cols = min(3, n)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.3 * rows), squeeze=False)
+    for ax, (name, res) in zip(axes.flat, results.items()):
+        r, c = res["row"], res["curves"]
+        best = [(t, y) for t, y in c["best"] if y is not None]
+        if best:
+            ax.step(*zip(*best), where="post", color="tab:blue", label="best of k")
+        if c["hgraph"]:
+            ax.plot([p[0] for p in c["hgraph"]], [p[1] for p in c["hgraph"]], "o-", color="tab:orange", label="H-Graph of k")
+        if c["long"]:
+            pts = c["long"] + [[c["long_budget_s"], c["long"][-1][1]]]
+            ax.step([p[0] for p in pts], [p[1] for p in pts], where="post", color="tab:green", label="one long run")
+        for key, marker, colour, label in (("shortcut", "s", "tab:blue", "best + shortcut"),
+                                           ("hgraph+shortcut", "D", "tab:orange", "H-Graph + shortcut"),
+                                           ("long+shortcut", "^", "tab:green", "long run + shortcut")):
+            if r.get(f"{key}_over_bound") is not None:
+                ax.plot(r[f"{key}_cpu_s"], r[f"{key}_over_bound"], marker, color=colour, mfc="none", ms=7, label=label)
+        ax.axvline(r["pool_cpu_s"], color="grey", lw=0.8, ls=":")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("CPU s (one core)", fontsize=8)
+        ax.set_ylabel("length / bound", fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=6, loc="upper right")
+    fig.suptitle("Equal compute: the pool's CPU (dotted) spent on 15 runs + H-Graph, or on one long run", fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--study", default="results/study", help="study folder with the factorial pools")
+    parser.add_argument("--scenarios", nargs="+", default=SCENARIOS)
+    parser.add_argument("--seed", type=int, default=42, help="the long run's seed (default 42, the baseline's)")
+    parser.add_argument("--rounds", type=int, default=None, help="shortcut attempts (default: SHORTCUT_ROUNDS)")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", default="results/equal_compute")
+    args = parser.parse_args(argv)
+
+    from ditree_gym._io import read_json_object, write_json
+    from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.hybrid.params import SHORTCUT_ROUNDS
+
+    if args.workers < 1 or args.seed < 0 or len(set(args.scenarios)) < len(args.scenarios):
+        parser.error("--workers must be at least 1, --seed non-negative, and --scenarios must not repeat")
+    try:
+        for s in args.scenarios:
+            get_scenario(s)
+    except KeyError as err:
+        parser.error(str(err.args[0] if err.args else err))
+    if not (Path(args.study) / "factorial").is_dir():
+        parser.error(f"--study {args.study}: no factorial study there (run `ditree-gym study factorial` first)")
+    rounds = SHORTCUT_ROUNDS if args.rounds is None else args.rounds
+    if rounds < 1:
+        parser.error("--rounds must be at least 1")
+
+    out = Path(args.out)
+    config = {"study": args.study, "seed": args.seed, "rounds": rounds, "hgraph_prefixes": list(HGRAPH_PREFIXES),
+              "clock": "cpu", "torch_threads": 1}
+    results, todo = {}, []
+    for s in args.scenarios:
+        f = out / "rows" / f"{s}.json"
+        if f.is_file():
+            saved = read_json_object(f, "equal-compute row")
+            if saved.get("config") == config:
+                results[s] = saved["result"]
+                continue
+        todo.append(s)
+    print(f"equal compute: {len(results)} scenarios done in {out}, {len(todo)} to run", file=sys.stderr)
+
+    def finish(s, res):
+        results[s] = res
+        write_json(out / "rows" / f"{s}.json", {"config": config, "result": res})
+        write_outputs(results, out, args.scenarios, config)
+        print(f"  {s}: done", file=sys.stderr)
+
+    if args.workers == 1:
+        for s in todo:
+            finish(s, run_scenario(s, args.study, str(out), args.seed, rounds))
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(run_scenario, s, args.study, str(out), args.seed, rounds): s for s in todo}
+            for fut in as_completed(futures):
+                finish(futures[fut], fut.result())
+    write_outputs(results, out, args.scenarios, config)
+    print((out / "equal_compute.md").read_text() if results else "no results")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,140 @@
+"""H-Graph on pools of other planners' runs: how much it gains where the candidates leave slack (a benchmark).
+
+    python benchmarks/peer_pools.py [--peers results/peers] [--planners ditree rrt ompl-est] [--out results/peer_pools]
+
+The pools are the peers benchmark's runs (``benchmarks/peers.py``, saved compact under
+``<peers>/runs/<planner>/<scenario>/``): for each planner and scenario, its successful runs over the
+benchmark's seeds (3 at most), fused by H-Graph with the study's configuration wherever at least
+two succeeded. DiTree's pools of the same seeds are the comparison: the uniform-control RRT's
+paths are 2-4x longer than the bound, DiTree's about 1.2x, so the two show H-Graph with much and
+with little slack to remove. Every candidate is replayed from the start in a fresh environment when
+loaded, and every fused result is replayed too.
+
+Per pool: candidates, best / bound, pool mean / bound, H-Graph / bound (and its raw fused length
+before the never-worse rule), gain vs best and vs pool mean (%), bridges verified, fusion CPU
+seconds. Rows are saved to ``<out>/rows/<planner>-<scenario>.json`` and reused while their inputs
+(the runs' array checksums) and the fusion code (:func:`ditree_gym.hybrid.core.made_with`) are
+unchanged; ``peer_pools.csv``/``.md`` are rewritten at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+COLUMNS = ["planner", "scenario", "candidates", "best_over_bound", "pool_mean_over_bound", "hgraph_over_bound",
+           "hgraph_raw_over_bound", "gain_vs_best_pct", "gain_vs_pool_mean_pct", "fallback", "bridges_verified",
+           "fusion_cpu_s"]
+
+
+def pool_row(peers: Path, planner: str, scenario: str, out: Path) -> dict | None:
+    """The row of one planner's pool on one scenario (None with fewer than two successes)."""
+    import numpy as np
+
+    from ditree_gym._io import read_json_object, sha256_file, write_json
+    from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.hybrid import HybridConfig, hybridize
+    from ditree_gym.hybrid.core import made_with
+    from ditree_gym.hybrid.result import gain_pct
+    from ditree_gym.planners.results import PlanResult, read_sidecar, result_paths
+
+    folder = peers / "runs" / planner / scenario
+    stems = sorted(p.with_suffix("") for p in folder.glob("*.json"))
+    ok = [s for s in stems if read_sidecar(s)["success"]]
+    if len(ok) < 2:
+        return None
+    inputs = {s.name: sha256_file(result_paths(s)[0]) for s in ok}
+    config = HybridConfig()
+    key = made_with(config)
+    saved_at = out / "rows" / f"{planner}-{scenario}.json"
+    if saved_at.is_file():
+        saved = read_json_object(saved_at, "peer-pool row")
+        if saved.get("inputs") == inputs and saved.get("made_with") == key:
+            return saved["row"]
+    scen = get_scenario(scenario)
+    cands = [PlanResult.load(s, scenario=scen) for s in ok]  # replayed: states rebuilt and checked
+    bound = scen.geodesic_lower_bound()
+    lengths = np.array([c.length for c in cands])
+    t = time.process_time()
+    hg = hybridize(cands, scen, config, baseline_length=None)
+    fusion_cpu = time.process_time() - t
+    row = {"planner": planner, "scenario": scenario, "candidates": len(cands),
+           "best_over_bound": float(lengths.min() / bound), "pool_mean_over_bound": float(lengths.mean() / bound),
+           "hgraph_over_bound": hg.length / bound,
+           "hgraph_raw_over_bound": None if hg.fused_length is None else hg.fused_length / bound,
+           "gain_vs_best_pct": gain_pct(float(lengths.min()), hg.length),
+           "gain_vs_pool_mean_pct": gain_pct(float(lengths.mean()), hg.length),
+           "fallback": bool(hg.fallback), "bridges_verified": hg.bridges_verified, "fusion_cpu_s": fusion_cpu}
+    write_json(saved_at, {"inputs": inputs, "made_with": key, "row": row})
+    return row
+
+
+def markdown(rows: list[dict], planners: list[str]) -> str:
+    def f(x, nd=3):
+        return "-" if x is None else f"{x:.{nd}f}"
+
+    lines = ["H-Graph over each planner's successful peers-benchmark runs (seeds 42/142/242; pools of 2-3), lengths "
+             "over the geodesic lower bound.", "",
+             "| planner | scenario | N | best | pool mean | H-Graph (raw) | gain vs best % | gain vs mean % | bridges verified |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['planner']} | {r['scenario']} | {r['candidates']} | {f(r['best_over_bound'])} | "
+                     f"{f(r['pool_mean_over_bound'])} | {f(r['hgraph_over_bound'])} ({f(r['hgraph_raw_over_bound'])}) | "
+                     f"{f(r['gain_vs_best_pct'], 1)} | {f(r['gain_vs_pool_mean_pct'], 1)} | {r['bridges_verified']} |")
+    lines += ["", "| planner | pools | mean best / bound | mean H-Graph / bound | mean gain vs best % | mean gain vs pool mean % |",
+              "|---|---|---|---|---|---|"]
+    for p in planners:
+        rs = [r for r in rows if r["planner"] == p]
+        if not rs:
+            lines.append(f"| {p} | 0 | - | - | - | - |")
+            continue
+        m = {k: sum(r[k] for r in rs) / len(rs) for k in ("best_over_bound", "hgraph_over_bound", "gain_vs_best_pct",
+                                                          "gain_vs_pool_mean_pct")}
+        lines.append(f"| {p} | {len(rs)} | {f(m['best_over_bound'])} | {f(m['hgraph_over_bound'])} | "
+                     f"{f(m['gain_vs_best_pct'], 1)} | {f(m['gain_vs_pool_mean_pct'], 1)} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--peers", default="results/peers", help="the peers benchmark's output folder")
+    parser.add_argument("--planners", nargs="+", default=["ditree", "rrt", "ompl-est"])
+    parser.add_argument("--out", default="results/peer_pools")
+    args = parser.parse_args(argv)
+    peers, out = Path(args.peers), Path(args.out)
+    if not (peers / "runs").is_dir():
+        parser.error(f"--peers {peers}: no runs/ folder there (run benchmarks/peers.py first)")
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+    from ditree_gym._io import atomic_path, write_csv
+    from ditree_gym.envs.scenarios import load_scenarios
+
+    order = [s.name for s in load_scenarios()]
+    rows = []
+    for p in args.planners:
+        folder = peers / "runs" / p
+        if not folder.is_dir():
+            print(f"peer pools: no runs of {p!r} in {peers}", file=sys.stderr)
+            continue
+        for sc in sorted((d.name for d in folder.iterdir() if d.is_dir()), key=lambda n: order.index(n) if n in order else 99):
+            row = pool_row(peers, p, sc, out)
+            if row is not None:
+                rows.append(row)
+                print(f"  {p} {sc}: {row['candidates']} candidates, gain vs best {row['gain_vs_best_pct']:.1f}%",
+                      file=sys.stderr)
+    write_csv(out / "peer_pools.csv", rows, COLUMNS)
+    text = markdown(rows, args.planners)
+    with atomic_path(out / "peer_pools.md") as tmp:
+        tmp.write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
