@@ -133,3 +133,49 @@ def test_shortcut_rounds_without_post_is_refused_before_planning(tmp_path, capsy
     code = main(["plan", "--scenario", "Narrow", "--post", "shortcut", "--shortcut-rounds", "-1",
                  "--out", str(tmp_path / "o")])
     assert code == 2 and "rounds" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+# ----- the tracker's attempts ----------------------------------------------------------------------
+
+def test_the_tracker_falls_back_to_a_carrot_held_off_the_walls():
+    """RaceTrack's shortest committed candidate grazes the walls: tracking its own route with the
+    carrot on it collides within a few units; the default attempts (route, then 0.45 and 0.6 off the
+    walls) reach the goal, within 3% of the candidate's length (measured 1.3%)."""
+    from ditree_gym.envs.validity import StateValidity
+    from ditree_gym.hybrid import track_route
+    from ditree_gym.hybrid.bridges import ExpertTracker
+    from ditree_gym.metrics import path_length
+
+    scen = get_scenario("RaceTrack")
+    cand = PlanResult.load(NARROW.parent / "RaceTrack" / "seed242-dgb0.15-rs1", scenario=scen)
+    route = np.vstack([cand.xy, scen.goal_xy])
+    validity = StateValidity(scen.maze, scen.goal_xy)
+    on_route = ExpertTracker(wall_margins=(None,))
+    assert track_route(cand.snapshots[0], route, validity, tracker=on_route).status == "collision"
+    tracker = ExpertTracker()
+    got = track_route(cand.snapshots[0], route, validity, tracker=tracker)
+    assert got.status == "goal" and tracker.attempts >= 2
+    assert path_length(np.vstack([cand.xy[:1], got.xy])) <= 1.03 * cand.length
+    rep = replay(scen, got.actions)  # the attempt kept is an execution from the start, as any other
+    assert rep.status == "goal" and np.array_equal(rep.snapshots[1:], got.snapshots)
+
+
+def test_a_carrot_near_a_wall_is_moved_to_the_clearance_asked_for():
+    from ditree_gym.envs.validity import StateValidity
+    from ditree_gym.hybrid.bridges import ExpertTracker
+
+    scen = get_scenario("RaceTrack")
+    validity = StateValidity(scen.maze, scen.goal_xy)
+    near = np.array([-19.19, 4.64])  # where the on-route attempt above hits the wall
+    before = scen.maze.disk_clearance(near[None], 5.0)[0]
+    moved = ExpertTracker.off_walls(near, validity, 0.45)
+    assert before < 1.2 + 0.45 and scen.maze.disk_clearance(moved[None], 5.0)[0] >= 1.2 + 0.45 - 1e-6
+    assert np.array_equal(ExpertTracker.off_walls(near, validity, None), near)
+
+
+@pytest.mark.parametrize("bad", [(), (-0.1,), ("x",), (True,), (float("inf"),)])
+def test_bad_wall_margins_are_refused(bad):
+    from ditree_gym.hybrid.bridges import ExpertTracker
+
+    with pytest.raises(ValueError, match="wall_margins"):
+        ExpertTracker(wall_margins=bad)

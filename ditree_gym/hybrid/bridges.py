@@ -39,7 +39,8 @@ from ditree_gym.envs.dynamics import ACTION_DIM, AntDynamics, Propagation
 from ditree_gym.envs.validity import StateValidity
 from ditree_gym.hybrid.graph import FusedRoute, Verdict
 from ditree_gym.hybrid.params import (BRIDGE_DRIFT_TOLERANCE, DRIFT_TOLERANCE, MIN_TRACK_SPEED, STALL_DISTANCE,
-                                      STALL_NOISE, STALL_STEPS, TRACK_GRACE_STEPS, TRACK_LOOKAHEAD)
+                                      STALL_NOISE, STALL_STEPS, TRACK_GRACE_STEPS, TRACK_LOOKAHEAD, TRACK_WALL_MARGINS,
+                                      VERIFIER_WALL_MARGINS)
 from ditree_gym.params import CONTROL_DT
 
 
@@ -131,13 +132,29 @@ class ExpertTracker:
     (default: the shipped :class:`~ditree_gym.expert.ExpertPolicy`, loaded on first use). The
     expert is deterministic; when it stalls (moved less than ``stall_distance`` in ``stall_steps``
     steps) Gaussian action noise of ``stall_noise`` is added for ``stall_steps`` steps.
+
+    ``wall_margins``: the attempts, in order. Each is a margin (units) by which a carrot closer to
+    the walls than the collision disk plus that margin is moved away from them, as far as the
+    corridor allows, or None for a carrot on the route. The first attempt that follows the route
+    to its end (or into the goal region) without a collision, a flip or straying is returned, else
+    the last; each starts from ``snapshot`` again. The default, route first and then held off the
+    walls, is explained by ``TRACK_WALL_MARGINS`` in :mod:`ditree_gym.hybrid.params`.
+    Counter: ``attempts`` (tracking attempts simulated).
     """
 
     def __init__(self, policy=None, lookahead: float = TRACK_LOOKAHEAD, stall_steps: int = STALL_STEPS,
-                 stall_distance: float = STALL_DISTANCE, stall_noise: float = STALL_NOISE):
+                 stall_distance: float = STALL_DISTANCE, stall_noise: float = STALL_NOISE,
+                 wall_margins: tuple = TRACK_WALL_MARGINS):
         self._policy = policy
         self.lookahead = float(lookahead)
         self.stall_steps, self.stall_distance, self.stall_noise = int(stall_steps), float(stall_distance), float(stall_noise)
+        margins = tuple(wall_margins)
+        if not margins or any(m is not None and (isinstance(m, bool) or not isinstance(m, (int, float))
+                                                 or not 0 <= m < math.inf) for m in margins):
+            raise ValueError(f"wall_margins must be a non-empty sequence of non-negative numbers of units or None, "
+                             f"got {wall_margins!r}")
+        self.wall_margins = tuple(None if m is None else float(m) for m in margins)
+        self.attempts = 0
 
     @property
     def policy(self):
@@ -145,16 +162,49 @@ class ExpertTracker:
             self._policy = _shipped_expert()
         return self._policy
 
+    @staticmethod
+    def off_walls(carrot: np.ndarray, validity: StateValidity, margin: float | None) -> np.ndarray:
+        """(2,) ``carrot`` (maze units, world) moved up the wall-clearance gradient until its clearance
+        reaches the collision radius plus ``margin``, or the gradient vanishes (a corridor's centre
+        line); at most three steps, each of the clearance still missing. ``margin`` None: unchanged."""
+        if margin is None:
+            return carrot
+        want = validity.collision_radius + margin
+        h = 0.05
+        offsets = np.array([[0.0, 0.0], [h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
+        c = np.asarray(carrot, dtype=np.float64)
+        for _ in range(3):
+            cl = validity.maze.disk_clearance(c + offsets, want + 1.0)
+            if cl[0] >= want:
+                break
+            grad = np.array([cl[1] - cl[2], cl[3] - cl[4]]) / (2 * h)
+            norm = float(np.linalg.norm(grad))
+            if norm < 1e-6:
+                break
+            c = c + (want - cl[0]) * grad / norm
+        return c
+
     def track(self, snapshot, route_xy, dynamics: AntDynamics, validity: StateValidity, max_steps: int,
               rng: np.random.Generator, *, stop_index: int | None = None,
               max_deviation: np.ndarray | None = None) -> Propagation:
         follower = RouteFollower(route_xy)
         stop_s = follower.total if stop_index is None else float(follower.arc[stop_index])
+        s0 = dynamics.check_snapshot(snapshot)
+        for margin in self.wall_margins:
+            prop, followed = self._attempt(s0, follower, stop_s, margin, dynamics, validity, max_steps, rng, max_deviation)
+            if followed:
+                break
+        return prop
+
+    def _attempt(self, s, follower: RouteFollower, stop_s: float, margin, dynamics: AntDynamics,
+                 validity: StateValidity, max_steps: int, rng: np.random.Generator,
+                 max_deviation) -> tuple[Propagation, bool]:
+        """One tracking attempt with the carrot held ``margin`` off the walls; (its steps, whether it followed the route)."""
+        self.attempts += 1
         layout = dynamics.layout
-        s = dynamics.check_snapshot(snapshot)
         progress, _ = follower.project(layout.xy(s))
         snaps, acts = [], []
-        status, event = "running", -1
+        status, event, strayed = "running", -1, False
         recent: deque = deque(maxlen=self.stall_steps + 1)
         kick = 0
         policy = self.policy
@@ -162,7 +212,7 @@ class ExpertTracker:
             if progress >= stop_s:
                 break
             xy = layout.xy(s)
-            carrot = follower.point_at(progress + self.lookahead)
+            carrot = self.off_walls(follower.point_at(progress + self.lookahead), validity, margin)
             action = np.asarray(policy.act(s[layout.qpos], s[layout.qvel], carrot), dtype=np.float64)
             recent.append(np.array(xy))
             if kick > 0:
@@ -180,9 +230,11 @@ class ExpertTracker:
                 break
             progress, dev = follower.project(layout.xy(s), progress)
             if max_deviation is not None and dev > max_deviation[t]:
+                strayed = True
                 break
-        return Propagation(np.array(snaps).reshape(-1, layout.size), np.array(acts).reshape(-1, ACTION_DIM),
-                           status, event, layout)
+        followed = status == "goal" or (status == "running" and not strayed and progress >= stop_s)
+        return (Propagation(np.array(snaps).reshape(-1, layout.size), np.array(acts).reshape(-1, ACTION_DIM),
+                            status, event, layout), followed)
 
 
 @dataclass
@@ -218,7 +270,8 @@ class KinodynamicVerifier:
 
     ``candidates``: the pool's successful candidates (objects with ``actions``, ``snapshots``,
     ``xy``), in the H-Graph's order; ``validity``: collision/flip/goal tests of the scenario;
-    ``tracker``: a :class:`Tracker` (default :class:`ExpertTracker`); ``bridge_steps``: the bridge
+    ``tracker``: a :class:`Tracker` (default: an :class:`ExpertTracker` with the carrot on the route,
+    ``VERIFIER_WALL_MARGINS``); ``bridge_steps``: the bridge
     local planner's budget in steps; tolerances and budgets as in :mod:`ditree_gym.hybrid.params`.
     Counters: ``simulated_steps`` (env steps simulated), ``cache_hits`` (segments reused).
     """
@@ -237,7 +290,7 @@ class KinodynamicVerifier:
             raise ValueError(f"min_track_speed must be positive, got {min_track_speed}")
         self.candidates = list(candidates)
         self.validity = validity
-        self.tracker = tracker if tracker is not None else ExpertTracker()
+        self.tracker = tracker if tracker is not None else ExpertTracker(wall_margins=VERIFIER_WALL_MARGINS)
         self.dynamics = dynamics if dynamics is not None else AntDynamics()
         self.bridge_steps = int(bridge_steps)
         self.drift_tolerance, self.bridge_drift_tolerance = float(drift_tolerance), float(bridge_drift_tolerance)

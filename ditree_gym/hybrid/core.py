@@ -198,7 +198,7 @@ def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = No
     if graph.n_candidate_bridges == 0:
         return best_candidate(f"no two candidates come within delta = {delta:g} of each other", stats)
 
-    tracker = tracker if tracker is not None else ExpertTracker()
+    tracker = tracker if tracker is not None else ExpertTracker(wall_margins=P.VERIFIER_WALL_MARGINS)
     if isinstance(tracker, ExpertTracker):
         t_load = time.perf_counter()
         tracker.policy  # noqa: B018  (loads the shipped expert once per process)

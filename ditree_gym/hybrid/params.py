@@ -13,7 +13,8 @@ from ditree_gym.planners.params import EDGE_STEPS  # noqa: F401  (re-exported: H
 #: any change that alters a result for the same inputs and configuration: a saved fused or shortcut
 #: result is reused only when it was made by the same revision, configuration and MuJoCo version
 #: (:func:`ditree_gym.hybrid.core.made_with`), never on its inputs' checksums alone.
-POSTPROCESS_REVISION: int = 1
+#: Revision 2: the shortcutter's tracker retries with its carrot held off the walls (``TRACK_WALL_MARGINS``).
+POSTPROCESS_REVISION: int = 2
 
 #: Bridge neighbourhood as a fraction of the maze scale: the paper's delta = 0.03 x s, so that it is
 #: a fixed fraction of a cell (0.12 units at s = 4) rather than a fixed distance.
@@ -44,6 +45,26 @@ BRIDGE_DRIFT_TOLERANCE: float = 1.2
 #: Pure-pursuit look-ahead of the re-tracking controller, units: the maze navigator's measured
 #: best (0.8: on 30 random-maze navigations 0.5 / 0.8 / 2.5 reached 22 / 25 / 11 goals).
 TRACK_LOOKAHEAD: float = 0.8
+
+#: The tracker's attempts: first the carrot on the route, then held 0.45, then 0.6 units beyond the
+#: collision disk off the walls (a carrot closer is moved up the clearance gradient, as far as the
+#: corridor allows); the first attempt that follows the route is kept. Candidates' routes graze the
+#: walls (their disk clears by 0.05-0.1 units in the corridor mazes) and pure pursuit cuts the
+#: inside of every turn: tracking each of the 15 factorial best candidates' own route from its
+#: start reached the goal 6 times with the carrot on the route (mean tracked / own length 1.001),
+#: 14 times with a margin of 0.45 (1.011; 1 of the 4 hardest at 0.3) and 14 with 0.6 (1.015; a
+#: 4-unit corridor leaves at most 0.8), the misses differing; with the three in turn, 15 of 15
+#: (1.010). A margin costs length where the route alone works, so it is the fallback, not the rule.
+#: The shortcutter uses them (it keeps an execution only if it is shorter).
+TRACK_WALL_MARGINS: tuple = (None, 0.45, 0.6)
+
+#: The bridge verifier's tracker keeps the carrot on the route (no fallback). H-Graph executes the
+#: geometrically shortest fused route and keeps the first that verifies; with the fallback the first
+#: one verified more often (0 bridges rejected instead of 10-18 on RaceTrack, Boxes3, RandXLarge3)
+#: but its wider turns made the result longer on two of the three (RaceTrack 1.117 -> 1.124 x the
+#: bound, RandXLarge3 1.093 -> 1.111; Boxes3 1.066 either way), where rejecting such a bridge lets
+#: the search find a route that executes shorter.
+VERIFIER_WALL_MARGINS: tuple = (None,)
 
 #: Step budget of a re-tracked segment: ``bridge_steps + length / (MIN_TRACK_SPEED * CONTROL_DT)
 #: + TRACK_GRACE_STEPS``. The expert walks 1.2-1.4 units/s; a third of that still counts as
