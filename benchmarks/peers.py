@@ -2,7 +2,7 @@
 
     python benchmarks/peers.py [--planners ditree rrt ompl-rrt ompl-kpiece ompl-est] [--scenarios Narrow ...]
                                [--seeds 42 142 242] [--planner-seeds ompl-rrt=42 ...] [--budget 120]
-                               [--clock wall|cpu] [--workers 2] [--out runs/benchmarks/peers]
+                               [--clock cpu|wall] [--workers 2] [--out runs/benchmarks/peers]
 
 Planners: ``ditree`` (the baseline agent, ``planners/baseline.toml``: the learned flow sampler, DGB
 0.85, RS 1), ``rrt`` (``planners/rrt.toml``: uniform controls, DGB 0.05) and the OMPL agents
@@ -362,7 +362,8 @@ def main(argv=None) -> int:
     parser.add_argument("--planner-seeds", nargs="+", default=[], metavar="PLANNER=SEED[,SEED...]",
                         help="seeds for one planner instead of --seeds, e.g. ompl-rrt=42 for a planner too slow for all")
     parser.add_argument("--budget", type=float, default=120.0, help="seconds per run (default 120)")
-    parser.add_argument("--clock", choices=["wall", "cpu"], default="wall", help="what --budget counts (default wall)")
+    parser.add_argument("--clock", choices=["wall", "cpu"], default="cpu",
+                        help="what --budget counts: cpu (default, as the study: load-independent) or wall")
     parser.add_argument("--workers", type=int, default=2, help="runs side by side, one process each (default 2)")
     parser.add_argument("--out", default="runs/benchmarks/peers")
     args = parser.parse_args(argv)

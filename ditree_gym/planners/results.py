@@ -127,7 +127,8 @@ class PlanResult:
     until the goal edge was found; None on failure), ``iterations`` (edges attempted),
     ``tree_size`` (nodes, root included), ``time_breakdown`` (``proposer``, ``physics``, ``replay``,
     ``rest`` seconds, summing to ``wall_time``), ``stats`` (counts: rounds, proposer calls, edges
-    kept / collided / flipped, env steps simulated), ``params`` (what produced it: agent, scenario,
+    kept / collided / flipped, env steps simulated; ``cpu_time`` and ``cpu_time_to_solution``, the
+    process's CPU seconds for the call and to the goal edge), ``params`` (what produced it: agent, scenario,
     seed, dgb, rs, proposer, budget, edge_steps, batch, ...).
 
     Tree (for figures): ``tree_xy`` (N, 2) node xy, ``tree_parent`` (N,) parent index (-1 at the

@@ -342,7 +342,6 @@ class KinodynamicRRT:
                     if goal.size:
                         goal_node = node
                         t_solution, cpu_solution = time.perf_counter() - t_start, time.process_time() - cpu_start
-                        improvements.append([cpu_solution, t_solution, edge_cost])
                         break
             if goal_node is not None:
                 status = "goal"
