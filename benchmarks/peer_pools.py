@@ -115,7 +115,7 @@ def main(argv=None) -> int:
     from ditree_gym._io import atomic_path, write_csv
     from ditree_gym.envs.scenarios import load_scenarios
 
-    order = [s.name for s in load_scenarios()]
+    order = list(load_scenarios())  # the scenario table's order
     rows = []
     for p in args.planners:
         folder = peers / "runs" / p
