@@ -147,10 +147,13 @@ def saved_row(planner: str, scenario: str, seed: int, seconds: float, clock: str
     sc = get_scenario(scenario)
     stem = _stem(out, planner, scenario, agent)
     done = saved_result(stem, agent.run_params(sc, agent.candidates()[0], budget), scenario=sc, replay=False)
+    if done is None:
+        return None
     try:
-        return None if done is None else row_of(planner, scenario, seed, done, budget)
+        clock_times(done, clock)
     except ValueError:
         return None
+    return row_of(planner, scenario, seed, done, budget)
 
 
 # ----- tables, figure, OMPL log ------------------------------------------------------------------------

@@ -238,7 +238,7 @@ class KinodynamicRRT:
         n_iter = rounds = kept = collided = flipped = env_steps = 0
         goal_node, t_solution, cpu_solution, status = None, None, None, None
         best = None  # anytime mode: the shortest goal edge so far (parent, actions, xy, end snapshot, path cost)
-        cost = [0.0]  # xy length of the path from the root to each node (anytime mode keeps the shortest)
+        cost = [0.0]  # anytime mode: xy length of the path from the root to each node
         improvements: list[list[float]] = []
 
         while True:
@@ -325,20 +325,22 @@ class KinodynamicRRT:
                     live[i] = False
                     kept += 1
                     edge_xy, parent = states[:s1, x0 : x0 + 2].copy(), int(slot_node[i])
-                    edge_cost = cost[parent] + path_length(np.concatenate([tree.nn.points[parent][None], edge_xy]))
-                    if goal.size and self.anytime:
-                        # A goal edge is a solution, not a node: growing from inside the goal disk would
-                        # only waste the goal-biased iterations that follow.
-                        if best is None or edge_cost < best["cost"]:
-                            if best is None:
-                                t_solution, cpu_solution = time.perf_counter() - t_start, time.process_time() - cpu_start
-                            best = {"parent": parent, "actions": slot_actions[i, :s1].copy(), "xy": edge_xy,
-                                    "snapshot": states[s1 - 1].copy(), "cost": edge_cost}
-                            improvements.append([time.process_time() - cpu_start, time.perf_counter() - t_start, edge_cost])
-                        continue
+                    if self.anytime:
+                        edge_cost = cost[parent] + path_length(np.concatenate([tree.nn.points[parent][None], edge_xy]))
+                        if goal.size:
+                            # A goal edge is a solution, not a node: growing from inside the goal disk
+                            # would only waste the goal-biased iterations that follow.
+                            if best is None or edge_cost < best["cost"]:
+                                if best is None:
+                                    t_solution, cpu_solution = time.perf_counter() - t_start, time.process_time() - cpu_start
+                                best = {"parent": parent, "actions": slot_actions[i, :s1].copy(), "xy": edge_xy,
+                                        "snapshot": states[s1 - 1].copy(), "cost": edge_cost}
+                                improvements.append([time.process_time() - cpu_start, time.perf_counter() - t_start,
+                                                     edge_cost])
+                            continue
+                        cost.append(edge_cost)
                     node = tree.add(states[s1 - 1, x0 : x0 + 2], states[s1 - 1].copy(), slot_hq[i].copy(), slot_hv[i].copy(),
                                     slot_prev[i].copy(), parent, slot_actions[i, :s1].copy(), edge_xy)
-                    cost.append(edge_cost)
                     if goal.size:
                         goal_node = node
                         t_solution, cpu_solution = time.perf_counter() - t_start, time.process_time() - cpu_start
