@@ -26,7 +26,9 @@ from pathlib import Path
 
 COLUMNS = ["planner", "scenario", "candidates", "best_over_bound", "pool_mean_over_bound", "hgraph_over_bound",
            "hgraph_raw_over_bound", "gain_vs_best_pct", "gain_vs_pool_mean_pct", "fallback", "bridges_verified",
-           "fusion_cpu_s"]
+           "fusion_cpu_s", "fallback_reason"]
+#: Bumped when a saved row gains or changes a field, so older rows are made again instead of read short.
+ROW_FORMAT = 2
 
 
 def pool_row(peers: Path, planner: str, scenario: str, out: Path) -> dict | None:
@@ -51,7 +53,7 @@ def pool_row(peers: Path, planner: str, scenario: str, out: Path) -> dict | None
     saved_at = out / "rows" / f"{planner}-{scenario}.json"
     if saved_at.is_file():
         saved = read_json_object(saved_at, "peer-pool row")
-        if saved.get("inputs") == inputs and saved.get("made_with") == key:
+        if saved.get("inputs") == inputs and saved.get("made_with") == key and saved.get("format") == ROW_FORMAT:
             return saved["row"]
     scen = get_scenario(scenario)
     cands = [PlanResult.load(s, scenario=scen) for s in ok]  # replayed: states rebuilt and checked
@@ -66,8 +68,9 @@ def pool_row(peers: Path, planner: str, scenario: str, out: Path) -> dict | None
            "hgraph_raw_over_bound": None if hg.fused_length is None else hg.fused_length / bound,
            "gain_vs_best_pct": gain_pct(float(lengths.min()), hg.length),
            "gain_vs_pool_mean_pct": gain_pct(float(lengths.mean()), hg.length),
-           "fallback": bool(hg.fallback), "bridges_verified": hg.bridges_verified, "fusion_cpu_s": fusion_cpu}
-    write_json(saved_at, {"inputs": inputs, "made_with": key, "row": row})
+           "fallback": bool(hg.fallback), "bridges_verified": hg.bridges_verified, "fusion_cpu_s": fusion_cpu,
+           "fallback_reason": hg.fallback_reason}
+    write_json(saved_at, {"format": ROW_FORMAT, "inputs": inputs, "made_with": key, "row": row})
     return row
 
 
@@ -83,6 +86,10 @@ def markdown(rows: list[dict], planners: list[str]) -> str:
         lines.append(f"| {r['planner']} | {r['scenario']} | {r['candidates']} | {f(r['best_over_bound'])} | "
                      f"{f(r['pool_mean_over_bound'])} | {f(r['hgraph_over_bound'])} ({f(r['hgraph_raw_over_bound'])}) | "
                      f"{f(r['gain_vs_best_pct'], 1)} | {f(r['gain_vs_pool_mean_pct'], 1)} | {r['bridges_verified']} |")
+    fallbacks = [r for r in rows if r["fallback"]]
+    if fallbacks:  # H-Graph returned the pool's best candidate: say why, it is the reader's first question
+        lines += ["", "Where H-Graph returned the best candidate:"]
+        lines += [f"- {r['planner']} {r['scenario']}: {r['fallback_reason']}" for r in fallbacks]
     lines += ["", "| planner | pools | mean best / bound | mean H-Graph / bound | mean gain vs best % | mean gain vs pool mean % |",
               "|---|---|---|---|---|---|"]
     for p in planners:

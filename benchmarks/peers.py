@@ -256,8 +256,10 @@ def write_profile(rows: list[dict], planners: list[str], budget: float, path: Pa
     ax.set_xlim(0, budget)
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
-    ax.set_title(f"Success vs time ({len({(r['scenario'], r['seed']) for r in rows})} scenario x seed runs per planner)",
+    # Upper right, just below a curve near 1: clear of the fast risers (left) and the slow curves (low).
+    ax.legend(fontsize=8, loc="upper right", bbox_to_anchor=(1.0, 0.88))
+    # Planners may run different seeds (--planner-seeds): each legend entry says its own solved / runs.
+    ax.set_title(f"Success vs time, {len({r['scenario'] for r in rows})} scenarios (solved / runs per planner)",
                  fontsize=9)
     save_figure(fig, path)
     plt.close(fig)

@@ -68,3 +68,66 @@ def test_the_peers_benchmark_saves_compact_runs_and_resumes_them(peers, tmp_path
     assert (out / "runs" / "rrt" / "Shapes2" / "seed6-dgb0.05.json").is_file()
     summary = (out / "summary.md").read_text()
     assert "rrt: seeds [5, 6] only" in summary and "CPU seconds" in summary
+
+
+def test_the_ompl_log_is_read_by_ompls_own_benchmark_reader(peers, tmp_path):
+    """The ``ompl/<scenario>.log`` files are for OMPL's tools: its reader must load them into the Planner
+    Arena database with every run and the values we wrote, a success's time being its time to solution."""
+    import sqlite3
+
+    from ompl import tools  # in the test extra, so CI reads the log as a user would
+
+    def row(planner, seed, success):
+        return {"planner": planner, "scenario": "Tiny", "seed": seed, "success": success, "status": "solved" if success
+                else "budget", "time_to_solution": 3.5 if success else None, "search_s": 9.0, "wall_time": 10.0,
+                "length": 12.25 if success else None, "length_over_bound": 1.5 if success else None,
+                "iterations": 100 + seed, "tree_size": 50, "env_steps": 4000, "env_steps_per_s": 444.4}
+
+    rows = [row("ditree", 1, True), row("ditree", 2, False), row("ompl-est", 1, False)]
+    log = tmp_path / "Tiny.log"
+    log.write_text(peers.ompl_log("Tiny", rows, ["ditree", "rrt", "ompl-est"], {"clock": "cpu", "workers": 2,
+                                                                                "budget": 120}))
+    db = tmp_path / "peers.db"
+    tools.readBenchmarkLog(str(db), [str(log)], False)
+    with sqlite3.connect(db) as con:
+        got = con.execute("SELECT p.name, r.seed, r.solved, r.time, r.solution_length, r.iterations, r.status "
+                          "FROM runs r JOIN plannerConfigs p ON r.plannerid = p.id ORDER BY p.name, r.seed").fetchall()
+        experiment = con.execute("SELECT name, timelimit, totaltime, runcount, budgetclock FROM experiments").fetchall()
+    assert got == [("control_EST", 1, 0, 9.0, None, 101, "budget"),  # an unsolved run's time is its search time
+                   ("ditree_flow", 1, 1, 3.5, 12.25, 101, "solved"),
+                   ("ditree_flow", 2, 0, 9.0, None, 102, "budget")]  # rrt had no runs: not in the log
+    assert experiment == [("Tiny", 120.0, 30.0, 2, "cpu")]  # total: the runs' elapsed seconds
+
+
+def test_peer_pools_fuse_committed_runs_and_reuse_a_row_only_while_it_is_current(tmp_path, monkeypatch, capsys):
+    import shutil
+
+    import ditree_gym.hybrid
+
+    pools = _script("peer_pools")
+    committed = Path(__file__).resolve().parent.parent / "results" / "peers" / "runs" / "ditree" / "Shapes2"
+    peers_dir = tmp_path / "peers"
+    shutil.copytree(committed, peers_dir / "runs" / "ditree" / "Shapes2")
+    args = ["--peers", str(peers_dir), "--planners", "ditree", "--out", str(tmp_path / "pools")]
+    assert pools.main(args) == 0
+    saved = tmp_path / "pools" / "rows" / "ditree-Shapes2.json"
+    row = json.loads(saved.read_text())["row"]
+    assert row["candidates"] == 3 and row["hgraph_over_bound"] <= row["best_over_bound"]
+    assert row["fallback"] == bool(row["fallback_reason"])
+    csv_header = (tmp_path / "pools" / "peer_pools.csv").read_text().splitlines()[0]
+    assert csv_header.split(",") == pools.COLUMNS
+
+    def no_fusion(*a, **k):
+        raise AssertionError("fused again")
+
+    monkeypatch.setattr(ditree_gym.hybrid, "hybridize", no_fusion)
+    assert pools.main(args) == 0  # current: read back, not fused again
+    capsys.readouterr()
+    older = json.loads(saved.read_text())
+    older["format"] = pools.ROW_FORMAT - 1  # a row written before a field was added is made again
+    saved.write_text(json.dumps(older))
+    with pytest.raises(AssertionError, match="fused again"):
+        pools.main(args)
+    with pytest.raises(SystemExit):  # no peers benchmark there: a clear error, not a traceback
+        pools.main(["--peers", str(tmp_path / "nothing"), "--out", str(tmp_path / "pools")])
+    assert "no runs/ folder" in capsys.readouterr().err
