@@ -24,7 +24,9 @@ Outputs in ``<out>`` (rewritten atomically after each run):
 
 * ``peers.csv`` / ``peers.json``: one row per run (success, status, time to first solution, wall
   time, iterations, tree size, length, the goal-region geodesic bound and length / bound, env
-  steps simulated and env steps per second of search);
+  steps and env steps per second of search: for DiTree and the RRT the steps simulated, for the
+  OMPL planners the steps their propagator served to OMPL, which is less than it simulated
+  (``benchmarks/ompl_steps.py`` measures both);
 * ``summary.json`` / ``summary.md``: per planner: runs, solved, success rate, time to first
   solution (quartiles over all runs, an unsolved run counting as never solved, and the median over
   solved runs), median length / bound, median env steps per second; and DiTree against each peer

@@ -131,3 +131,30 @@ def test_peer_pools_fuse_committed_runs_and_reuse_a_row_only_while_it_is_current
     with pytest.raises(SystemExit):  # no peers benchmark there: a clear error, not a traceback
         pools.main(["--peers", str(tmp_path / "nothing"), "--out", str(tmp_path / "pools")])
     assert "no runs/ folder" in capsys.readouterr().err
+
+
+def test_the_ompl_steps_benchmark_accounts_for_every_simulated_step(tmp_path, capsys):
+    steps = _script("ompl_steps")
+    out = tmp_path / "steps"
+    assert steps.main(["--planners", "rrt", "kpiece", "--scenarios", "Narrow", "--budget", "2", "--workers", "1",
+                       "--out", str(out)]) == 0
+    rows = _read_csv(out / "ompl_steps.csv")
+    assert [r["planner"] for r in rows] == ["rrt", "kpiece"]
+    for r in rows:
+        served, simulated = int(r["served_steps"]), int(r["simulated_steps"])
+        assert 0 < served <= simulated and float(r["served_share"]) == round(served / simulated, 3)
+        assert 0.0 <= float(r["first_step_failure_share"]) <= 1.0 and int(r["lookaheads"]) > 0
+    assert "served / simulated" in (out / "ompl_steps.md").read_text()
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        steps.main(["--budget", "0", "--out", str(out)])
+    assert "--budget must be positive" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="SST cannot be constructed"):  # named before any planning
+        steps.main(["--planners", "sst", "--out", str(out)])
+
+
+def _read_csv(path):
+    import csv
+
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))

@@ -151,6 +151,14 @@ def test_ompl_propagation_is_ant_dynamics_propagate():
     prob.si.propagate(prob.start_state(want.snapshots[steps - 1] if steps else near), control, 1, stepped)
     assert not prob.si.isValid(stepped) and prob.read(stepped)[1] in (1, 2)
 
+    # A motion that fails at its first step still pays for its whole look-ahead, and is counted as such.
+    inside = dyn.initial_snapshot(TINY.start_xy + np.array([0.0, 0.9]))  # the disk 0.1 into the top wall
+    before = (prob.calls, prob.simulated_steps, prob.lookaheads, prob.first_step_failures)
+    prob.si.propagate(prob.start_state(inside), control, 1, stepped)
+    assert not prob.si.isValid(stepped)
+    after = (prob.calls, prob.simulated_steps, prob.lookaheads, prob.first_step_failures)
+    assert np.subtract(after, before).tolist() == [1, ompl_peers.LOOKAHEAD_STEPS, 1, 1]
+
 
 # ----- planning: honest results, determinism, files -------------------------------------------------
 

@@ -3,7 +3,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from ditree_gym.envs.dynamics import AntDynamics, ant_xml_path, smooth_random_actions
+from ditree_gym.envs.dynamics import CHECK_CHUNK, AntDynamics, ant_xml_path, smooth_random_actions
 from ditree_gym.envs.planning import PlanningWrapper
 from ditree_gym.params import COLLISION_RADIUS, SUCCESS_RADIUS
 
@@ -125,9 +125,10 @@ def test_propagation_stops_at_a_wall():
     snap[layout.qpos.start + 1] += 1.0  # 1.0 unit below the wall above: inside the disk
     result = env.propagate(snap, np.zeros((20, 8)))
     assert result.status == "collision" and result.event_step == 0 and len(result.valid_snapshots) == 0
+    assert len(result) == 1 and result.simulated == CHECK_CHUNK  # validity is checked per chunk: its cost
     # Sliding the ant towards that wall stops exactly at the first colliding state.
     result = env.propagate(start, np.zeros((30, 8)))
-    assert result.status == "running" and len(result) == 30
+    assert result.status == "running" and len(result) == 30 and result.simulated == 30
     moving = start.copy()
     moving[layout.qvel.start + 1] = 3.0  # 3 units/s towards the wall 2 units away
     result = env.propagate(moving, np.zeros((40, 8)))

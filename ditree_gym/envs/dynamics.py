@@ -88,7 +88,9 @@ class Propagation:
     event), ``"goal"``, ``"collision"`` or ``"flip"``; ``event_step``: index in ``snapshots`` of the
     step where the goal was reached or the collision happened (-1 for ``"running"``). A goal
     trajectory ends at its goal step; a colliding one ends at the step whose physics sub-steps
-    collided, so ``snapshots[:event_step]`` is its valid prefix.
+    collided, so ``snapshots[:event_step]`` is its valid prefix. ``simulated``: env steps the
+    physics ran, those after the event that a chunked validity check threw away included (None:
+    as many as ``snapshots``); the cost of the call, where ``len`` is what it produced.
     """
 
     snapshots: np.ndarray
@@ -96,6 +98,7 @@ class Propagation:
     status: str
     event_step: int
     layout: StateLayout
+    simulated: int | None = None
 
     @property
     def qpos(self) -> np.ndarray:
@@ -220,11 +223,11 @@ class AntDynamics:
             if bad.size and (not goal.size or bad[0] <= goal[0]):
                 t = start + int(bad[0])
                 status = STATUS_NAMES[int(codes[bad[0]])]
-                return Propagation(out[: t + 1], acts[: t + 1], status, t, self.layout)
+                return Propagation(out[: t + 1], acts[: t + 1], status, t, self.layout, simulated=stop)
             if goal.size:
                 t = start + int(goal[0])
-                return Propagation(out[: t + 1], acts[: t + 1], "goal", t, self.layout)
-        return Propagation(out, acts, "running", -1, self.layout)
+                return Propagation(out[: t + 1], acts[: t + 1], "goal", t, self.layout, simulated=stop)
+        return Propagation(out, acts, "running", -1, self.layout, simulated=len(acts))
 
     def propagate_batch(self, snapshots, actions, validity: StateValidity, stop_at_goal: bool = True) -> list[Propagation]:
         """:meth:`propagate` for a batch: ``snapshots`` (B, S), ``actions`` (B, T, 8) -> B results."""

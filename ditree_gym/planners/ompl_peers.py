@@ -133,8 +133,11 @@ MAX_DURATION_STEPS: int = UNIFORM_HOLD_STEPS + UNIFORM_HOLD_STEPS // 2
 #: for several steps as for one (measured on Narrow while a study loaded both cores: 500 us for one
 #: step, 302 us per step for four); the steps ahead are kept and served, bit-identical, while OMPL
 #: continues the same control from the state they start from. A motion runs at least
-#: ``MIN_DURATION_STEPS`` steps unless it collides (where the look-ahead stops too), so the first
-#: chunk is never wasted and a later one wastes at most ``LOOKAHEAD_STEPS - 1`` steps.
+#: ``MIN_DURATION_STEPS`` steps unless it collides or flips, so a motion that stays valid wastes at
+#: most ``LOOKAHEAD_STEPS - 1`` steps of its last chunk. One that fails inside a chunk still pays
+#: for the whole chunk (``AntDynamics`` checks validity after it, then truncates): results count
+#: those steps in ``simulated_steps`` and the motions failing at their first step in
+#: ``first_step_failures`` (on Narrow most of OMPL's RRT motions, see docs/peers.md).
 LOOKAHEAD_STEPS: int = MIN_DURATION_STEPS
 
 #: Side of a KPIECE / EST projection cell over torso xy (maze units). A quarter of a 4-unit maze
@@ -331,7 +334,10 @@ class _AntProblem:
         self.space, self.cspace, self.si = space, cspace, si
         self.goal_region = SuccessDisk(si)
         self.goal_region.setThreshold(self.validity.success_radius)
-        self.calls = self.simulated_steps = 0
+        # calls: env steps served to OMPL; simulated_steps: env steps the physics ran (look-ahead
+        # thrown away included); lookaheads / first_step_failures: chunks simulated / those whose
+        # first step collided or flipped.
+        self.calls = self.simulated_steps = self.lookaheads = self.first_step_failures = 0
         self.t_physics = 0.0
         # (snapshot bytes, action bytes) -> (next snapshot, verdict, in goal disk) for the steps simulated ahead.
         self._ahead: dict = {}
@@ -391,7 +397,9 @@ class _AntProblem:
             verdict = code if i == prop.event_step else VALID
             self._ahead[(before.tobytes(), a)] = (after, verdict, bool(in_goal[i]) and verdict == VALID)
             before = after
-        self.simulated_steps += len(prop)
+        self.simulated_steps += prop.simulated
+        self.lookaheads += 1
+        self.first_step_failures += int(prop.event_step == 0 and code != VALID)
 
     def _is_valid(self, state) -> bool:
         # The verdict of every physics sub-step of the step that produced this state (the propagator's).
@@ -509,7 +517,8 @@ class OMPLPlanner:
                             "rest": max(0.0, wall - search - t_replay)},
             params=self.params(budget),
             stats={"ompl_status": str(status), "ompl_exact": exact, "propagations": prob.calls,
-                   "env_steps": prob.calls, "simulated_steps": prob.simulated_steps, "path_controls": int(len(controls)),
+                   "env_steps": prob.calls, "simulated_steps": prob.simulated_steps, "lookaheads": prob.lookaheads,
+                   "first_step_failures": prob.first_step_failures, "path_controls": int(len(controls)),
                    "path_steps": int(ends[-1]) if len(ends) else 0, "replay_status": rep.status,
                    "replay_max_diff": check["max_diff"], "cpu_time": time.process_time() - cpu_start,
                    "cpu_time_to_solution": (cpu_end_solve - cpu_start) if success else None,
