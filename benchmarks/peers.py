@@ -232,7 +232,9 @@ def summary_markdown(summary: dict, config: dict) -> str:
     clock = "CPU" if config["clock"] == "cpu" else "wall-clock"
     lines += ["", f"TTS: {clock} seconds to the first solution; quartiles over all runs, an unsolved run counting as "
                   f"never solved (>{b:g}). Length / bound: the replayed length over the geodesic lower bound to the goal "
-                  "region (no success can be shorter)."]
+                  "region (no success can be shorter). Env steps/s: env steps simulated per second of search; for the "
+                  "OMPL planners the steps their propagator served to OMPL, fewer than it simulated "
+                  "(benchmarks/ompl_steps.py measures both)."]
     return "\n".join(lines) + "\n"
 
 
