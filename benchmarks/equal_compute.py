@@ -129,7 +129,7 @@ def _fmt(x, nd=3):
 
 
 def write_outputs(results: dict, out: Path, scenarios: list[str], config: dict) -> None:
-    from ditree_gym._io import atomic_path, write_csv, write_json
+    from ditree_gym._io import write_csv, write_json, write_text
 
     names = [s for s in scenarios if s in results]
     rows = [results[s]["row"] for s in names]
@@ -156,8 +156,7 @@ def write_outputs(results: dict, out: Path, scenarios: list[str], config: dict) 
                      f"{_fmt(mean('hgraph_over_bound'))} | {_fmt(mean('shortcut_over_bound'))} | "
                      f"{_fmt(mean('hgraph+shortcut_over_bound'))} | {_fmt(mean('long_first_over_bound'))} | "
                      f"{_fmt(mean('long_over_bound'))} | {_fmt(mean('long+shortcut_over_bound'))} | |")
-    with atomic_path(out / "equal_compute.md") as tmp:
-        tmp.write_text("\n".join(lines) + "\n")
+    write_text(out / "equal_compute.md", "\n".join(lines) + "\n")
     if names:
         write_figure({s: results[s] for s in names}, out / "equal_compute.png")
 

@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from ditree_gym._io import atomic_path, write_csv, write_json
+    from ditree_gym._io import write_csv, write_json, write_text
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.hybrid import hybridize
     from ditree_gym.planners import make_agent
@@ -82,9 +82,8 @@ def main(argv=None) -> int:
         print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     cols = list(rows[0])
     write_csv(out / "scaling.csv", rows, cols)
-    with atomic_path(out / "scaling.md") as tmp:
-        tmp.write_text(f"{scen.name}, {args.budget:g} CPU-s per candidate, one core.\n\n"
-                       + markdown_table(cols, [[r[c] for c in cols] for r in rows]))
+    write_text(out / "scaling.md", f"{scen.name}, {args.budget:g} CPU-s per candidate, one core.\n\n"
+               + markdown_table(cols, [[r[c] for c in cols] for r in rows]))
     write_json(out / "scaling.json", {"scenario": scen.name, "budget_cpu_s": args.budget, "rows": rows})
     return 0
 

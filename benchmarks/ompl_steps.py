@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.budget <= 0 or args.workers < 1:
         parser.error("--budget must be positive and --workers at least 1")
-    from ditree_gym._io import atomic_path, write_csv
+    from ditree_gym._io import write_csv, write_text
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.planners.ompl_peers import import_ompl, planner_class_name
 
@@ -86,8 +86,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     write_csv(out / "ompl_steps.csv", rows, COLUMNS)
     text = markdown(rows)
-    with atomic_path(out / "ompl_steps.md") as tmp:
-        tmp.write_text(text)
+    write_text(out / "ompl_steps.md", text)
     print(text)
     return 0
 

@@ -119,7 +119,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from ditree_gym._io import atomic_path, write_csv
+    from ditree_gym._io import write_csv, write_text
     from ditree_gym.envs.scenarios import load_scenarios
 
     order = list(load_scenarios())  # the scenario table's order
@@ -137,8 +137,7 @@ def main(argv=None) -> int:
                       file=sys.stderr)
     write_csv(out / "peer_pools.csv", rows, COLUMNS)
     text = markdown(rows, args.planners)
-    with atomic_path(out / "peer_pools.md") as tmp:
-        tmp.write_text(text)
+    write_text(out / "peer_pools.md", text)
     print(text)
     return 0
 

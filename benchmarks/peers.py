@@ -327,7 +327,7 @@ def ompl_log(scenario: str, rows: list[dict], planners: list[str], config: dict)
 
 
 def write_outputs(rows: list[dict], folder: Path, config: dict) -> None:
-    from ditree_gym._io import atomic_path, json_safe, write_csv, write_json
+    from ditree_gym._io import json_safe, write_csv, write_json, write_text
 
     order = {s: i for i, s in enumerate(config["scenarios"])}
     rows = sorted(rows, key=lambda r: (config["planners"].index(r["planner"]), order.get(r["scenario"], 0), r["seed"]))
@@ -335,13 +335,11 @@ def write_outputs(rows: list[dict], folder: Path, config: dict) -> None:
     write_json(folder / "peers.json", {"config": config, "runs": rows})
     summary = summarise(rows, config["planners"])
     write_json(folder / "summary.json", json_safe({"config": config, **summary}))
-    with atomic_path(folder / "summary.md") as tmp:
-        tmp.write_text(summary_markdown(summary, config))
+    write_text(folder / "summary.md", summary_markdown(summary, config))
     if rows:
         write_profile(rows, config["planners"], config["budget"], folder / "profile.png", config["clock"])
     for sc in sorted({r["scenario"] for r in rows}):
-        with atomic_path(folder / "ompl" / f"{sc}.log") as tmp:
-            tmp.write_text(ompl_log(sc, rows, config["planners"], config))
+        write_text(folder / "ompl" / f"{sc}.log", ompl_log(sc, rows, config["planners"], config))
 
 
 def parse_planner_seeds(specs: list[str], planners: list[str]) -> dict[str, list[int]]:

@@ -147,7 +147,7 @@ def _overhead(r: dict) -> str:
 
 
 def write_tables(rows: list[dict], out: Path, config: dict) -> None:
-    from ditree_gym._io import atomic_path, write_csv, write_json
+    from ditree_gym._io import write_csv, write_json, write_text
 
     rows = sorted(rows, key=lambda r: (r["problem"].startswith("Unseen"), r["problem"]))
     write_csv(out / "postprocess.csv", rows, sorted({k for r in rows for k in r}, key=lambda k: (k != "problem", k)))
@@ -184,8 +184,7 @@ def write_tables(rows: list[dict], out: Path, config: dict) -> None:
                      f"{_fmt(m['tracking_overhead'])} ({m['tracking_reached_goal']} reached) |")
     header = (f"Length / geodesic lower bound per method (lower is better; a trajectory ends on the goal "
               f"region's rim, so below 1 is possible). Settings: {json.dumps(config)}.\n\n")
-    with atomic_path(out / "postprocess.md") as tmp:
-        tmp.write_text(header + "\n".join(lines) + "\n")
+    write_text(out / "postprocess.md", header + "\n".join(lines) + "\n")
     write_json(out / "postprocess.json", {"config": config, "means": means, "rows": rows})
 
 

@@ -60,11 +60,16 @@ def json_safe(value):
     return value
 
 
+def write_text(path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (a reader never sees half a table)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
+
+
 def write_json(path, payload) -> Path:
     """Write ``payload`` as indented, strict JSON (NaN and inf become null), atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(json_safe(payload), indent=2, allow_nan=False) + "\n")
-    return Path(path)
+    return write_text(path, json.dumps(json_safe(payload), indent=2, allow_nan=False) + "\n")
 
 
 def read_json_object(path, what: str = "file") -> dict:
