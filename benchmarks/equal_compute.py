@@ -231,13 +231,11 @@ def main(argv=None) -> int:
         parser.error("--rounds must be at least 1")
 
     out = Path(args.out)
-    import mujoco
-
-    from ditree_gym.hybrid.params import POSTPROCESS_REVISION
+    from ditree_gym.hybrid.core import code_identity
 
     # What a row depends on (one made otherwise is run again; the long runs resume by their own identity).
     config = {"study": args.study, "seed": args.seed, "rounds": rounds, "hgraph_prefixes": list(HGRAPH_PREFIXES),
-              "clock": "cpu", "torch_threads": 1, "revision": POSTPROCESS_REVISION, "mujoco": mujoco.__version__}
+              "clock": "cpu", "torch_threads": 1, **code_identity()}
     results, todo = {}, []
     for s in args.scenarios:
         f = out / "rows" / f"{s}.json"

@@ -35,7 +35,7 @@ def run_one(planner: str, scenario: str, seed: int, budget: float) -> dict:
 
     res = OMPLPlanner(scenario, planner, seed=seed).plan(Budget(budget, None, "cpu"))
     st = res.stats
-    cpu = max(1e-9, st["cpu_time"] - res.time_breakdown.get("replay", 0.0))  # search CPU, as the peers benchmark's
+    _, cpu = res.clock_times("cpu")  # search CPU seconds, as the peers benchmark reads them
     served, simulated = int(st["env_steps"]), int(st["simulated_steps"])
     return {"planner": planner, "scenario": scenario, "seed": seed, "budget_s": budget, "success": bool(res.success),
             "cpu_s": round(cpu, 2), "tree_size": int(res.tree_size), "served_steps": served, "simulated_steps": simulated,

@@ -82,21 +82,6 @@ def _stem(out: str, planner: str, scenario: str, agent) -> Path:
     return Path(out) / "runs" / planner / scenario / agent.candidates()[0].label
 
 
-def clock_times(res, clock: str) -> tuple[float | None, float]:
-    """``(time to solution, search seconds)`` of a run on ``clock``; the time is None for a failure.
-
-    Search seconds: the planning call less its replay check (on the CPU clock the replay's elapsed
-    time is taken as its CPU time: it runs on one thread). A run saved without its CPU time to
-    solution (before it was recorded) has no CPU time: a ValueError.
-    """
-    replay = res.time_breakdown.get("replay", 0.0)
-    if clock == "wall":
-        return res.time_to_solution, max(1e-9, res.wall_time - replay)
-    if "cpu_time" not in res.stats or (res.success and res.stats.get("cpu_time_to_solution") is None):
-        raise ValueError("the run records no CPU time to solution")
-    return (res.stats["cpu_time_to_solution"] if res.success else None), max(1e-9, res.stats["cpu_time"] - replay)
-
-
 def row_of(planner: str, scenario: str, seed: int, res, budget) -> dict:
     """The table row of one run's :class:`~ditree_gym.planners.PlanResult`."""
     from ditree_gym.envs.scenarios import get_scenario
@@ -104,7 +89,7 @@ def row_of(planner: str, scenario: str, seed: int, res, budget) -> dict:
 
     bound = get_scenario(scenario).geodesic_lower_bound()
     bound = max(0.0, bound - SUCCESS_RADIUS) if math.isfinite(bound) else None  # no success is shorter
-    tts, search = clock_times(res, budget.clock)
+    tts, search = res.clock_times(budget.clock)
     steps_sim = int(res.stats.get("env_steps", 0))
     return {
         "planner": planner, "scenario": scenario, "seed": seed, "success": bool(res.success), "status": res.status,
@@ -152,7 +137,7 @@ def saved_row(planner: str, scenario: str, seed: int, seconds: float, clock: str
     if done is None:
         return None
     try:
-        clock_times(done, clock)
+        done.clock_times(clock)
     except ValueError:
         return None
     return row_of(planner, scenario, seed, done, budget)

@@ -208,12 +208,10 @@ def main(argv=None) -> int:
 
     defaults = ShortcutConfig()
     # What the rows depend on (a row made with other settings is run again); workers do not change them.
-    import mujoco
-
-    from ditree_gym.hybrid.params import POSTPROCESS_REVISION
+    from ditree_gym.hybrid.core import code_identity
 
     config = {"rounds": rounds, "suffix_attempts": defaults.suffix_attempts, "margins": list(defaults.margins),
-              "pool_budget_cpu_s": args.pool_budget, "revision": POSTPROCESS_REVISION, "mujoco": mujoco.__version__}
+              "pool_budget_cpu_s": args.pool_budget, **code_identity()}
     out = Path(args.out)
     (out / "rows").mkdir(parents=True, exist_ok=True)
     problems = list(args.scenarios) + [f"Unseen{k}" for k in range(args.unseen)]

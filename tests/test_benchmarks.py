@@ -37,17 +37,17 @@ def test_planner_seeds_are_parsed_and_bad_ones_named(peers):
             peers.parse_planner_seeds(bad, planners)
 
 
-def test_times_are_read_on_the_budgets_clock(peers):
+def test_times_are_read_on_the_budgets_clock():
     res = KinodynamicRRT(TINY, UniformControlProposer(), seed=1).plan(Budget(60, 400, "cpu"))
     assert res.success
-    cpu_tts, cpu_search = peers.clock_times(res, "cpu")
-    wall_tts, _ = peers.clock_times(res, "wall")
+    cpu_tts, cpu_search = res.clock_times("cpu")
+    wall_tts, _ = res.clock_times("wall")
     assert cpu_tts == res.stats["cpu_time_to_solution"] and 0 < cpu_tts <= res.stats["cpu_time"]
     assert wall_tts == res.time_to_solution and 0 < cpu_search <= res.stats["cpu_time"]
     # A run saved before the CPU time to solution was recorded has none: an error, never a wall time.
     res.stats.pop("cpu_time_to_solution")
     with pytest.raises(ValueError, match="CPU time"):
-        peers.clock_times(res, "cpu")
+        res.clock_times("cpu")
 
 
 def test_the_peers_benchmark_saves_compact_runs_and_resumes_them(peers, tmp_path, capsys):

@@ -121,6 +121,14 @@ class HybridConfig:
         return float(self.delta) if self.delta is not None else P.DELTA_CELLS * scenario.maze.scale
 
 
+def code_identity() -> dict:
+    """The code a post-processing result depends on beyond its settings: the
+    :data:`~ditree_gym.hybrid.params.POSTPROCESS_REVISION` and the MuJoCo version."""
+    import mujoco
+
+    return {"revision": P.POSTPROCESS_REVISION, "mujoco": mujoco.__version__}
+
+
 def made_with(config) -> dict:
     """What, besides its inputs, determines a post-processing result: ``config``'s fields (a
     :class:`HybridConfig` or :class:`~ditree_gym.hybrid.ShortcutConfig`), the code's
@@ -128,12 +136,9 @@ def made_with(config) -> dict:
     so it compares equal to what a sidecar stores). A saved result is reused only when this matches."""
     import json
 
-    import mujoco
-
     from ditree_gym._io import json_safe
 
-    key = {"kind": type(config).__name__, "config": asdict(config), "revision": P.POSTPROCESS_REVISION,
-           "mujoco": mujoco.__version__}
+    key = {"kind": type(config).__name__, "config": asdict(config), **code_identity()}
     return json.loads(json.dumps(json_safe(key)))
 
 

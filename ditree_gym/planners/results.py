@@ -174,6 +174,20 @@ class PlanResult:
         """What this run is (see :data:`IDENTITY_KEYS`); two results with equal identities are the same run."""
         return identity_of(self.params)
 
+    def clock_times(self, clock: str) -> tuple[float | None, float]:
+        """``(time to solution, search seconds)`` on ``clock`` (``"wall"`` or ``"cpu"``); the time is None for a failure.
+
+        Search seconds: the planning call less its replay check (on the CPU clock the replay's elapsed
+        time is taken as its CPU time: it runs on one thread). A run saved without its CPU time to
+        solution (before it was recorded) has no CPU time: a ValueError.
+        """
+        replay = self.time_breakdown.get("replay", 0.0)
+        if clock == "wall":
+            return self.time_to_solution, max(1e-9, self.wall_time - replay)
+        if "cpu_time" not in self.stats or (self.success and self.stats.get("cpu_time_to_solution") is None):
+            raise ValueError("the run records no CPU time to solution")
+        return (self.stats["cpu_time_to_solution"] if self.success else None), max(1e-9, self.stats["cpu_time"] - replay)
+
     def edge_xy(self, node: int) -> np.ndarray:
         """(k, 2) xy of the states of the edge that created tree node ``node`` (empty for the root)."""
         o = self.tree_edge_offsets
