@@ -80,7 +80,7 @@ def print_table(rows: list[dict]) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--proposer", choices=["flow", "uniform"], default="flow")
+    parser.add_argument("--proposer", choices=["flow", "flow-torch", "uniform"], default="flow")
     parser.add_argument("--budget", type=float, default=120.0, help="wall-clock seconds per run (default 120)")
     parser.add_argument("--scenarios", nargs="+", default=DEFAULT_SCENARIOS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[42, 142, 242])

@@ -72,8 +72,17 @@ def write_json(path, payload) -> Path:
     return write_text(path, json.dumps(json_safe(payload), indent=2, allow_nan=False) + "\n")
 
 
+class _NonStandardJSON(ValueError):
+    pass
+
+
+def _no_constant(name: str):
+    raise _NonStandardJSON(name)
+
+
 def read_json_object(path, what: str = "file") -> dict:
-    """The JSON object in ``path``; a ValueError naming the file when it is missing, not JSON or not an object."""
+    """The JSON object in ``path``; a ValueError naming the file when it is missing, not strict JSON (``NaN``,
+    ``Infinity`` tokens included: :func:`write_json` never writes them) or not an object."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -82,9 +91,12 @@ def read_json_object(path, what: str = "file") -> dict:
     except (OSError, UnicodeDecodeError) as err:
         raise ValueError(f"{path}: cannot read this {what} ({type(err).__name__}: {err})") from None
     try:
-        value = json.loads(text)
+        value = json.loads(text, parse_constant=_no_constant)
     except json.JSONDecodeError as err:
         raise ValueError(f"{path}: damaged {what}, not valid JSON ({err})") from None
+    except _NonStandardJSON as err:
+        raise ValueError(f"{path}: damaged {what}, it holds the non-standard JSON token {err.args[0]} (files this "
+                         f"project writes never do: a missing number is null)") from None
     if not isinstance(value, dict):
         raise ValueError(f"{path}: damaged {what}, expected a JSON object, found {type(value).__name__}")
     return value
@@ -105,6 +117,74 @@ def sha256_file(path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+#: The key under which a sidecar records the SHA-256 of its own content (:func:`content_sha256`).
+SIDECAR_SHA256 = "sidecar_sha256"
+
+
+def content_sha256(payload: dict) -> str:
+    """Hex SHA-256 of a sidecar's content: its canonical JSON (sorted keys, no spaces, strict), the
+    :data:`SIDECAR_SHA256` entry left out. Equal for the dict written and the dict read back (floats
+    round-trip exactly), whatever the file's layout; any edited value changes it."""
+    body = {k: v for k, v in json_safe(payload).items() if k != SIDECAR_SHA256}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def content_check(payload: dict) -> bool | None:
+    """Whether a sidecar read back is the one written: True (its recorded content checksum matches),
+    False (it was edited after it was saved), None (it records none: written before sidecars did)."""
+    recorded = payload.get(SIDECAR_SHA256)
+    if recorded is None:
+        return None
+    return isinstance(recorded, str) and recorded == content_sha256(payload)
+
+
+class SaveError(ValueError):
+    """A result that could not be written (disk full, folder read-only, ...); nothing of it was left behind."""
+
+
+def _temp_beside(path: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def write_pair(npz, arrays: dict, sidecar, meta_of) -> tuple[Path, Path]:
+    """Write ``arrays`` to ``npz`` and the JSON object ``meta_of(sha256 of the npz)`` to ``sidecar``, as a pair.
+
+    Both are written in full to temporaries first; only then the old sidecar (if any) is removed,
+    the npz renamed into place and the sidecar last. A failure while writing (a full disk, a
+    read-only folder) leaves the previous pair as it was and no temporary: a :class:`SaveError`
+    naming the file. A sidecar on disk thus always has its own arrays beside it; a lone npz is an
+    interrupted save, which readers name. The sidecar records its content checksum
+    (:data:`SIDECAR_SHA256`).
+    """
+    npz, sidecar = Path(npz), Path(sidecar)
+    temps: list[Path] = []
+    try:
+        npz.parent.mkdir(parents=True, exist_ok=True)
+        tmp_npz = _temp_beside(npz)
+        temps.append(tmp_npz)
+        tmp_json = _temp_beside(sidecar)
+        temps.append(tmp_json)
+        np.savez_compressed(tmp_npz, **arrays)
+        meta = json_safe(meta_of(sha256_file(tmp_npz)))
+        meta[SIDECAR_SHA256] = content_sha256(meta)
+        tmp_json.write_text(json.dumps(meta, indent=2, allow_nan=False) + "\n")
+        for t in temps:
+            os.chmod(t, 0o666 & ~_umask())
+        sidecar.unlink(missing_ok=True)  # from here on, the old pair is no longer a result
+        os.replace(tmp_npz, npz)
+        os.replace(tmp_json, sidecar)
+    except OSError as err:
+        raise SaveError(f"cannot save the result {sidecar.with_suffix('')} ({err.strerror or err}"
+                        f"{'' if not err.filename else ': ' + str(err.filename)}); it is not saved and no partial file is left") from None
+    finally:
+        for t in temps:
+            t.unlink(missing_ok=True)
+    return npz, sidecar
 
 
 def is_temp_file(path) -> bool:

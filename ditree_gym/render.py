@@ -27,6 +27,10 @@ from ditree_gym.params import CONTROL_DT
 
 VIDEO_FPS = round(1 / CONTROL_DT)  # real time: one frame per env step
 
+#: Progress bars while a video is written (frames rendered so far, to stderr): None (default) shows
+#: them when stderr is a terminal, True always, False never. ``ditree-gym ... --no-progress`` sets False.
+PROGRESS: bool | None = None
+
 
 def render_snapshots(env, snapshots, every: int = 1) -> list[np.ndarray]:
     """RGB frames of a state sequence. ``env``: a DiTreeAntMazeEnv made with ``render_mode="rgb_array"``
@@ -51,14 +55,49 @@ def render_snapshots(env, snapshots, every: int = 1) -> list[np.ndarray]:
         base.set_snapshot(saved)
 
 
-def write_video(path, frames: Iterable[np.ndarray], fps: float = VIDEO_FPS) -> Path:
-    """Write RGB frames, each (H, W, 3) uint8, to ``path``: an mp4 (H.264 via imageio-ffmpeg, frames
-    streamed, sides padded to multiples of 8) or, for a ``.gif`` suffix, an animated gif (looping).
-    Atomic: no partial file on failure."""
-    import imageio.v2 as imageio
+def _with_progress(frames: Iterable[np.ndarray], total: int | None, desc: str) -> Iterator[np.ndarray]:
+    """``frames`` passed through, with a progress bar (see :data:`PROGRESS`)."""
+    from tqdm.auto import tqdm
+
+    with tqdm(total=total, desc=desc, unit="frame", leave=False,
+              disable=None if PROGRESS is None else not PROGRESS) as bar:
+        for frame in frames:
+            yield frame
+            bar.update(1)
+
+
+#: The video formats :func:`write_video` writes, by the output path's suffix.
+VIDEO_SUFFIXES = (".mp4", ".gif")
+
+
+def check_video_path(path) -> Path:
+    """``path`` as a video file that can be written: suffix ``.mp4`` or ``.gif``, not a folder, in a
+    folder that exists (or can be made) and can be written; else a ValueError naming the path and
+    the problem. :func:`write_video` checks it before the first frame is rendered."""
+    from ditree_gym._io import check_out_folder
 
     path = Path(path)
-    it = iter(frames)
+    if path.is_dir():
+        raise ValueError(f"video output {str(path)!r} is a folder; name a file in it, e.g. {str(path / 'video.mp4')!r}")
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        problem = "has no suffix" if not path.suffix else f"has the suffix {path.suffix!r}, which is no video format"
+        raise ValueError(f"video output {str(path)!r} {problem}: use {' or '.join(VIDEO_SUFFIXES)}")
+    try:
+        check_out_folder(path.parent, "folder")
+    except ValueError as err:
+        raise ValueError(f"video output {str(path)!r}: {err}") from None
+    return path
+
+
+def write_video(path, frames: Iterable[np.ndarray], fps: float = VIDEO_FPS, *, total: int | None = None) -> Path:
+    """Write RGB frames, each (H, W, 3) uint8, to ``path``: an mp4 (H.264 via imageio-ffmpeg, frames
+    streamed, sides padded to multiples of 8) or, for a ``.gif`` suffix, an animated gif (looping).
+    Atomic: no partial file on failure. A progress bar counts the frames (of ``total``, if given;
+    see :data:`PROGRESS`). A path :func:`check_video_path` refuses is refused before any frame is rendered."""
+    import imageio.v2 as imageio
+
+    path = check_video_path(path)
+    it = iter(_with_progress(frames, total, f"video {path.name}"))
     first = next(it, None)
     if first is None:
         raise ValueError("no frames to write")
@@ -89,10 +128,20 @@ def write_rollout_video(path, scenario: "Scenario | str", snapshots, camera: str
         return write_plan_video(path, scenario, snapshots, agent=agent, every=every, height=height)
     from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
 
+    snaps = np.asarray(snapshots, dtype=np.float64)
     env = DiTreeAntMazeEnv(scenario, render_mode="rgb_array", camera=camera, width=width, height=height)
     try:
         env.reset(seed=0)
-        return write_video(path, render_snapshots(env, snapshots, every), fps=VIDEO_FPS / max(1, int(every)))
+        if snaps.ndim != 2 or snaps.shape[1] != env.layout.size:
+            raise ValueError(f"snapshots must have shape (T, {env.layout.size}), got {snaps.shape}")
+        shown = snaps[:: max(1, int(every))]
+
+        def frames():  # rendered one at a time, as the video is written (memory stays flat)
+            for s in shown:
+                env.set_snapshot(s)
+                yield env.render()
+
+        return write_video(path, frames(), fps=VIDEO_FPS / max(1, int(every)), total=len(shown))
     finally:
         env.close()
 
@@ -582,6 +631,11 @@ def _frame_indices(n_states: int, every: int) -> np.ndarray:
     return idx if idx[-1] == n_states - 1 else np.append(idx, n_states - 1)
 
 
+def frame_count(n_states: int, every: int) -> int:
+    """How many frames a video of ``n_states`` states shows at stride ``every`` (the last state always)."""
+    return len(_frame_indices(n_states, every)) if n_states > 0 else 0
+
+
 def _clock(i: int) -> float:
     return i * CONTROL_DT
 
@@ -619,7 +673,7 @@ def write_plan_video(path, scenario, snapshots, agent: str | None = None, every:
     the growing trail beside the follow view, title with scenario, ``agent``, time and length.
     Plays ``every`` x real time."""
     return write_video(path, plan_frames(scenario, snapshots, agent, every, height, follow),
-                       fps=VIDEO_FPS)
+                       fps=VIDEO_FPS, total=len(_frame_indices(len(snapshots), every)))
 
 
 def bridge_steps(route) -> list[int]:
@@ -670,7 +724,8 @@ def hybrid_frames(scenario, result, candidates=(), agent: str = "H-Graph", every
 def write_hybrid_video(path, scenario, result, candidates=(), agent: str = "H-Graph", every: int = VIDEO_EVERY,
                        height: int = VIDEO_HEIGHT, follow: bool = True) -> Path:
     """The H-Graph video of ``result`` (a HybridResult) at ``path`` (.mp4 or .gif); see :func:`hybrid_frames`."""
-    return write_video(path, hybrid_frames(scenario, result, candidates, agent, every, height, follow), fps=VIDEO_FPS)
+    return write_video(path, hybrid_frames(scenario, result, candidates, agent, every, height, follow), fps=VIDEO_FPS,
+                       total=len(_frame_indices(len(result.snapshots), every)))
 
 
 def comparison_frames(scenario, trajectories: Mapping[str, np.ndarray], every: int = VIDEO_EVERY,
@@ -710,7 +765,8 @@ def comparison_frames(scenario, trajectories: Mapping[str, np.ndarray], every: i
 def write_comparison_video(path, scenario, trajectories: Mapping[str, np.ndarray], every: int = VIDEO_EVERY,
                            height: int = COMPARE_HEIGHT, columns: int | None = None) -> Path:
     """The comparison video (see :func:`comparison_frames`) at ``path`` (.mp4 or .gif)."""
-    return write_video(path, comparison_frames(scenario, trajectories, every, height, columns), fps=VIDEO_FPS)
+    return write_video(path, comparison_frames(scenario, trajectories, every, height, columns), fps=VIDEO_FPS,
+                       total=len(_frame_indices(max((len(v) for v in trajectories.values()), default=1), every)))
 
 
 # ----- saved results -> videos ---------------------------------------------------------------------

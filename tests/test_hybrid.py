@@ -241,7 +241,11 @@ def test_degenerate_real_pools_fall_back_to_the_best_candidate(real_pool):
     assert single.fallback and "single" in single.fallback_reason and single.source == "A"
     assert np.array_equal(single.actions, a.actions) and single.length == pytest.approx(a.length)
     twins = hybridize([a, Candidate(a.actions, a.snapshots, label="A again")], scenario, verify_replay=False)
-    assert twins.fallback and "no bridge" in twins.fallback_reason and twins.bridges_verified == 0
+    # Twins leave nothing to splice: either no bridge verifies, or one does (a bridge between two
+    # nearby states of the same path) and the re-tracked route is no shorter. Either way the result
+    # is the best candidate itself (which of the two depends on the tracker's last bits).
+    assert twins.fallback and np.array_equal(twins.actions, a.actions)
+    assert ("no bridge" in twins.fallback_reason and twins.bridges_verified == 0) or "not shorter" in twins.fallback_reason
     failed = Candidate(pool[1].actions[:50], pool[1].snapshots[:51], success=False, label="B cut")
     res = hybridize([failed, a], scenario, verify_replay=False)
     assert res.dropped == [["B cut", "not successful"]] and res.n_candidates == 2 and res.n_successful == 1

@@ -253,7 +253,10 @@ def test_the_plan_command_runs_an_ompl_agent(tmp_path, capfd):
     out = capfd.readouterr().out
     assert rc == 0
     rows = json.loads(out)["results"]  # OMPL's own log lines stay off stdout
-    assert rows == [{"scenario": "Narrow", "solved": "no", "length": None, "interrupted": False}]
+    (row,) = rows
+    assert {k: row[k] for k in ("scenario", "solved", "length", "interrupted")} == {
+        "scenario": "Narrow", "solved": "no", "length": None, "interrupted": False}
+    assert row["planning_cpu_s"] > 0 and str(tmp_path / "Narrow" / "seed42-dgb0.05.json") in row["files"]
     res = PlanResult.load(tmp_path / "Narrow" / "seed42-dgb0.05")
     assert res.status == "iterations" and res.iterations == 20 and (tmp_path / "Narrow" / "seed42-dgb0.05.png").is_file()
     with warnings.catch_warnings():

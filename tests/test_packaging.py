@@ -51,3 +51,15 @@ def test_installed_wheel_finds_its_data(wheel, tmp_path):
     proc = subprocess.run([sys.executable, "-c", code, str(site)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "ok"
+
+
+def test_wheel_is_typed_licensed_and_described(wheel):
+    archive = zipfile.ZipFile(wheel)
+    names = set(archive.namelist())
+    assert "ditree_gym/py.typed" in names
+    (metadata,) = [n for n in names if n.endswith(".dist-info/METADATA")]
+    assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith(".dist-info/LICENSE") for n in names), names
+    meta = archive.read(metadata).decode()
+    for field in ("Author: ditree-gym contributors", "Keywords:", "Classifier: Typing :: Typed",
+                  "Provides-Extra: reproduce", "Requires-Dist: mujoco<5,>=4.0.1"):
+        assert field in meta, field

@@ -228,7 +228,7 @@ def test_loading_an_incomplete_result_fails(solved, tmp_path):
 
     _, js = solved.save(tmp_path / "run")
     js.unlink()
-    with pytest.raises(ResultLoadError, match="no complete result"):
+    with pytest.raises(ResultLoadError, match="has no run.json beside it: an interrupted save"):
         PlanResult.load(tmp_path / "run")
 
 

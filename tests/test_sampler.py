@@ -126,8 +126,12 @@ def test_sampling_is_seeded_by_the_generator_numpy_or_torch():
     a = sampler.sample(cond, maps, np.random.default_rng(7))
     assert np.array_equal(a, sampler.sample(cond, maps, np.random.default_rng(7)))
     assert not np.array_equal(a, sampler.sample(cond, maps, np.random.default_rng(8)))
-    t = sampler.sample(cond, maps, torch.Generator().manual_seed(7))
-    assert np.array_equal(t, sampler.sample(cond, maps, torch.Generator().manual_seed(7)))
+    # torch's generator seeds the torch numerics; the portable ones take only numpy's, whose bits are portable
+    reference = sampler.with_numerics("torch")
+    t = reference.sample(cond, maps, torch.Generator().manual_seed(7))
+    assert np.array_equal(t, reference.sample(cond, maps, torch.Generator().manual_seed(7)))
+    with pytest.raises(TypeError, match="numpy.random.Generator"):
+        sampler.sample(cond, maps, torch.Generator().manual_seed(7))
 
 
 # ----- warm start ------------------------------------------------------------------------------

@@ -76,13 +76,14 @@ def navigate(
     random_yaw: bool = True,
     stop_on_collision: bool = False,
     env=None,
+    on_step=None,
 ) -> Episode:
     """Walk from ``start_cell`` through ``goal_cells`` (a cell, a list of cells, or a callable
     ``rng -> cell`` drawn each time a goal is reached) for at most ``max_steps`` env steps.
 
     ``env``: a :func:`maze_env` of this maze to reuse (its state is overwritten). The episode ends
     at a flip (or collision, with ``stop_on_collision``), when the last listed goal is reached, or
-    at the limit.
+    at the limit. ``on_step``: called with no argument after each env step (a progress bar's update).
     """
     if callable(goal_cells):
         def next_goal(r, here: Cell):
@@ -115,6 +116,8 @@ def navigate(
             goals.append(goal_xy.copy())
             code = step_in_place(model, data, action, FRAME_SKIP, validity)
             actions.append(action)
+            if on_step is not None:
+                on_step()
             qpos.append(data.qpos.copy())
             qvel.append(data.qvel.copy())
             invalid.append(code != VALID)

@@ -6,10 +6,12 @@ import contextlib
 import io
 import math
 import numbers
+import os
+import sys
 
 import numpy as np
 
-from ditree_gym.envs.dynamics import SNAPSHOT_SPEC, StateLayout, step_in_place
+from ditree_gym.envs.dynamics import SNAPSHOT_SPEC, StateLayout, check_finite, step_in_place
 from ditree_gym.envs.maze import MapLike
 from ditree_gym.envs.registration import ENV_REVISION
 from ditree_gym.envs.scenarios import Scenario, get_scenario, make_scenario
@@ -25,6 +27,17 @@ with contextlib.redirect_stderr(io.StringIO()):
 import mujoco
 
 CAMERAS = ("top", "follow")
+
+
+def display_available() -> bool:
+    """Whether ``render_mode="human"`` can open a window: on Linux and the BSDs, an X11 or Wayland
+    display must be named (``DISPLAY`` or ``WAYLAND_DISPLAY``); macOS and Windows always have one.
+
+    Without one, GLFW does not fail cleanly: ``glfwGetVideoMode`` asserts and the interpreter aborts
+    (SIGABRT), so the environment refuses the mode at construction instead."""
+    if sys.platform == "darwin" or sys.platform.startswith("win"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def _number(label: str, value) -> float:
@@ -129,6 +142,11 @@ class DiTreeAntMazeEnv(AntMazeEnv):
             raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if render_mode == "human" and not display_available():
+            raise RuntimeError("render_mode='human' opens a window, but no display is available (DISPLAY and "
+                               "WAYLAND_DISPLAY are unset); on a headless machine use render_mode='rgb_array' "
+                               "(offscreen through MUJOCO_GL=egl) and write the frames with "
+                               "gymnasium.wrappers.RecordVideo or ditree_gym.render.write_plan_video")
         width, height = _pixels("width", width), _pixels("height", height)
         terminate_on_collision = _flag("terminate_on_collision", terminate_on_collision)
         success_radius, collision_radius = _number("success_radius", success_radius), _number("collision_radius", collision_radius)
@@ -167,6 +185,10 @@ class DiTreeAntMazeEnv(AntMazeEnv):
         if not math.isclose(self.maze.maze_size_scaling, self.scenario.maze.scale):
             raise ValueError(f"AntMaze builds mazes at scale {self.maze.maze_size_scaling}, the scenario uses {self.scenario.maze.scale}")
         self.position_noise_range = 0.0  # noise is ours (in units), not the parent's (in cells)
+        # The render modes this machine can serve: Gymnasium's check_env makes the env once in each
+        # listed mode, so a headless machine lists no "human" (which would abort, see display_available).
+        if not display_available():
+            self.metadata = dict(self.metadata, render_modes=[m for m in self.metadata["render_modes"] if m != "human"])
         self.layout = StateLayout.of(self.model)
         self.goal = self.scenario.goal_xy.copy()
         self.reset_pos = self.scenario.start_xy.copy()
@@ -218,6 +240,7 @@ class DiTreeAntMazeEnv(AntMazeEnv):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self.model.nu,):
             raise ValueError(f"action must have shape ({self.model.nu},), got {a.shape}")
+        check_finite("action", a)  # MuJoCo would zero a NaN torque and clamp an infinite one, silently
         code = step_in_place(self.model, self.data, a, self.ant_env.frame_skip, self.validity)
         obs = self._get_obs(self.ant_env._get_obs())
         info = self._info(obs["achieved_goal"], code)
@@ -260,6 +283,7 @@ class DiTreeAntMazeEnv(AntMazeEnv):
         s = np.asarray(snapshot, dtype=np.float64)
         if s.shape != (self.layout.size,):
             raise ValueError(f"a snapshot is a ({self.layout.size},) float vector, got shape {s.shape}")
+        check_finite("snapshot", s)  # else the next step would reset the simulation and report a collision
         mujoco.mj_setState(self.model, self.data, s, SNAPSHOT_SPEC)
         mujoco.mj_forward(self.model, self.data)
 

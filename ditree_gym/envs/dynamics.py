@@ -163,16 +163,14 @@ class AntDynamics:
         s = np.asarray(snapshot, dtype=np.float64)
         if s.shape != (self.layout.size,):
             raise ValueError(f"a snapshot is a ({self.layout.size},) float vector (mjSTATE_INTEGRATION), got shape {s.shape}")
-        if not np.all(np.isfinite(s)):
-            raise ValueError("snapshot contains NaN or inf")
+        check_finite("snapshot", s)
         return s
 
     def check_actions(self, actions) -> np.ndarray:
         a = np.asarray(actions, dtype=np.float64)
         if a.ndim != 2 or a.shape[1] != self.model.nu:
             raise ValueError(f"actions must have shape (T, {self.model.nu}), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError("actions contain NaN or inf")
+        check_finite("actions", a)
         return a
 
     def initial_snapshot(self, xy, yaw: float = 0.0) -> np.ndarray:
@@ -247,6 +245,21 @@ def smooth_random_actions(rng: np.random.Generator, steps: int, amplitude: float
     knots = rng.uniform(-amplitude, amplitude, size=(steps // knot_every + 2, ACTION_DIM))
     t = np.arange(steps) / knot_every
     return np.stack([np.interp(t, np.arange(len(knots)), knots[:, j]) for j in range(ACTION_DIM)], axis=1)
+
+
+def check_finite(label: str, values: np.ndarray, shown: int = 6) -> None:
+    """A ValueError naming the NaN / inf entries of ``values`` (by index, at most ``shown``), if any.
+
+    MuJoCo takes neither silently as a control: a NaN control is zeroed (with a warning in
+    ``data.warning``), an infinite one clamped to full torque; a NaN state makes the next step
+    reset the simulation. So they are refused where they enter, never turned into some motion."""
+    finite = np.isfinite(values)
+    if finite.all():
+        return
+    bad = np.argwhere(~finite)
+    names = [f"{label}[{', '.join(map(str, idx))}] = {values[tuple(idx)]}" for idx in bad[:shown]]
+    more = f" (and {len(bad) - shown} more)" if len(bad) > shown else ""
+    raise ValueError(f"{label} must be finite numbers, no NaN or inf; not finite: {', '.join(names)}{more}")
 
 
 def step_in_place(model: mujoco.MjModel, data: mujoco.MjData, action, frame_skip: int, validity: StateValidity) -> int:

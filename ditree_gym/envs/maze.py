@@ -260,10 +260,15 @@ class MazeMap:
         yaw=None,
         size: int = LOCAL_MAP_SIZE,
         resolution: float = LOCAL_MAP_RESOLUTION,
+        *,
+        heading=None,
     ) -> np.ndarray:
         """Occupancy grid around the robot: 1.0 where the cell centre lies in a wall (or off the map).
 
-        ``xy``: (2,) or (N, 2) robot centre, maze units, world. ``yaw``: None, scalar or (N,) radians.
+        ``xy``: (2,) or (N, 2) robot centre, maze units, world. ``yaw``: None, scalar or (N,) radians;
+        or instead ``heading``: ``(cos yaw, sin yaw)``, scalars or (N,) each (the planner passes
+        :func:`ditree_gym.numerics.heading` of the torso quaternion: no trigonometry, the same bits
+        on every machine).
         Returns (size, size) or (N, size, size) float32. Index ``[i, j]`` is the point
         ``((i + 0.5 - size/2) * resolution, (j + 0.5 - size/2) * resolution)`` in the robot frame:
         axis 0 along the robot's heading (forward), axis 1 to its left. With ``yaw=None`` the frame
@@ -274,7 +279,11 @@ class MazeMap:
         p = p.reshape(-1, 2)
         offsets = (np.arange(size) + 0.5 - size / 2) * resolution
         fwd, left = np.meshgrid(offsets, offsets, indexing="ij")  # (size, size)
-        if yaw is None:
+        if heading is not None:
+            if yaw is not None:
+                raise ValueError("give the robot's yaw or its heading (cos, sin), not both")
+            cos, sin = (np.broadcast_to(np.asarray(v, dtype=float), (len(p),)) for v in heading)
+        elif yaw is None:
             cos, sin = np.ones(len(p)), np.zeros(len(p))
         else:
             theta = np.broadcast_to(np.asarray(yaw, dtype=float), (len(p),))

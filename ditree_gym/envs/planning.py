@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
-from ditree_gym.envs.dynamics import AntDynamics, Propagation, snapshot_xy
+from ditree_gym.envs.dynamics import AntDynamics, Propagation, check_finite, snapshot_xy
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.envs.validity import StateValidity, torso_yaw
 from ditree_gym.metrics import path_length
@@ -144,6 +144,7 @@ def replay(scenario: "Scenario | str", actions, seed: int = 0) -> Replay:
     acts = np.asarray(actions, dtype=np.float64)
     if acts.ndim != 2 or acts.shape[1] != 8:
         raise ValueError(f"actions must have shape (T, 8), got {acts.shape}")
+    check_finite("actions", acts)
     env = DiTreeAntMazeEnv(get_scenario(scenario))
     try:
         env.reset(seed=seed)

@@ -113,7 +113,7 @@ def is_flipped(qpos: np.ndarray) -> np.ndarray:
     return torso_up_z(np.asarray(qpos)[..., 3:7]) < FLIP_UP_Z
 
 
-def expert_observation(qpos: np.ndarray, qvel: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
+def expert_observation(qpos: np.ndarray, qvel: np.ndarray, goal_xy: np.ndarray, portable: bool = False) -> np.ndarray:
     """Observation of the expert policy (pure function, batched or not).
 
     Args:
@@ -124,6 +124,8 @@ def expert_observation(qpos: np.ndarray, qvel: np.ndarray, goal_xy: np.ndarray) 
             velocities (rad/s).
         goal_xy: (2,) or (N, 2) goal position (units, world frame). A (2,) goal is broadcast over
             a batch.
+        portable: the heading's cosine and sine from the quaternion without trigonometry
+            (:func:`ditree_gym.numerics.heading`): the same bits on every machine.
 
     Returns:
         (29,) or (N, 29) float32: ``qpos[2:15]`` (13) and ``qvel`` (14) -- exactly the 27-D
@@ -143,8 +145,13 @@ def expert_observation(qpos: np.ndarray, qvel: np.ndarray, goal_xy: np.ndarray) 
     qpos2, qvel2 = np.atleast_2d(qpos), np.atleast_2d(qvel)
     goal2 = np.broadcast_to(np.atleast_2d(goal_xy), (qpos2.shape[0], 2))
     rel = goal2 - qpos2[:, :2]
-    yaw = torso_yaw(qpos2[:, 3:7])
-    c, s = np.cos(yaw), np.sin(yaw)
+    if portable:
+        from ditree_gym.numerics import heading
+
+        c, s = heading(qpos2[:, 3:7])
+    else:
+        yaw = torso_yaw(qpos2[:, 3:7])
+        c, s = np.cos(yaw), np.sin(yaw)
     # World -> heading frame is a rotation by -yaw.
     rel_h = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=-1)
     dist = np.linalg.norm(rel_h, axis=-1, keepdims=True)

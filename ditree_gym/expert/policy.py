@@ -30,6 +30,8 @@ META_NAME: str = "expert.json"
 FORMAT_VERSION: int = 1
 
 _ACTIVATIONS = {"ReLU": nn.ReLU, "Tanh": nn.Tanh, "ELU": nn.ELU}
+#: How the policy is evaluated (see :meth:`ExpertPolicy.load`).
+NUMERICS = ("torch", "portable")
 
 
 class ExpertLoadError(RuntimeError):
@@ -98,20 +100,28 @@ def _resolve(path: str | None) -> tuple[str, str]:
 class ExpertPolicy:
     """Deterministic (by default) goal-reaching Ant policy with built-in observation normalisation."""
 
-    def __init__(self, sb3_policy, mean: np.ndarray, var: np.ndarray, clip: float, epsilon: float, meta: dict):
+    def __init__(self, sb3_policy, mean: np.ndarray, var: np.ndarray, clip: float, epsilon: float, meta: dict,
+                 numerics: str = "torch"):
+        if numerics not in NUMERICS:
+            raise ValueError(f"numerics must be one of {NUMERICS}, got {numerics!r}")
         self.policy = sb3_policy.eval()
         self.mean = np.asarray(mean, dtype=np.float64)
         self.std = np.sqrt(np.asarray(var, dtype=np.float64) + epsilon)
         self.clip = float(clip)
         self.meta = meta
+        self.numerics = numerics
+        self._portable = None
 
     @classmethod
-    def load(cls, path: str | None = None) -> "ExpertPolicy":
+    def load(cls, path: str | None = None, numerics: str = "torch") -> "ExpertPolicy":
         """Load an artifact.
 
         Args:
             path: the artifact folder, its ``expert.json`` or its ``policy.pt`` (the other file is
                 taken from the same folder); None means the shipped ``ditree_gym/assets/expert``.
+            numerics: ``"torch"`` (the SB3 policy itself, whose float32 kernels follow the CPU; what
+                every committed H-Graph and shortcut result was tracked with) or ``"portable"``
+                (its mean action in :mod:`ditree_gym.numerics`: the same bits on every machine).
 
         Raises:
             ExpertLoadError: a file is missing, unreadable, or the weights / statistics do not match
@@ -150,7 +160,7 @@ class ExpertPolicy:
             pol.load_state_dict(sd, strict=True)
         except RuntimeError as e:
             raise ExpertLoadError(f"{weights_path} does not match the architecture in {meta_path}: {e}") from e
-        return cls(pol, mean, var, clip, eps, meta)
+        return cls(pol, mean, var, clip, eps, meta, numerics=numerics)
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """VecNormalize's transform of (..., 29) raw observations (:func:`expert_observation`)."""
@@ -171,12 +181,36 @@ class ExpertPolicy:
         single = obs.ndim == 1
         if obs.shape[-1] != OBS_DIM or obs.ndim > 2:
             raise ValueError(f"observation must be (29,) or (N, 29), got {obs.shape}")
-        x = torch.as_tensor(self.normalize(np.atleast_2d(obs)), dtype=torch.float32)
-        with torch.no_grad():
-            act = self.policy._predict(x, deterministic=deterministic).cpu().numpy()
+        if self.numerics == "portable" and deterministic:
+            act = self._portable_mean(self.normalize(np.atleast_2d(obs)))
+        else:
+            x = torch.as_tensor(self.normalize(np.atleast_2d(obs)), dtype=torch.float32)
+            with torch.no_grad():
+                act = self.policy._predict(x, deterministic=deterministic).cpu().numpy()
         act = np.clip(act, -1.0, 1.0).astype(np.float32)
         return (act[0] if single else act), None
 
     def act(self, qpos: np.ndarray, qvel: np.ndarray, goal_xy: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Action towards ``goal_xy``; shapes as in :func:`expert_observation` -> (8,) or (N, 8) in [-1, 1]."""
-        return self.predict(expert_observation(qpos, qvel, goal_xy), deterministic=deterministic)[0]
+        obs = expert_observation(qpos, qvel, goal_xy, portable=self.numerics == "portable")
+        return self.predict(obs, deterministic=deterministic)[0]
+
+    def _portable_mean(self, x: np.ndarray) -> np.ndarray:
+        """The policy's mean action for normalised observations (N, 29), in portable arithmetic:
+        SB3's ``action_net(policy_net(x))`` with exact products and elementwise activations."""
+        if self._portable is None:
+            from ditree_gym import numerics as nx
+
+            sd = {k: v.detach().double().numpy() for k, v in self.policy.state_dict().items()}
+            n = len([k for k in sd if k.startswith("mlp_extractor.policy_net.") and k.endswith(".weight")])
+            layers = [nx.ExactLinear(sd[f"mlp_extractor.policy_net.{2 * i}.weight"], sd[f"mlp_extractor.policy_net.{2 * i}.bias"])
+                      for i in range(n)]
+            act = {"ReLU": lambda v: np.maximum(v, 0.0), "Tanh": nx.tanh,
+                   "ELU": lambda v: np.where(v > 0, v, nx.exp(np.minimum(v, 0.0)) - 1.0)}[self.meta["architecture"]["activation"]]
+            self._portable = (layers, act, nx.ExactLinear(sd["action_net.weight"], sd["action_net.bias"]))
+        layers, act, head = self._portable
+        # SB3 feeds float32 observations: round as it does, then carry on in float64.
+        h = np.asarray(x, dtype=np.float32).astype(np.float64)
+        for layer in layers:
+            h = act(layer(h))
+        return head(h)

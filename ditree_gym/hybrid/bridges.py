@@ -120,9 +120,11 @@ class Tracker(Protocol):
 
 @functools.lru_cache(maxsize=1)
 def _shipped_expert():
+    """The shipped expert in portable numerics (post-processing revision 3): a fused or shortcut
+    trajectory is then the same on every machine, as a portable plan is (docs/reproduction.md)."""
     from ditree_gym.expert.policy import ExpertPolicy
 
-    return ExpertPolicy.load()
+    return ExpertPolicy.load(numerics="portable")
 
 
 class ExpertTracker:

@@ -14,7 +14,9 @@ from ditree_gym.planners.params import EDGE_STEPS  # noqa: F401  (re-exported: H
 #: result is reused only when it was made by the same revision, configuration and MuJoCo version
 #: (:func:`ditree_gym.hybrid.core.made_with`), never on its inputs' checksums alone.
 #: Revision 2: the shortcutter's tracker retries with its carrot held off the walls (``TRACK_WALL_MARGINS``).
-POSTPROCESS_REVISION: int = 2
+#: Revision 3: the tracker's expert runs in portable numerics (``ExpertPolicy.load(numerics="portable")``):
+#: the same fused and shortcut trajectories on every machine; revision 2's followed the CPU.
+POSTPROCESS_REVISION: int = 3
 
 #: Bridge neighbourhood as a fraction of the maze scale: the paper's delta = 0.03 x s, so that it is
 #: a fixed fraction of a cell (0.12 units at s = 4) rather than a fixed distance.

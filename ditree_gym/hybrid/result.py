@@ -7,10 +7,12 @@ mean** (the mean length of the successful candidates) and **baseline** (the leng
 default configuration's run, given by the caller; undefined when that run failed).
 
 Files: ``save(path)`` writes ``<path>.npz`` (actions, snapshots, xy) and a ``<path>.json`` sidecar
-with everything else, each atomically (the json last, so a json on disk means a complete result).
-``save(path, compact=True)`` keeps only actions and xy (a committed study result) and records the
-npz's SHA-256; loading a compact result replays its actions from the start in a fresh environment
-to rebuild the states, and refuses one whose replay does not reproduce the saved xy.
+with everything else, as a pair (:func:`~ditree_gym._io.write_pair`: the json renamed into place
+last, so a json on disk means a complete result). ``save(path, compact=True)`` keeps only actions
+and xy (a committed study result). The sidecar records the npz's SHA-256 and its own content's;
+loading a compact result replays its actions from the start in a fresh environment to rebuild the
+states, and refuses one whose replay does not reproduce the saved xy and length, and a sidecar
+edited after it was saved.
 """
 
 from __future__ import annotations
@@ -21,9 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, exact_float32, json_safe, sha256_file, with_extension, write_json
+from ditree_gym._io import content_check, exact_float32, json_safe, sha256_file, with_extension, write_pair
 from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
 from ditree_gym.envs.registration import ENV_REVISION
+from ditree_gym.metrics import path_length
 from ditree_gym.hybrid.pool import read_arrays, read_sidecar
 
 FORMAT = "ditree_gym.hybrid.HybridResult"
@@ -156,13 +159,14 @@ class HybridResult:
                       "xy": np.asarray(self.xy, dtype=np.float32)}
         else:
             arrays = {"actions": self.actions, "xy": self.xy, "snapshots": self.snapshots}
-        with atomic_path(with_extension(base, ".npz")) as tmp:
-            np.savez_compressed(tmp, **arrays)
-            digest = sha256_file(tmp)
-        meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "env_revision": ENV_REVISION,
-                "arrays": with_extension(base, ".npz").name, "arrays_sha256": digest, "compact": bool(compact),
-                **(extra or {}), **self.summary()}
-        return write_json(with_extension(base, ".json"), meta)
+        npz = with_extension(base, ".npz")
+
+        def sidecar(digest):
+            return {"format": FORMAT, "format_version": FORMAT_VERSION, "env_revision": ENV_REVISION,
+                    "arrays": npz.name, "arrays_sha256": digest, "compact": bool(compact), **(extra or {}),
+                    **self.summary()}
+
+        return write_pair(npz, arrays, with_extension(base, ".json"), sidecar)[1]
 
     @classmethod
     def load(cls, path, *, scenario=None) -> "HybridResult":
@@ -190,7 +194,10 @@ class HybridResult:
             raise HybridResultError(f"{side}: damaged sidecar, 'arrays' must name the npz file beside it, got {arrays!r}")
         kwargs = _fields_of(side, meta)
         npz = side.parent / arrays
-        if meta.get("arrays_sha256") is not None and npz.is_file() and sha256_file(npz) != meta["arrays_sha256"]:
+        if not npz.is_file():
+            raise HybridResultError(f"{side}: its arrays {npz.name} are not beside it, so its numbers cannot be "
+                                    f"verified; make the result again")
+        if meta.get("arrays_sha256") is not None and sha256_file(npz) != meta["arrays_sha256"]:
             raise HybridResultError(f"{npz} is not the array file {side.name} was saved with (checksum differs); "
                                     f"remove both files to make the result again")
         compact = bool(meta.get("compact", False))
@@ -203,7 +210,31 @@ class HybridResult:
         if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or len(snapshots) != len(actions) + 1:
             raise HybridResultError(f"{npz}: actions {actions.shape} and snapshots {snapshots.shape} are "
                                     f"not a trajectory ((T, {ACTION_DIM}) and (T + 1, S))")
+        # The numbers the arrays fix are recomputed: the length is the executed states' (a compact
+        # result's are its replay's); the others (bridges, times, ...) hold only while the sidecar's
+        # content checksum does.
+        length = path_length(snapshot_xy(snapshots))
+        undefined = kwargs.get("status") != "goal" and not math.isfinite(kwargs["length"])  # e.g. "no_pool": NaN
+        if not undefined and length != kwargs["length"]:
+            raise HybridResultError(f"{side}: its trajectory has length {length!r}, not the saved {kwargs['length']!r}: "
+                                    f"edited after it was saved; make the result again")
+        if content_check(meta) is False:
+            raise HybridResultError(f"{side}: edited after it was saved (its content checksum differs): its numbers "
+                                    f"are not the result's; make the result again")
         return cls(actions=actions, snapshots=snapshots, **kwargs)
+
+    @staticmethod
+    def sidecar_verifiable(path) -> bool:
+        """Whether the sidecar at ``path`` records its content checksum (every one saved since it was
+        added): only then can :meth:`load` vouch for the numbers its arrays do not fix."""
+        from ditree_gym._io import read_json_object
+
+        base = Path(path)
+        base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
+        try:
+            return bool(content_check(read_json_object(with_extension(base, ".json"), "HybridResult sidecar")))
+        except ValueError:
+            return False
 
 
 def _replayed_states(side: Path, kwargs: dict, actions: np.ndarray, xy: np.ndarray, scenario) -> np.ndarray:

@@ -108,19 +108,22 @@ def make_planner(scenario: Scenario, cand: Candidate, make_proposer: ProposerFac
                           record={"agent": agent, "rs": cand.rs, "proposer": proposer_name})
 
 
-def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay: bool = True) -> PlanResult | None:
+def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay: bool = True,
+                 verify: bool = True) -> PlanResult | None:
     """The result saved at ``stem`` when it is the run ``wanted`` (a planner's ``params``) describes.
 
     ``None`` when nothing is saved there, or when the saved files are damaged (named in a warning:
     the caller plans the candidate again). A saved result of another run raises :class:`ResultClash`
     naming what differs. ``replay=False`` checks the sidecar, checksum and shapes only (enough to
     decide what to plan); otherwise the result is replayed as :meth:`PlanResult.load` does. The one
-    resume rule of agents and studies.
+    resume rule of agents and studies. ``verify=False`` (with ``replay=False``): an older sidecar's
+    numbers are not verified by a replay either (:meth:`PlanResult.load`), for a caller that only
+    decides what to plan and shows none of them.
     """
     if not result_exists(stem):
         return None
     try:
-        done = PlanResult.load(stem, scenario=scenario, replay=replay)
+        done = PlanResult.load(stem, scenario=scenario, replay=replay, verify=verify)
     except ResultLoadError as err:
         warnings.warn(f"{err}; it will be planned again", stacklevel=3)
         return None

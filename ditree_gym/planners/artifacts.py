@@ -83,22 +83,36 @@ def write_artifacts(scenario: Scenario, result: "PlanResult | PoolResult | Hybri
     return written
 
 
-def result_row(scenario_name: str, result: "PlanResult | PoolResult | HybridResult") -> dict:
-    """What ``ditree-gym plan`` reports for one scenario: solved runs, length(s), and for an H-Graph
-    result the best candidate's length, the H-Graph length, the gain over the best and the fallback."""
+def planning_times(runs) -> dict:
+    """Elapsed and CPU seconds of planning ``runs`` (PlanResults), summed, as each run recorded them
+    (a resumed run reports the times it was planned in); CPU None if a run did not record it."""
+    runs = list(runs)
+    cpu = [r.stats.get("cpu_time") for r in runs]
+    return {"planning_elapsed_s": round(sum(float(r.wall_time) for r in runs), 1),
+            "planning_cpu_s": None if any(c is None for c in cpu) else round(sum(float(c) for c in cpu), 1)}
+
+
+def result_row(scenario_name: str, result: "PlanResult | PoolResult | HybridResult",
+               pool: PoolResult | None = None) -> dict:
+    """What ``ditree-gym plan`` reports for one scenario: solved runs, length(s), the planning's
+    elapsed and CPU seconds (:func:`planning_times`), and for an H-Graph result (``pool``: the pool
+    it fused) the best candidate's length, the H-Graph length, the gain over the best, the fallback
+    and the fusion's own seconds."""
     if _is_hybrid(result):
         def rounded(x):
             return None if x is None or not math.isfinite(x) else round(float(x), 2)
 
+        times = planning_times(pool.candidates) if pool is not None else {}
         return {"scenario": scenario_name, "status": result.status,
                 "solved": f"{result.n_successful}/{result.n_candidates}",
                 "best_length": rounded(result.best_individual), "hgraph_length": rounded(result.length),
                 "gain_vs_best_pct": rounded(result.gain_vs_best_pct), "fallback": bool(result.fallback),
-                "fallback_reason": result.fallback_reason or None, "interrupted": False}
+                "fallback_reason": result.fallback_reason or None, "interrupted": False,
+                **times, "hgraph_s": round(float(result.time_s), 1)}
     if isinstance(result, PoolResult):
-        best, solved = result.best, f"{len(result.successes)}/{len(result.candidates)}"
+        best, solved, runs = result.best, f"{len(result.successes)}/{len(result.candidates)}", result.candidates
     else:
-        best, solved = result, "yes" if result.success else "no"
+        best, solved, runs = result, "yes" if result.success else "no", [result]
     return {"scenario": scenario_name, "solved": solved,
             "length": None if best is None or not best.success else round(best.length, 2),
-            "interrupted": bool(getattr(result, "interrupted", False))}
+            "interrupted": bool(getattr(result, "interrupted", False)), **planning_times(runs)}

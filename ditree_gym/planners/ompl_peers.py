@@ -94,6 +94,7 @@ import contextlib
 import math
 import time
 import warnings
+import weakref
 from pathlib import Path
 from typing import ClassVar
 
@@ -292,7 +293,7 @@ class _AntProblem:
         rb.setHigh(INTEGRATION_BOUND)
         for flag in (_VERDICT, _LATCH):
             # [0, 0]: a state OMPL samples (EST's valid-state sampler draws its expansion targets)
-            # carries "valid, no goal"; only the propagator writes other values (see _is_valid).
+            # carries "valid, no goal"; only the propagator writes other values (see is_valid).
             rb.setLow(self.n_rest + flag, 0.0)
             rb.setHigh(self.n_rest + flag, 0.0)
         rest.setBounds(rb)
@@ -304,7 +305,26 @@ class _AntProblem:
         cb.setHigh(1.0)
         cspace.setBounds(cb)
 
-        problem = self
+        # No callback that OMPL's C++ objects hold may reference this problem: such a reference runs
+        # from Python through C++ (a std::function, a trampoline's shared_ptr) back to Python, where
+        # the garbage collector cannot see it, so the cycle (problem -> si -> propagator -> problem)
+        # was never freed and nanobind listed every object in it as "leaked" at interpreter exit.
+        # The goal and validity test close over plain numbers; the propagator reaches the problem
+        # through a weak reference. The problem, its spaces and the planner are then freed by
+        # reference counting as soon as OMPLPlanner.plan returns.
+        goal = self.goal = (float(scenario.goal_xy[0]), float(scenario.goal_xy[1]))
+        latch_index, verdict_index = self.n_rest + _LATCH, self.n_rest + _VERDICT
+        weak_self = weakref.ref(self)
+
+        def propagate(state, control, duration, result) -> None:
+            weak_self()._propagate(state, control, duration, result)
+
+        def is_valid(state) -> bool:
+            # The verdict of every physics sub-step of the step that produced this state (the propagator's).
+            # States OMPL samples itself carry VALID (their flag's bounds are [0, 0]): they are only
+            # targets to steer toward (RRT's and EST's samples), never tree states, which all come from
+            # the propagator. Judging them by their xy disk too would cost a wall query per step.
+            return state[1][verdict_index] == VALID
 
         class XYProjection(ob.ProjectionEvaluator):
             def getDimension(self):
@@ -317,17 +337,16 @@ class _AntProblem:
 
         class SuccessDisk(ob.GoalRegion):
             def distanceGoal(self, state):
-                if state[1][problem.n_rest + _LATCH] > 0.5:
+                if state[1][latch_index] > 0.5:
                     return 0.0  # the motion passed through the disk (the goal latch)
                 s = state[0]
-                return math.hypot(s[0] - problem.goal[0], s[1] - problem.goal[1])
+                return math.hypot(s[0] - goal[0], s[1] - goal[1])
 
-        self.goal = (float(scenario.goal_xy[0]), float(scenario.goal_xy[1]))
         self.projection = XYProjection(space)
         space.registerDefaultProjection(self.projection)
         si = oc.SpaceInformation(space, cspace)
-        si.setStatePropagator(self._propagate)
-        si.setStateValidityChecker(self._is_valid)
+        si.setStatePropagator(propagate)
+        si.setStateValidityChecker(is_valid)
         si.setPropagationStepSize(CONTROL_DT)
         si.setMinMaxControlDuration(MIN_DURATION_STEPS, MAX_DURATION_STEPS)
         si.setup()
@@ -401,12 +420,6 @@ class _AntProblem:
         self.lookaheads += 1
         self.first_step_failures += int(prop.event_step == 0 and code != VALID)
 
-    def _is_valid(self, state) -> bool:
-        # The verdict of every physics sub-step of the step that produced this state (the propagator's).
-        # States OMPL samples itself carry VALID (their flag's bounds are [0, 0]): they are only
-        # targets to steer toward (RRT's and EST's samples), never tree states, which all come from
-        # the propagator. Judging them by their xy disk too would cost a wall query per step.
-        return state[1][self.n_rest + _VERDICT] == VALID
 
 
 class OMPLPlanner:

@@ -7,7 +7,8 @@ the new state. Two proposers satisfy the protocol:
 * :class:`UniformControlProposer`: the classical kinodynamic RRT's control sampler (uniform random
   controls held piecewise-constant), the peer DiTree is compared with;
 * ``ditree_gym.sampler.FlowProposer``: DiTree's learned flow-matching sampler, constructed with its
-  refinement strength ``rs`` (lambda).
+  refinement strength ``rs`` (lambda); ``"flow"`` evaluates it in portable numerics (the default),
+  ``"flow-torch"`` as the float32 torch network (fast on some CPUs, but its bits follow the CPU).
 
 Agents do not hold proposers but *proposer factories*, ``make_proposer(rs) -> ActionProposer``,
 because a pool agent needs one proposer per RS value. :func:`proposer_factory` resolves the names
@@ -30,8 +31,12 @@ import numpy as np
 from ditree_gym.envs.dynamics import ACTION_DIM
 from ditree_gym.planners.params import EDGE_STEPS, UNIFORM_HOLD_STEPS
 
-#: Learned sampler name on the command line and in presets.
+#: Learned sampler name on the command line and in presets: the shipped flow model in portable
+#: numerics (the same trajectory from a seed on every machine).
 FLOW = "flow"
+#: The same model in its float32 torch form, whose kernels follow the CPU: what every result
+#: committed before the portable path was planned with (their identity has no ``numerics`` entry).
+FLOW_TORCH = "flow-torch"
 UNIFORM = "uniform"
 DEFAULT_PROPOSER = FLOW
 
@@ -163,24 +168,26 @@ def _asset_hash(path: str) -> str:
     return sha256_file(path)[:16]
 
 
-def shipped_flow_identity(rs: float, steps: int) -> dict:
+def shipped_flow_identity(rs: float, steps: int, numerics: str = "torch") -> dict:
     """Identity of the shipped sampler at ``rs``: hashes of its checkpoint (and, below RS 1, of the
-    warm start's ``steering.npz``, which then shapes every chunk), its Euler steps and RS."""
-    from ditree_gym.sampler.sampler import ASSET_DIR
+    warm start's ``steering.npz``, which then shapes every chunk), its Euler steps and RS, and for
+    portable numerics their revision (torch numerics add nothing: the identity results always had)."""
+    from ditree_gym.sampler.sampler import ASSET_DIR, numerics_identity
 
     ident = {"name": FLOW, "checkpoint": _asset_hash(str(ASSET_DIR / "flow.pt")), "rs": float(rs), "euler_steps": int(steps)}
     if rs < 1.0:
         ident["steering"] = _asset_hash(str(ASSET_DIR / "steering.npz"))
+    ident.update(numerics_identity(numerics))
     return ident
 
 
-def _flow_factory(rs: float) -> ActionProposer:
-    """The learned sampler, ``ditree_gym.sampler.FlowProposer(rs=rs)`` (the shipped checkpoint)."""
+def _flow_factory(rs: float, numerics: str = "portable") -> ActionProposer:
+    """The learned sampler, ``ditree_gym.sampler.FlowProposer(rs=rs, numerics=numerics)`` (the shipped checkpoint)."""
     from ditree_gym.sampler import FlowProposer
 
     try:
-        proposer = FlowProposer(rs=rs)
-        proposer.identity = shipped_flow_identity(proposer.rs, proposer.steps)
+        proposer = FlowProposer(rs=rs, numerics=numerics)
+        proposer.identity = shipped_flow_identity(proposer.rs, proposer.steps, proposer.numerics)
     except ValueError:
         raise  # a bad argument (e.g. RS outside [0, 1]) is the caller's error, not a missing sampler
     except Exception as err:
@@ -189,7 +196,8 @@ def _flow_factory(rs: float) -> ActionProposer:
     return proposer
 
 
-_FACTORIES: dict[str, ProposerFactory] = {UNIFORM: _uniform_factory, FLOW: _flow_factory}
+_FACTORIES: dict[str, ProposerFactory] = {UNIFORM: _uniform_factory, FLOW: _flow_factory,
+                                          FLOW_TORCH: functools.partial(_flow_factory, numerics="torch")}
 
 
 def register_proposer(name: str, factory: ProposerFactory) -> None:

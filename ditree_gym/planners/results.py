@@ -1,11 +1,14 @@
 """Planning results and their files: arrays in an ``.npz``, everything else in a JSON sidecar.
 
-``result.save("runs/x/seed42-dgb0.85-rs1")`` writes ``seed42-dgb0.85-rs1.npz`` and then
-``seed42-dgb0.85-rs1.json``, each atomically; the JSON is written last, so its presence marks a
-complete result. The sidecar records the SHA-256 and the shapes of its arrays, so a pair mixed by
-an interrupted save over an older result (one run's sidecar, another's arrays), a truncated or
-edited ``.npz`` and a damaged sidecar are each refused with a :class:`ResultLoadError` naming the
-file, never loaded as a result.
+``result.save("runs/x/seed42-dgb0.85-rs1")`` writes ``seed42-dgb0.85-rs1.npz`` and
+``seed42-dgb0.85-rs1.json`` as a pair (:func:`~ditree_gym._io.write_pair`: both to temporaries, then
+renamed, the JSON last), so its presence marks a complete result and a save that fails (a full
+disk) leaves the previous pair as it was; a lone ``.npz`` is named as an interrupted save. The
+sidecar records the SHA-256 and the shapes of its arrays and the SHA-256 of its own content, so a
+pair mixed by an interrupted save over an older result (one run's sidecar, another's arrays), a
+truncated or edited ``.npz``, an edited or damaged sidecar and a summary that its arrays contradict
+(a length that is not the executed xy's, a success that did not end at the goal) are each refused
+with a :class:`ResultLoadError` naming the file, never loaded as a result.
 
 What a saved run *is* lives in its ``params``: :data:`IDENTITY_KEYS` (the problem's fingerprint
 and env revision, the proposer's identity with the sampler checkpoint's hash, seed, DGB, RS,
@@ -23,13 +26,15 @@ and number of steps, is refused.
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, exact_float32, json_safe, read_json_object, sha256_file, write_json
+from ditree_gym._io import content_check, content_sha256, exact_float32, json_safe, read_json_object, sha256_file, write_pair
+from ditree_gym.metrics import path_length
 from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
 
 FORMAT_VERSION = 2
@@ -92,6 +97,9 @@ def describe_mismatch(differ: dict) -> str:
 def read_sidecar(stem) -> dict:
     """The JSON sidecar of ``stem`` after structural checks (format, fields, arrays record); ResultLoadError naming it."""
     npz, js = result_paths(stem)
+    if npz.is_file() and not js.is_file():
+        raise ResultLoadError(f"{npz} has no {js.name} beside it: an interrupted save (the sidecar is written last); "
+                              f"remove it to plan the run again")
     if not js.is_file() or not npz.is_file():
         raise ResultLoadError(f"no complete result at {js.with_suffix('')} (need both {npz.name} and {js.name})")
     try:
@@ -110,7 +118,45 @@ def read_sidecar(stem) -> dict:
     arrays = meta["arrays"]
     if not (isinstance(arrays.get("sha256"), str) and isinstance(arrays.get("shapes"), dict)):
         raise ResultLoadError(f"{js}: damaged result sidecar, 'arrays' lacks the checksum and shapes of {npz.name}")
+    _check_summary(js, meta)
     return meta
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_summary(js: Path, meta: dict) -> None:
+    """The summary's own consistency: types, a success exactly when the status is ``"goal"``, a finite length."""
+    bad = []
+    if not isinstance(meta["success"], bool):
+        bad.append(f"success {meta['success']!r} is not true or false")
+    elif not isinstance(meta["status"], str) or meta["success"] != (meta["status"] == "goal"):
+        bad.append(f"success {meta['success']!r} with status {meta['status']!r} (a success is exactly a run that "
+                   f"ended at the goal)")
+    length = meta["length"]
+    if not (isinstance(length, (int, float)) and not isinstance(length, bool) and math.isfinite(length) and length >= 0):
+        bad.append(f"length {length!r} is not a finite number of units")
+    for key in ("steps", "iterations", "tree_size"):
+        if not (_is_int(meta[key]) and meta[key] >= 0):
+            bad.append(f"{key} {meta[key]!r} is not a count")
+    if bad:
+        raise ResultLoadError(f"{js}: its summary contradicts itself ({'; '.join(bad)}): not a valid result")
+
+
+def _check_content(js: Path, meta: dict) -> bool:
+    """True when the sidecar records its content checksum and it matches; False when it records none
+    (written before sidecars did); a ResultLoadError when it was edited after it was saved."""
+    state = content_check(meta)
+    if state is False:
+        raise ResultLoadError(f"{js}: edited after it was saved (its content checksum differs): its numbers are not "
+                              f"the run's; remove both files to plan it again")
+    return bool(state)
+
+
+#: Compact results whose summary was verified by a replay in this process: (npz, npz sha256, sidecar
+#: content) -> the replayed xy. A summary-only load of the same files then needs no second replay.
+_VERIFIED: dict = {}
 
 
 @dataclass
@@ -207,7 +253,7 @@ class PlanResult:
 
     # ----- files -------------------------------------------------------------------------------
     def save(self, stem, *, compact: bool = False) -> tuple[Path, Path]:
-        """Write ``stem.npz`` then ``stem.json`` atomically; returns both paths.
+        """Write ``stem.npz`` and ``stem.json`` as a pair (:func:`~ditree_gym._io.write_pair`); returns both paths.
 
         ``compact``: keep only ``actions``, in float32 when that is exact, as the learned sampler's
         are (a committed study result; :meth:`load` rebuilds the states and xy by replay); a
@@ -227,18 +273,19 @@ class PlanResult:
             if self.snapshots is None:
                 raise ValueError(f"{js.with_suffix('')}: this result was loaded without its snapshots; save it compact")
             arrays = {k: getattr(self, k) for k in _ARRAYS}
-        with atomic_path(npz) as tmp:
-            np.savez_compressed(tmp, **arrays)
-            digest = sha256_file(tmp)
-        record = {"file": npz.name, "compact": bool(compact), "sha256": digest,
-                  "shapes": {k: list(np.shape(v)) for k, v in arrays.items()}}
-        if omitted:
-            record["trajectory_omitted"] = True
-        write_json(js, dict(self.summary(), format_version=FORMAT_VERSION, arrays=record))
-        return npz, js
+        summary = self.summary()
+
+        def sidecar(digest):
+            record = {"file": npz.name, "compact": bool(compact), "sha256": digest,
+                      "shapes": {k: list(np.shape(v)) for k, v in arrays.items()}}
+            if omitted:
+                record["trajectory_omitted"] = True
+            return dict(summary, format_version=FORMAT_VERSION, arrays=record)
+
+        return write_pair(npz, arrays, js, sidecar)
 
     @classmethod
-    def load(cls, stem, *, scenario=None, replay: bool = True) -> "PlanResult":
+    def load(cls, stem, *, scenario=None, replay: bool = True, verify: bool = True) -> "PlanResult":
         """Read ``stem.{npz,json}``; a :class:`ResultLoadError` naming the file when it is damaged or mixed.
 
         A compact file's snapshots are rebuilt by replaying its actions from the start of
@@ -247,6 +294,14 @@ class PlanResult:
         with the saved number of steps and exactly the saved length (and xy, in older files that
         hold it). ``replay=False`` skips that: ``snapshots`` is then None and ``xy`` too unless the
         file holds it, for tables that need only the summary and the actions.
+
+        Every number of the summary is checked before it is returned: a success is a run that ended
+        at the goal; the length is the executed xy's (recomputed from the states of a full file, from
+        the replay of a compact one); a sidecar that records its content checksum (every one saved
+        since it was added) must match it, so an edited one is refused. Without ``replay``, an older
+        sidecar (no content checksum) of a compact success is verified by one replay all the same
+        (its xy kept, its states not); ``verify=False`` skips that replay, for callers that only ask
+        whether a run is saved and show none of its numbers.
         """
         npz, js = result_paths(stem)
         meta = read_sidecar(stem)
@@ -276,16 +331,34 @@ class PlanResult:
                                        "tree_size", "time_breakdown", "params", "stats", "replay_identical")}
         if omitted:  # a failure's summary only (see save): the start state, nothing to replay
             start = _start_state(stem, meta, scenario) if replay else None
+            _check_content(js, meta)
             return cls(**fields, snapshots=start, actions=np.zeros((0, ACTION_DIM)))
         if compact:
             xy, actions = arrays.get("xy"), arrays["actions"].astype(np.float64)
             if xy is not None and xy.shape != (steps + 1, 2):
                 raise ResultLoadError(f"{npz}: xy has shape {xy.shape}, expected {(steps + 1, 2)}")
-            snapshots = _replay_compact(stem, meta, actions, xy, scenario) if replay else None
-            return cls(**fields, snapshots=snapshots, actions=actions,
-                       stored_xy=None if replay or xy is None else xy.astype(np.float64))
+            key = (str(npz.resolve()), record["sha256"], content_sha256(meta))
+            if replay:
+                snapshots = _replay_compact(stem, meta, actions, xy, scenario)
+                _check_content(js, meta)
+                _VERIFIED[key] = snapshot_xy(snapshots)
+                return cls(**fields, snapshots=snapshots, actions=actions)
+            # Without a replay the summary's numbers are the sidecar's: trusted when its content
+            # checksum holds (written by this code); an older sidecar has none, so its length and
+            # steps are verified by one replay (its xy kept), unless the caller only asks what is saved.
+            stored = None if xy is None else xy.astype(np.float64)
+            if not _check_content(js, meta) and verify:
+                if key not in _VERIFIED:
+                    _VERIFIED[key] = snapshot_xy(_replay_compact(stem, meta, actions, xy, scenario))
+                stored = _VERIFIED[key]
+            return cls(**fields, snapshots=None, actions=actions, stored_xy=stored)
         if arrays["snapshots"].shape[0] != steps + 1:
             raise ResultLoadError(f"{npz}: {arrays['snapshots'].shape[0]} states for {steps} actions")
+        length = path_length(snapshot_xy(arrays["snapshots"]))
+        if length != meta["length"]:
+            raise ResultLoadError(f"{js}: its states have length {length!r}, not the saved {meta['length']!r}: not a "
+                                  f"valid result")
+        _check_content(js, meta)
         return cls(**fields, **{k: arrays[k] for k in _ARRAYS})
 
 
@@ -321,9 +394,14 @@ def mujoco_hint(params: dict) -> str:
     if saved == here:
         return ""
     if saved is None:
-        return (f" (MuJoCo {here} here; the file does not record the version it was planned under: the project pins "
-                f"the one its committed results replay under, see pyproject.toml)")
-    return f" (planned under MuJoCo {saved}, replayed under {here}: install mujoco=={saved} or plan it again)"
+        return (f" (MuJoCo {here} here; the file does not record the version it was planned under: the committed "
+                f"results replay under the one the `reproduce` extra pins, pip install 'ditree-gym[reproduce]')")
+    extra = " (for the committed results: pip install 'ditree-gym[reproduce]')" if saved == REPRODUCE_MUJOCO else ""
+    return f" (planned under MuJoCo {saved}, replayed under {here}: install mujoco=={saved}{extra} or plan it again)"
+
+
+#: The MuJoCo every committed result was planned and verified under: the ``reproduce`` extra's pin.
+REPRODUCE_MUJOCO = "4.0.1"
 
 
 def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray | None, scenario) -> np.ndarray:

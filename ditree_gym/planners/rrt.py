@@ -38,11 +38,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ditree_gym import numerics as nx
 from ditree_gym.envs.dynamics import ACTION_DIM, SNAPSHOT_SPEC, AntDynamics
 from ditree_gym.envs.planning import replay
 from ditree_gym.envs.registration import ENV_REVISION
 from ditree_gym.envs.scenarios import Scenario, get_scenario
-from ditree_gym.envs.validity import FLIP, VALID, StateValidity, torso_yaw
+from ditree_gym.envs.validity import FLIP, VALID, StateValidity
 from ditree_gym.metrics import path_length
 from ditree_gym.planners.nearest import GridNearest
 from ditree_gym.planners.params import EDGE_BATCH, EDGE_STEPS, REPLAY_ATOL
@@ -195,12 +196,22 @@ class KinodynamicRRT:
             edge_steps=self.edge_steps,
             batch=self.batch, history=int(p.history), chunk=int(p.chunk), action_horizon=int(p.action_horizon),
             env_revision=ENV_REVISION, mujoco=mujoco.__version__, problem=self.scenario.identity(), proposer_identity=proposer_identity(p),
+            platform=dict(nx.platform_record()),  # not identity: says where a run was made (docs/reproduction.md)
         )
 
     # ----- the search ----------------------------------------------------------------------------
     def plan(self, budget: "Budget | float | None" = None, iterations: int | None = None) -> PlanResult:
-        """Grow the tree until the goal is reached or the budget is spent; return the verified result."""
+        """Grow the tree until the goal is reached or the budget is spent; return the verified result.
+
+        The search runs on one BLAS thread and one torch thread whatever the caller set (restored
+        afterwards, :func:`ditree_gym.numerics.single_threaded`): faster at these batch sizes, and
+        the only setting under which torch numerics are repeatable.
+        """
         budget = Budget.of(budget, iterations)
+        with nx.single_threaded():
+            return self._search(budget)
+
+    def _search(self, budget: Budget) -> PlanResult:
         t_start, cpu_start = time.perf_counter(), time.process_time()
         clock = _CLOCK_FUNCS[budget.clock]  # the budget's clock; reported times are wall-clock
         deadline = clock() + budget.seconds if budget.seconds is not None else math.inf
@@ -266,7 +277,7 @@ class KinodynamicRRT:
             # One proposer call for every live edge.
             newest = slot_hq[idx, -1]
             query = ProposalQuery(qpos=slot_hq[idx], qvel=slot_hv[idx], prev_action=slot_prev[idx],
-                                  target_xy=slot_target[idx], local_map=maze.local_map(newest[:, :2], torso_yaw(newest[:, 3:7])))
+                                  target_xy=slot_target[idx], local_map=maze.local_map(newest[:, :2], heading=nx.heading(newest[:, 3:7])))
             t0 = time.perf_counter()
             chunk = proposer.propose(query, proposer_rng)
             t1 = time.perf_counter()

@@ -41,6 +41,7 @@ from ditree_gym.envs.validity import StateValidity
 from ditree_gym.metrics import path_length
 from ditree_gym.sampler.features import local_maps
 from ditree_gym.sampler.params import EULER_STEPS
+from ditree_gym.sampler.sampler import DEFAULT_NUMERICS, NUMERICS
 
 RS_VALUES = (0.0, 0.25, 0.5, 0.75, 1.0)
 OPEN_STEPS, CORRIDOR_STEPS = 400, 600
@@ -158,11 +159,9 @@ def summarize(rows: list[dict]) -> dict:
 
 def latency(sampler, repeats: int = 50, seed: int = 0, steps: int = EULER_STEPS) -> dict:
     """Median milliseconds per call and queries per second at batch 1 and at batch 64, one thread."""
-    import torch
+    from ditree_gym.numerics import single_threaded
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with single_threaded():
         rng = np.random.default_rng(seed)
         out = {}
         for batch in (1, 64):
@@ -178,8 +177,6 @@ def latency(sampler, repeats: int = 50, seed: int = 0, steps: int = EULER_STEPS)
             out[f"batch{batch}_ms_per_call"] = 1e3 * float(np.median(times))
             out[f"batch{batch}_queries_per_s"] = batch / float(np.median(times))
         return out
-    finally:
-        torch.set_num_threads(threads)
 
 
 def write_card(path: Path, summary: dict, sampler) -> None:
@@ -234,6 +231,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=2027)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--euler-steps", type=int, default=EULER_STEPS, help="Euler steps of a full generation")
+    parser.add_argument("--numerics", default=DEFAULT_NUMERICS, choices=NUMERICS,
+                        help="how the network is evaluated (default: %(default)s; see ditree_gym.numerics)")
     parser.add_argument("--out", default="runs/sampler_eval")
     parser.add_argument("--card", default=None, help="also write a markdown model card here")
     args = parser.parse_args(argv)
@@ -250,7 +249,7 @@ def main(argv=None) -> int:
         except ValueError as err:
             parser.error(str(err))
     torch.set_num_threads(args.threads)
-    sampler = FlowSampler.load(args.sampler)
+    sampler = FlowSampler.load(args.sampler, numerics=args.numerics)
     make = {"open": open_tasks, "corridor": corridor_tasks}
     rows, summary = [], {"command": "python -m ditree_gym.sampler.evaluate " + " ".join(argv if argv is not None else sys.argv[1:]),
                          "settings": {}}
@@ -268,6 +267,7 @@ def main(argv=None) -> int:
                   f"collisions {stats['collision_rate']:.0%}  straightness {stats['mean_straightness'] or float('nan'):.3f}  "
                   f"({stats['wall_seconds']} s)", flush=True)
     summary["euler_steps"] = args.euler_steps
+    summary["numerics"] = args.numerics
     summary["latency_one_thread"] = latency(sampler, steps=args.euler_steps)
     print(json.dumps(summary["latency_one_thread"], indent=2))
     out = Path(args.out)

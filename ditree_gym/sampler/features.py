@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ditree_gym import numerics as nx
 from ditree_gym.envs.maze import MazeMap
 from ditree_gym.envs.validity import torso_yaw
 from ditree_gym.sampler.params import TARGET_SCALE
@@ -53,12 +54,16 @@ def _rotate(v: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
     return np.stack([cos * v[..., 0] + sin * v[..., 1], -sin * v[..., 0] + cos * v[..., 1]], axis=-1)
 
 
-def condition_features(qpos: np.ndarray, qvel: np.ndarray, prev_action: np.ndarray, target_xy: np.ndarray) -> np.ndarray:
+def condition_features(qpos: np.ndarray, qvel: np.ndarray, prev_action: np.ndarray, target_xy: np.ndarray,
+                       portable: bool = False) -> np.ndarray:
     """Conditioning vector of each query.
 
     ``qpos``: (B, H, 15) and ``qvel``: (B, H, 14), the last H states, oldest first (world frame);
     ``prev_action``: (B, 8) the action that led to the newest state; ``target_xy``: (B, 2) maze
     units, world. Returns (B, :func:`condition_size`\\(H)) float32, heading frame of the newest state.
+    ``portable``: the heading's cosine and sine (and their half angles) from the quaternion, and the
+    squashing tanh, without libm or numpy's vectorised transcendental functions
+    (:mod:`ditree_gym.numerics`): the same bits on every machine, equal to the default to a few ulp.
     """
     qpos = np.asarray(qpos, dtype=np.float64)
     qvel = np.asarray(qvel, dtype=np.float64)
@@ -70,10 +75,15 @@ def condition_features(qpos: np.ndarray, qvel: np.ndarray, prev_action: np.ndarr
     if prev_action.shape != (b, ACTION_DIM) or target_xy.shape != (b, 2):
         raise ValueError(f"prev_action must be ({b}, 8) and target_xy ({b}, 2), got {prev_action.shape} and {target_xy.shape}")
     now = qpos[:, -1]
-    yaw = torso_yaw(now[:, 3:7])
-    cos, sin = np.cos(yaw), np.sin(yaw)
+    if portable:
+        cos, sin = nx.heading(now[:, 3:7])
+        cos_half, sin_half = nx.half_angle(cos, sin)
+    else:
+        yaw = torso_yaw(now[:, 3:7])
+        cos, sin = np.cos(yaw), np.sin(yaw)
+        cos_half, sin_half = np.cos(yaw / 2), np.sin(yaw / 2)
     # Removing the newest yaw: left-multiply by the inverse yaw rotation about world z.
-    unyaw = np.stack([np.cos(yaw / 2), np.zeros(b), np.zeros(b), -np.sin(yaw / 2)], axis=-1)
+    unyaw = np.stack([cos_half, np.zeros(b), np.zeros(b), -sin_half], axis=-1)
     quat = _quat_mul(np.broadcast_to(unyaw[:, None], (b, h, 4)), qpos[:, :, 3:7])
     quat *= np.where(quat[..., :1] < 0, -1.0, 1.0)  # q and -q are one rotation: keep w >= 0
     c, s = cos[:, None], sin[:, None]
@@ -89,9 +99,10 @@ def condition_features(qpos: np.ndarray, qvel: np.ndarray, prev_action: np.ndarr
     ]
     states = np.concatenate(parts, axis=-1).reshape(b, h * STATE_FEATURES)
     rel = _rotate(target_xy - now[:, 0:2], cos, sin)
-    dist = np.linalg.norm(rel, axis=1, keepdims=True)
+    dist = np.sqrt(rel[:, :1] * rel[:, :1] + rel[:, 1:2] * rel[:, 1:2])
     direction = np.divide(rel, dist, out=np.zeros_like(rel), where=dist > 1e-9)
-    target = np.concatenate([direction, np.tanh(dist / TARGET_SCALE)], axis=1)
+    squash = nx.tanh(dist / TARGET_SCALE) if portable else np.tanh(dist / TARGET_SCALE)
+    target = np.concatenate([direction, squash], axis=1)
     return np.concatenate([states, prev_action, target], axis=1).astype(np.float32)
 
 

@@ -12,7 +12,7 @@ have to recover from ``u_t`` at a time-dependent scale (measured on a toy proble
 The network is a residual MLP over the flattened chunk, each block modulated (FiLM) by an
 embedding of ``(c, m, t)``. On this 2-core CPU the shipped MLP (2.7M weights) trains at about
 4,000 samples/s alone (2,600 over the real run, which shared the machine), against about 400 for
-a 1-D temporal UNet of 2.4M (``../shared/DESIGN.md``); and the planner only ever executes the
+a 1-D temporal UNet of 2.4M (measured before the choice, ``docs/design.md``); and the planner only ever executes the
 first two actions of a chunk, which an MLP sees directly.
 
 :class:`Normalizer` holds per-dimension means and standard deviations of the conditioning

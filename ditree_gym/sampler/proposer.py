@@ -24,16 +24,21 @@ class FlowProposer:
     (plain DiTree); below 1 each query first builds the warm start from the current state toward
     the target (``steering.py``) and the flow edits it (``sampler.py``); ``rs = 0`` executes the
     warm start itself. ``sampler``: a :class:`FlowSampler` (default: the shipped one); ``steps``:
-    Euler steps of a full generation. Below 1 a sampler without a warm start raises ValueError, one
+    Euler steps of a full generation; ``numerics``: ``"portable"`` or ``"torch"`` (default: the
+    sampler's own, see :data:`~ditree_gym.sampler.sampler.NUMERICS`). Below 1 a sampler without a warm start raises ValueError, one
     whose ``steering.npz`` is damaged :class:`~ditree_gym.sampler.sampler.SamplerLoadError`.
     """
 
     name = "flow"
     action_horizon = ACTION_HORIZON
 
-    def __init__(self, rs: float = 1.0, sampler: FlowSampler | None = None, steps: int = EULER_STEPS):
+    def __init__(self, rs: float = 1.0, sampler: FlowSampler | None = None, steps: int = EULER_STEPS,
+                 numerics: str | None = None):
         self.rs = check_refinement(rs)
-        self.sampler = sampler if sampler is not None else shipped_sampler()
+        sampler = sampler if sampler is not None else shipped_sampler()
+        self.sampler = sampler if numerics is None else sampler.with_numerics(numerics)
+        self.numerics = self.sampler.numerics
+        self.portable = self.numerics == "portable"
         # Only RS < 1 reads steering.npz (lazily, here, so a damaged one raises SamplerLoadError
         # naming it before any planning); RS = 1 never touches it.
         if self.rs < 1.0 and self.sampler.steering is None:
@@ -44,12 +49,12 @@ class FlowProposer:
 
     def propose(self, query, rng: np.random.Generator) -> np.ndarray:
         """(B, chunk, 8) torques for a :class:`~ditree_gym.planners.proposer.ProposalQuery`."""
-        cond = condition_features(query.qpos, query.qvel, query.prev_action, query.target_xy)
+        cond = condition_features(query.qpos, query.qvel, query.prev_action, query.target_xy, portable=self.portable)
         warm = None
         if self.rs < 1.0:
             warm = self.sampler.steering.warm_start(query.qpos[:, -1], query.qvel[:, -1], query.target_xy, rng,
-                                                    horizon=self.chunk)
+                                                    horizon=self.chunk, portable=self.portable)
         return self.sampler.sample(cond, query.local_map, rng, warm_start=warm, rs=self.rs, steps=self.steps)
 
     def __repr__(self) -> str:
-        return f"FlowProposer(rs={self.rs}, steps={self.steps})"
+        return f"FlowProposer(rs={self.rs}, steps={self.steps}, numerics={self.numerics!r})"

@@ -2,7 +2,7 @@
 
 Flow time runs from noise (t = 0) to data (t = 1). A full generation (refinement strength RS = 1)
 starts from ``eps ~ N(0, I)`` at t = 0. Editing a warm start ``u_prior`` with strength ``lam``
-follows SDEdit as ``../shared/DESIGN.md`` settles it: start at ``t0 = 1 - lam`` from
+follows SDEdit as ``docs/design.md`` settles it: start at ``t0 = 1 - lam`` from
 ``(1 - lam) u_prior + lam eps`` (the point the straight probability path passes through at t0)
 and integrate to t = 1. ``lam = 0`` returns the warm start exactly; ``lam = 1`` ignores it.
 
@@ -21,12 +21,35 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ditree_gym import numerics as nx
 from ditree_gym._io import atomic_path, write_json
 from ditree_gym.sampler.features import condition_size
 from ditree_gym.sampler.model import FlowNet, Normalizer
 from ditree_gym.sampler.params import ACTION_HORIZON, EULER_STEPS, HISTORY
 
 FORMAT = "ditree-gym-flow-v1"
+
+#: How a sampler evaluates its network. ``"portable"`` (the default): numpy with exact matrix
+#: products and elementwise elementary functions (:mod:`ditree_gym.numerics`), the same bits on
+#: every machine and under any thread setting. ``"torch"``: the float32 torch network the model was
+#: trained as, whose kernels follow the CPU; every result committed before the portable path
+#: existed was planned with it (their proposer identity has no ``numerics`` entry).
+NUMERICS = ("portable", "torch")
+DEFAULT_NUMERICS = "portable"
+
+
+def check_numerics(numerics) -> str:
+    if numerics not in NUMERICS:
+        raise ValueError(f"numerics must be one of {', '.join(map(repr, NUMERICS))}, got {numerics!r}")
+    return numerics
+
+
+def numerics_identity(numerics: str) -> dict:
+    """What a result records of the numerics that made it: nothing for ``"torch"`` (the identity
+    every committed result already has), the portable revision otherwise."""
+    return {} if check_numerics(numerics) == "torch" else {"numerics": f"portable-{nx.PORTABLE_REVISION}"}
+
+
 ASSET_DIR = Path(__file__).resolve().parent.parent / "assets" / "sampler"
 
 
@@ -90,14 +113,19 @@ class FlowSampler:
     """Batched sampler of action chunks. Load the shipped one with :meth:`load`.
 
     ``history`` states, ``chunk`` actions per sample; :meth:`sample` takes conditioning features
-    and local maps from ``features.py`` and returns (B, chunk, 8) torques in [-1, 1].
+    and local maps from ``features.py`` and returns (B, chunk, 8) torques in [-1, 1]. ``numerics``
+    (:data:`NUMERICS`) says how the network is evaluated; :meth:`with_numerics` gives the other.
     """
 
     action_horizon = ACTION_HORIZON
 
-    def __init__(self, net: FlowNet, normalizer: Normalizer, meta: dict, steering=None, steering_file=None):
+    def __init__(self, net: FlowNet, normalizer: Normalizer, meta: dict, steering=None, steering_file=None,
+                 numerics: str = DEFAULT_NUMERICS):
         self.net = net.eval().requires_grad_(False)
         self.normalizer = normalizer
+        self.numerics = check_numerics(numerics)
+        self._portable = None  # the PortableFlowNet twin and the normaliser as float64 arrays,
+        self._norm_arrays = None  # both built on first portable use
         self.meta = meta
         self._steering = steering
         # Read on first use (see `steering`): only RS < 1 needs the warm start, so a damaged
@@ -128,8 +156,9 @@ class FlowSampler:
 
     # ----- loading -----------------------------------------------------------------------------
     @classmethod
-    def load(cls, folder=None) -> "FlowSampler":
-        """The artifact in ``folder`` (default: the one shipped in the package).
+    def load(cls, folder=None, numerics: str = DEFAULT_NUMERICS) -> "FlowSampler":
+        """The artifact in ``folder`` (default: the one shipped in the package), evaluated with
+        ``numerics`` (see :data:`NUMERICS`).
 
         ``flow.pt`` and ``flow.json`` are read now, ``steering.npz`` when the warm start is first
         needed (see :attr:`steering`). A missing, damaged or mismatched file raises
@@ -161,7 +190,25 @@ class FlowSampler:
             raise SamplerLoadError(f"{weights} does not match the network it declares: {err}") from None
         meta = _read_meta(folder / "flow.json")
         steering_file = folder / "steering.npz"
-        return cls(net, norm, meta, steering_file=steering_file if steering_file.is_file() else None)
+        return cls(net, norm, meta, steering_file=steering_file if steering_file.is_file() else None,
+                   numerics=check_numerics(numerics))
+
+    def with_numerics(self, numerics: str) -> "FlowSampler":
+        """This sampler (same network, normaliser and steering) evaluated with ``numerics``."""
+        if check_numerics(numerics) == self.numerics:
+            return self
+        twin = FlowSampler(self.net, self.normalizer, self.meta, numerics=numerics)
+        twin._steering, twin._steering_file = self._steering, self._steering_file
+        return twin
+
+    @property
+    def portable_net(self):
+        """The network as a :class:`~ditree_gym.sampler.portable.PortableFlowNet` (built once)."""
+        if self._portable is None:
+            from ditree_gym.sampler.portable import PortableFlowNet
+
+            self._portable = PortableFlowNet.from_torch(self.net)
+        return self._portable
 
     # ----- sampling ----------------------------------------------------------------------------
     @torch.no_grad()
@@ -193,6 +240,9 @@ class FlowSampler:
                 raise ValueError(f"warm_start must have shape {shape}, got {warm.shape}")
             if lam == 0.0:
                 return warm.copy()  # nothing to integrate: the warm start, exactly
+        if self.numerics == "portable":
+            return self._sample_portable(np.asarray(cond, dtype=np.float32), np.asarray(maps, dtype=np.float32),
+                                         generator, None if warm_start is None else warm, lam, steps, shape)
         eps = _generator_normal(generator, shape)
         if warm_start is None:
             u = eps
@@ -207,3 +257,28 @@ class FlowSampler:
             t = torch.full((b,), t0 + i * dt)
             u = u + dt * self.net.velocity(u, t, context)
         return self.normalizer.unactions(u).clamp(-1.0, 1.0).double().numpy()
+
+    def _sample_portable(self, cond, maps, generator, warm, lam, steps, shape) -> np.ndarray:
+        """:meth:`sample`'s loop in portable arithmetic: the same steps as the torch loop, in float64
+        on the float32 inputs, every operation elementwise or an exact product."""
+        if not isinstance(generator, np.random.Generator):
+            raise TypeError(f"generator must be a numpy.random.Generator (portable sampling draws its noise from one), "
+                            f"got {type(generator).__name__}")
+        net, norm = self.portable_net, self._normalizer_arrays()
+        eps = generator.standard_normal(shape, dtype=np.float32).astype(np.float64)
+        u = eps if warm is None else (1 - lam) * ((warm - norm["action_mean"]) / norm["action_std"]) + lam * eps
+        t0 = 1.0 - lam
+        n = max(1, math.ceil(lam * steps))
+        dt = lam / n
+        context = net.context((cond.astype(np.float64) - norm["cond_mean"]) / norm["cond_std"], maps)
+        for i in range(n):
+            t = np.full(len(u), t0 + i * dt)
+            u = u + dt * net.velocity(u, t, context)
+        # Rounded to float32, as the torch loop's output is: a correctly rounded (portable) step, and
+        # compact result files keep float32 actions when that is exact (half the bytes).
+        return np.clip(u * norm["action_std"] + norm["action_mean"], -1.0, 1.0).astype(np.float32).astype(np.float64)
+
+    def _normalizer_arrays(self) -> dict:
+        if self._norm_arrays is None:
+            self._norm_arrays = {k: v.detach().double().numpy() for k, v in self.normalizer.state_dict().items()}
+        return self._norm_arrays

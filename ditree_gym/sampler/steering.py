@@ -4,7 +4,7 @@ The paper's warm start is ``u_t = g(x_t, x_target) + eta_t`` with ``eta_t ~ N(0,
 ``sigma_t = sigma_0 (1 - t / H)``, and a linear proxy ``x_{t+1} = A x_t + B u_t`` propagating the
 state while the sequence is built. For a torque-driven Ant "a control pointing at the target"
 only exists through a map from desired motion to torques, so both maps are *fitted* on the
-demonstrations (``../shared/DESIGN.md``):
+demonstrations (``docs/design.md``):
 
 - the proxy state ``x`` (20) is expressed in the heading frame of the state the sequence starts
   from: torso displacement (2, units), the 8 joint angles (rad), planar torso velocity (2, units/s),
@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ditree_gym import numerics as nx
 from ditree_gym._io import atomic_path
 from ditree_gym.envs.validity import torso_yaw
 from ditree_gym.sampler.params import CHUNK, HINDSIGHT_MAX, HINDSIGHT_MIN, STEERING_RIDGE, WARM_START_SIGMA0
@@ -36,10 +37,14 @@ PROXY_STATE = 20  # displacement 2, joints 8, planar velocity 2, joint rates 8
 _REST = slice(2, PROXY_STATE)  # everything but the displacement
 
 
-def proxy_state(qpos: np.ndarray, qvel: np.ndarray, origin_qpos: np.ndarray) -> np.ndarray:
-    """Proxy states of ``qpos`` (N, 15), ``qvel`` (N, 14) in the heading frame of ``origin_qpos`` (N, 15) -> (N, 20)."""
-    yaw = torso_yaw(origin_qpos[:, 3:7])
-    cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+def proxy_state(qpos: np.ndarray, qvel: np.ndarray, origin_qpos: np.ndarray, portable: bool = False) -> np.ndarray:
+    """Proxy states of ``qpos`` (N, 15), ``qvel`` (N, 14) in the heading frame of ``origin_qpos`` (N, 15) -> (N, 20).
+    ``portable``: the heading's cosine and sine from the quaternion without trigonometry (:func:`numerics.heading`)."""
+    if portable:
+        cos, sin = (v[:, None] for v in nx.heading(origin_qpos[:, 3:7]))
+    else:
+        yaw = torso_yaw(origin_qpos[:, 3:7])
+        cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
 
     def rot(v):
         return np.concatenate([cos * v[:, :1] + sin * v[:, 1:2], -sin * v[:, :1] + cos * v[:, 1:2]], axis=1)
@@ -73,31 +78,48 @@ class LinearSteering:
     action_std: np.ndarray
     fit_r2: dict
 
-    def steer(self, x: np.ndarray, target_rel: np.ndarray) -> np.ndarray:
-        """Steering torques ``g`` (N, 8) for proxy states ``x`` (N, 20) and targets (N, 2) in the same frame."""
+    def steer(self, x: np.ndarray, target_rel: np.ndarray, portable: bool = False) -> np.ndarray:
+        """Steering torques ``g`` (N, 8) for proxy states ``x`` (N, 20) and targets (N, 2) in the same frame.
+        ``portable``: the product as :func:`numerics.exact_matmul` (same bits on every machine)."""
         d = target_rel - x[:, :2]
-        n = np.linalg.norm(d, axis=1, keepdims=True)
+        n = np.sqrt(d[:, :1] * d[:, :1] + d[:, 1:2] * d[:, 1:2])
         direction = np.divide(d, n, out=np.zeros_like(d), where=n > 1e-9)
-        return np.concatenate([x[:, _REST], direction, np.ones((len(x), 1))], axis=1) @ self.W
+        features = np.concatenate([x[:, _REST], direction, np.ones((len(x), 1))], axis=1)
+        return nx.exact_matmul(features, self._exact()["W"]) if portable else features @ self.W
+
+    def _exact(self) -> dict:
+        """The fitted matrices quantised for :func:`numerics.exact_matmul` (made once)."""
+        q = self.__dict__.get("_quantized")
+        if q is None:
+            q = self.__dict__["_quantized"] = {"W": nx.QuantizedWeights(self.W),
+                                               "AB": nx.QuantizedWeights(np.concatenate([self.A.T, self.B.T]))}
+        return q
 
     def warm_start(self, qpos: np.ndarray, qvel: np.ndarray, target_xy: np.ndarray, rng: np.random.Generator,
-                   horizon: int = CHUNK, sigma0: float = WARM_START_SIGMA0) -> np.ndarray:
+                   horizon: int = CHUNK, sigma0: float = WARM_START_SIGMA0, portable: bool = False) -> np.ndarray:
         """Warm-start chunks (B, horizon, 8) in [-1, 1] from states ``qpos`` (B, 15), ``qvel`` (B, 14)
-        toward ``target_xy`` (B, 2), maze units, world; the noise comes from ``rng``."""
+        toward ``target_xy`` (B, 2), maze units, world; the noise comes from ``rng``. ``portable``:
+        headings without trigonometry and exact products (:mod:`ditree_gym.numerics`)."""
         qpos = np.asarray(qpos, dtype=np.float64)
         qvel = np.asarray(qvel, dtype=np.float64)
-        x = proxy_state(qpos, qvel, qpos)
-        yaw = torso_yaw(qpos[:, 3:7])
+        x = proxy_state(qpos, qvel, qpos, portable=portable)
+        if portable:
+            cos, sin = nx.heading(qpos[:, 3:7])
+        else:
+            yaw = torso_yaw(qpos[:, 3:7])
+            cos, sin = np.cos(yaw), np.sin(yaw)
         rel = np.asarray(target_xy, dtype=np.float64) - qpos[:, :2]
-        target = np.stack([np.cos(yaw) * rel[:, 0] + np.sin(yaw) * rel[:, 1],
-                           -np.sin(yaw) * rel[:, 0] + np.cos(yaw) * rel[:, 1]], axis=1)
+        target = np.stack([cos * rel[:, 0] + sin * rel[:, 1], -sin * rel[:, 0] + cos * rel[:, 1]], axis=1)
         out = np.empty((len(x), horizon, 8))
         noise = rng.standard_normal((len(x), horizon, 8))
         for t in range(horizon):
             sigma = sigma0 * (1.0 - t / horizon)
-            u = np.clip(self.steer(x, target) + sigma * self.action_std * noise[:, t], -1.0, 1.0)
+            u = np.clip(self.steer(x, target, portable=portable) + sigma * self.action_std * noise[:, t], -1.0, 1.0)
             out[:, t] = u
-            x = x @ self.A.T + u @ self.B.T + self.c
+            if portable:
+                x = nx.exact_matmul(np.concatenate([x, u], axis=1), self._exact()["AB"]) + self.c
+            else:
+                x = x @ self.A.T + u @ self.B.T + self.c
         return out
 
     # ----- files ---------------------------------------------------------------------------------

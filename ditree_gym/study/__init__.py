@@ -1,5 +1,5 @@
 """The paper's study, regenerated: Tables I-III, the seed-only / DGB-only ablation, homotopy classes
-and Fréchet spread, beside the paper's numbers (``../shared/paper/tables``) and the geodesic bound.
+and Fréchet spread, beside the paper's numbers (``study/paper/``, see ``docs/paper.md``) and the geodesic bound.
 
 * :mod:`~ditree_gym.study.runner`: planning the candidates (resumable; local process pool or Ray);
 * :mod:`~ditree_gym.study.analysis`: fusing the pools and writing the tables (plans nothing);

@@ -33,14 +33,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, json_safe, read_json_object, sha256_file, write_csv, write_json
+from ditree_gym._io import atomic_path, check_out_folder, json_safe, read_json_object, sha256_file, write_csv, write_json
 from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
 from ditree_gym.hybrid.result import gain_pct
 from ditree_gym.metrics import frechet_spread, h_signature, homotopy_classes, obstacle_anchors
 from ditree_gym.planners.agents import Candidate, make_agent
 from ditree_gym.planners.results import PlanResult, ResultLoadError, result_exists, result_paths
 
-#: The paper's tables as CSV (copied from ``../shared/paper/tables``), shipped with the package.
+#: The paper's tables as CSV (printed in ``docs/paper.md``), shipped with the package.
 PAPER_DIR = Path(__file__).resolve().parent / "paper"
 
 #: Pools the study fuses: name of the fused result -> (study folder, preset whose candidates form
@@ -63,7 +63,7 @@ class PoolData:
     labels: list[str]
     reference: str | None
     folder: Path
-    results: dict = field(default_factory=dict)  # label -> PlanResult (snapshots None) for the files present
+    results: dict = field(default_factory=dict)  # label -> PlanResult (replayed) of the verified files present
 
     @property
     def complete(self) -> bool:
@@ -81,13 +81,80 @@ class PoolData:
 _LOADED: dict = {}
 
 
-def _load(stem: Path, scenario: Scenario, replay: bool) -> PlanResult:
-    """PlanResult.load, cached per file content: the tables read each candidate several times, and a
-    replay (0.3 to 3 s) is only needed once."""
-    key = (str(stem), sha256_file(result_paths(stem)[1]), replay)
+def _load(stem: Path, scenario: Scenario, replay: bool = True) -> PlanResult:
+    """PlanResult.load with its replay, cached per file content: the tables read each candidate several
+    times, and a replay (0.3 to 3 s) is only needed once.
+
+    Always replayed (``replay`` is accepted for the callers' sake): every length a table shows is the
+    replay's, from actions whose checksum matches, never a sidecar's number; a candidate whose
+    summary disagrees with its replay is refused (:meth:`PlanResult.load`)."""
+    key = (str(stem), sha256_file(result_paths(stem)[1]), sha256_file(result_paths(stem)[0]))
     if key not in _LOADED:
-        _LOADED[key] = PlanResult.load(stem, scenario=scenario, replay=replay)
+        _LOADED[key] = PlanResult.load(stem, scenario=scenario, replay=True)
     return _LOADED[key]
+
+
+# ----- what the study folder says it is ---------------------------------------------------------------
+
+class StudyFolderError(ValueError):
+    """A folder that is not the study it is read as (no or a damaged ``study.json``, another study)."""
+
+
+MANIFEST = "study.json"
+
+#: The planned studies (sub-folders of a study root) whose candidates each table reads.
+PLANNED = {"factorial": ("factorial",), "ablation": ("factorial",), "rs": ("rs",), "homotopy": ("factorial", "rs")}
+PLANNED_ALL = ("factorial", "rs")
+
+
+def read_manifest(root, study: str) -> dict:
+    """The ``study.json`` of ``<root>/<study>`` (what :mod:`~ditree_gym.study.runner` planned: candidates,
+    budget, proposer identity, edges), checked; a :class:`StudyFolderError` naming it otherwise."""
+    folder = Path(root) / study
+    path = folder / MANIFEST
+    if not path.is_file():
+        if (Path(root) / MANIFEST).is_file():
+            raise StudyFolderError(f"{root} is one study's own folder (it holds {MANIFEST}); give the folder that holds "
+                                   f"{'/ and '.join(PLANNED_ALL)}/, here {Path(root).resolve().parent}")
+        raise StudyFolderError(f"{root} is not a study folder: it has no {study}/{MANIFEST} (give the folder that "
+                               f"`ditree-gym study --out` planned into, e.g. results/study)")
+    try:
+        m = read_json_object(path, "study manifest")
+    except ValueError as err:
+        raise StudyFolderError(f"{err}; restore it from the study's copy") from None
+    budget = m.get("budget")
+    ok = (m.get("study") == study and isinstance(m.get("candidates"), list) and isinstance(budget, dict)
+          and {"seconds", "iterations", "clock"} <= set(budget) and isinstance(m.get("proposer_identity"), dict)
+          and all(k in m for k in ("proposer", "edge_steps", "batch", "env_revision")))
+    if not ok:
+        raise StudyFolderError(f"{path}: damaged study manifest, or not the {study!r} study's (study "
+                               f"{m.get('study')!r}); restore it from the study's copy")
+    return m
+
+
+def manifest_mismatch(manifest: dict, result: PlanResult, scenario: Scenario, label: str) -> list[str]:
+    """How a saved candidate differs from the run its study's ``study.json`` says it is (budget and its
+    clock, proposer and its identity, edges, env revision, problem, label); empty when it is that run."""
+    p, budget = result.params, manifest["budget"]
+    wanted = {"budget_seconds": budget["seconds"], "budget_iterations": budget["iterations"],
+              "budget_clock": budget["clock"], "proposer": manifest["proposer"], "edge_steps": manifest["edge_steps"],
+              "batch": manifest["batch"], "env_revision": manifest["env_revision"], "scenario": scenario.name}
+    differ = [f"{k} {p.get(k)!r}, study {v!r}" for k, v in wanted.items() if p.get(k) != v]
+    # study.json holds the identity of its first candidate: an entry that only some RS values use (the
+    # warm start's steering hash, absent at RS 1) is compared where both record it; name and checkpoint always.
+    identity, study_identity = {k: v for k, v in (p.get("proposer_identity") or {}).items() if k != "rs"}, manifest["proposer_identity"]
+    shared = (set(identity) & set(study_identity)) | {"name", "checkpoint"}
+    if any(identity.get(k) != study_identity.get(k) for k in shared):
+        differ.append(f"proposer identity {identity!r}, study {study_identity!r}")
+    if (p.get("problem") or {}).get("fingerprint") != scenario.fingerprint:
+        differ.append(f"planned on another problem than {scenario.name} (fingerprint differs)")
+    try:
+        own = result.label
+    except (KeyError, TypeError, ValueError):
+        own = None
+    if own != label:
+        differ.append(f"it is run {own!r}, saved as {label!r}")
+    return differ
 
 
 def pool_labels(preset: str) -> tuple[list[str], str | None]:
@@ -96,19 +163,35 @@ def pool_labels(preset: str) -> tuple[list[str], str | None]:
 
 
 def load_pool(root, pool: str, scenario: Scenario, *, replay: bool = False) -> PoolData:
-    """The candidates of ``pool`` (a key of :data:`POOLS`) on ``scenario`` that are saved under ``root``;
-    with ``replay`` their states (and xy) are rebuilt by replay, else only summaries and actions."""
+    """The candidates of ``pool`` (a key of :data:`POOLS`) on ``scenario`` that are saved under ``root``,
+    each replayed (``replay`` is kept for callers: the states are always rebuilt, so every length is the
+    replay's) and checked against ``study.json`` (budget, clock, proposer, edges, problem, label).
+    A damaged file, a summary its replay contradicts, a lone npz and a candidate of another run are
+    each named in a warning and left out (the pool is then incomplete, its row shows no numbers)."""
     study, _, preset, _ = POOLS[pool]
     labels, reference = pool_labels(preset)
+    manifest = read_manifest(root, study)
     data = PoolData(scenario, labels, reference, Path(root) / study / scenario.name)
     for label in labels:
         stem = data.folder / label
-        if not result_paths(stem)[1].is_file():
+        npz, js = result_paths(stem)
+        if not js.is_file():
+            if npz.is_file():
+                warnings.warn(f"{npz} has no {js.name} beside it (an interrupted save); left out of the tables "
+                              f"until it is planned again", stacklevel=2)
             continue
         try:
-            data.results[label] = _load(stem, scenario, replay)
+            loaded = _load(stem, scenario, replay)
         except ResultLoadError as err:
-            warnings.warn(f"{err}; left out of the tables until it is planned again", stacklevel=2)
+            warnings.warn(f"{err}; left out of the tables (remove its two files and rerun the study to plan it "
+                          f"again)", stacklevel=2)
+            continue
+        differ = manifest_mismatch(manifest, loaded, scenario, label)
+        if differ:
+            warnings.warn(f"{js} is not a candidate of the study in {Path(root) / study} ({'; '.join(differ)}); left "
+                          f"out of the tables (a pool mixes runs of one budget, clock and proposer only)", stacklevel=2)
+            continue
+        data.results[label] = loaded
     return data
 
 
@@ -134,12 +217,25 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
     key = made_with(config)
     # Both files: the committed study keeps a fused result's sidecar (its numbers) but not its
     # arrays (git-ignored to keep results/ small), which this function makes again in minutes.
-    # Reused only when made from the same candidates by the same code, config and MuJoCo.
-    if not force and result_exists(stem):
+    # Reused only when made from the same candidates by the same code, config and MuJoCo, and only
+    # when every number it shows is verified: the length by replaying its arrays (whose checksum must
+    # match), the rest (bridges, times, fallback) by the sidecar's content checksum; a sidecar written
+    # before it recorded one, or edited since, is named and fused again.
+    side = result_paths(stem)[1]
+    previous = None
+    if not force and side.is_file():
         try:
-            saved = read_json_object(result_paths(stem)[1], "fused result")
-            if saved.get("inputs") == inputs and saved.get("made_with") == key:
-                return HybridResult.load(stem, scenario=scenario)
+            previous = read_json_object(side, "fused result")
+            if previous.get("inputs") == inputs and previous.get("made_with") == key and result_exists(stem):
+                if not HybridResult.sidecar_verifiable(stem):
+                    raise ValueError(f"{side}: written before fused sidecars recorded their content checksum, so its "
+                                     f"bridge counts and times cannot be verified")
+                res = HybridResult.load(stem, scenario=scenario)
+                replayed = {c.label: c.length for c in data.successes}
+                if (len(res.labels) != len(res.candidate_lengths)
+                        or any(replayed.get(l) != x for l, x in zip(res.labels, res.candidate_lengths))):
+                    raise ValueError(f"{side}: its candidates' lengths are not the replayed ones of its pool")
+                return res
         except ValueError as err:
             warnings.warn(f"{err}; fusing again", stacklevel=2)
     # The candidates with their states, rebuilt by replay (and so re-verified) from the compact files.
@@ -148,6 +244,13 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
     baseline = ref.length if ref is not None and ref.success else None
     result = hybridize(cands, scenario, config, baseline_length=baseline)
     result.save(stem, compact=True, extra={"inputs": inputs, "pool": pool, "made_with": key})
+    if (previous is not None and previous.get("inputs") == inputs and previous.get("made_with") == key
+            and previous.get("length") != result.length):
+        # The same candidates, code, config and MuJoCo gave another result before: an edited sidecar,
+        # or fusion's numerics differ on this machine (docs/reproduction.md). The new one is shown.
+        warnings.warn(f"{side}: its saved length {previous.get('length')!r} is not what fusing its candidates gives "
+                      f"here ({result.length!r} units, {result.candidate_bridges} bridges found against the saved "
+                      f"{previous.get('candidate_bridges')!r}); the table shows the fused one", stacklevel=2)
     return result
 
 
@@ -422,16 +525,13 @@ def study_timing(root, study: str, scenarios: list[Scenario]) -> dict:
     wall = cpu = 0.0
     n = 0
     for sc in scenarios:
-        for label in labels:
-            stem = Path(root) / study / sc.name / label
-            if result_paths(stem)[1].is_file():
-                try:
-                    c = PlanResult.load(stem, replay=False)
-                except ResultLoadError:
-                    continue
-                n += 1
-                wall += c.wall_time
-                cpu += float(c.stats.get("cpu_time", 0.0))
+        with warnings.catch_warnings():  # the pool tables have named the candidates left out already
+            warnings.simplefilter("ignore")
+            data = load_pool(root, study, sc)  # the pool of the whole study (POOLS' "factorial" and "rs")
+        for c in data.results.values():
+            n += 1
+            wall += c.wall_time
+            cpu += float(c.stats.get("cpu_time", 0.0))
     return {"planned": n, "of": len(labels) * len(scenarios), "sum_wall_s": _r(wall, 1), "sum_cpu_s": _r(cpu, 1)}
 
 
@@ -440,8 +540,17 @@ def write_tables(root, scenarios=None, out=None, studies=("factorial", "ablation
     from ditree_gym.study import figures
 
     scs = scenario_list(scenarios)
-    out = Path(out) if out is not None else Path(root) / "tables"
-    out.mkdir(parents=True, exist_ok=True)
+    # What the tables need is checked before anything is written: a study folder (each study.json
+    # readable and of that study) whose fused results and tables can be written.
+    studies = tuple(studies)
+    unknown = [t for t in studies if t not in PLANNED]
+    if unknown:
+        raise ValueError(f"unknown tables {unknown}; known: {', '.join(PLANNED)}")
+    planned = [st for st in PLANNED_ALL if any(st in PLANNED[t] for t in studies)]
+    for st in planned:
+        read_manifest(root, st)
+        check_out_folder(Path(root) / st, f"{st} study folder (fused results are saved there)")
+    out = check_out_folder(Path(out) if out is not None else Path(root) / "tables", "tables folder")
     report: dict = {}
     if "factorial" in studies:
         report["factorial"] = pool_table(root, "factorial", scs, out)

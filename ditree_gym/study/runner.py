@@ -12,10 +12,13 @@ Backends run the same unit of work, :func:`run_task` (one candidate, planned by
 :func:`~ditree_gym.planners.agents.plan_candidate` and saved before it returns), so a study killed
 at any moment (Ctrl-C, SIGTERM, SIGKILL, a machine change) loses at most the candidates in flight:
 
-* ``local``: a ``spawn`` process pool, one torch thread per worker, SIGINT ignored in the workers
-  so that the parent alone decides to stop (and terminates them);
+* ``local``: a ``spawn`` process pool (at most one worker per CPU), one torch thread per worker,
+  SIGINT ignored in the workers so that the parent alone decides to stop (and terminates them);
+  the candidates of a worker that died (SIGKILL, out of memory) are planned again in a fresh pool,
+  at most :data:`POOL_RESTARTS` times, then named in a :class:`StudyError`;
 * ``ray``: Ray tasks on a local instance or an existing cluster (``address``), the optional
   ``distributed`` extra; every worker writes into the same ``out`` folder, which must be shared.
+  An ``address`` must answer a gRPC handshake (:func:`check_ray`) before anything is written.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import signal
 import socket
 import threading
 import time
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -119,8 +123,14 @@ def open_study_folder(out, study: str, agent: Agent, budget: Budget) -> Path:
         differ = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
         if differ:
             detail = "; ".join(f"{k}: folder has {a!r}, asked {b!r}" for k, (a, b) in differ.items())
+            why = ""
+            ident = differ.get("proposer_identity")
+            if ident and isinstance(ident[0], dict) and "numerics" not in ident[0] and "numerics" in ident[1]:
+                why = (" The folder was planned with the float32 torch sampler (proposer 'flow-torch'), whose "
+                       "trajectories follow the CPU; this code plans with portable numerics by default, so its runs "
+                       "are other runs. The folder's results stay valid as they are: read them with --from.")
             raise StudyError(f"{folder} holds another study's results ({detail}); use another --out, or the folder's "
-                             f"settings (e.g. its --budget)")
+                             f"settings (e.g. its --budget).{why}")
     else:
         write_json(path, wanted)
     return folder
@@ -137,7 +147,8 @@ def task_state(task: Task, agent: Agent) -> str:
     """``"done"`` (same run saved, checksum good), ``"todo"`` (absent or damaged: warned), or raises ResultClash."""
     wanted = agent.run_params(get_scenario(task.scenario), Candidate(task.seed, task.dgb, task.rs),
                               Budget(task.budget_seconds, task.budget_iterations, task.budget_clock))
-    return "todo" if saved_result(task.stem, wanted, replay=False) is None else "done"
+    # Whether it is saved, not its numbers (the tables verify those): no replay of older sidecars here.
+    return "todo" if saved_result(task.stem, wanted, replay=False, verify=False) is None else "done"
 
 
 def run_task(task: Task) -> dict:
@@ -161,8 +172,42 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
+#: How many times a local pool whose worker died (SIGKILL, the out-of-memory killer) is replaced by a
+#: fresh one that plans the candidates it lost. A candidate that kills its worker every time is
+#: then named in a StudyError instead of being tried without end.
+POOL_RESTARTS = 2
+
+
+def max_workers() -> int:
+    """The most ``workers`` a study runs on this machine: one per CPU (``os.cpu_count()``).
+
+    More would not plan faster: each candidate's budget is its own process's CPU time by default,
+    so planning side by side beyond one per core only stretches every candidate's wall time (and
+    on the wall clock changes its result)."""
+    return os.cpu_count() or 1
+
+
+def _stop_workers(pool) -> None:
+    """Terminate a ProcessPoolExecutor's worker processes now (``shutdown`` alone waits for the running tasks)."""
+    terminate = getattr(pool, "terminate_workers", None)  # Python 3.14+
+    if terminate is not None:
+        terminate()
+        return
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        if proc.is_alive():
+            proc.terminate()
+
+
 def run_local(tasks: list[Task], workers: int):
-    """Yield each task's summary as it finishes, on ``workers`` processes (in this process when 1)."""
+    """Yield each task's summary as it finishes, on ``workers`` processes (in this process when 1).
+
+    No pool is started when there is nothing to plan. A worker that dies (killed, out of memory)
+    breaks its pool and loses the candidates in flight; they are planned again in a fresh pool, at
+    most :data:`POOL_RESTARTS` times, and then named in a :class:`StudyError` (every finished
+    candidate is saved by then: a rerun resumes).
+    """
+    if not tasks:
+        return
     if workers == 1:
         import torch
 
@@ -175,23 +220,93 @@ def run_local(tasks: list[Task], workers: int):
             torch.set_num_threads(threads)
         return
     import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
-    pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init, maxtasksperchild=None)
+    # A ProcessPoolExecutor, not multiprocessing.Pool: Pool replaces a worker killed mid-task but
+    # never reports its task, so the study waited for it forever; the executor fails the lost tasks.
+    left, deaths = list(tasks), 0
+    while left:
+        pool = ProcessPoolExecutor(min(workers, len(left)), mp_context=mp.get_context("spawn"),
+                                   initializer=_worker_init)
+        lost = set()
+        try:
+            futures = {pool.submit(run_task, t): t for t in left}
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    err = fut.exception()
+                    if isinstance(err, BrokenProcessPool):
+                        lost.add(futures[fut])
+                    elif err is not None:
+                        raise err
+                    else:
+                        yield fut.result()
+        except BaseException:
+            _stop_workers(pool)  # candidates in flight are lost; every finished one is already saved
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        left = [t for t in left if t in lost]
+        if left:
+            deaths += 1
+            names = ", ".join(f"{t.scenario}/{t.label}" for t in left)
+            if deaths > POOL_RESTARTS:
+                raise StudyError(f"a planning worker died (killed, or out of memory?) {deaths} times; {len(left)} "
+                                 f"candidate(s) not planned: {names}. Every finished candidate is saved: rerun to "
+                                 f"plan the rest (with fewer --workers if memory ran out)")
+            warnings.warn(f"a planning worker died (killed, or out of memory?), which stops its pool; planning the "
+                          f"{len(left)} candidate(s) not finished in a fresh pool: {names}", RuntimeWarning,
+                          stacklevel=2)
+
+
+#: The client preface of HTTP/2 (RFC 9113 3.4), then an empty SETTINGS frame: what a gRPC client
+#: (Ray's driver, talking to the cluster's GCS or Ray Client server) sends first on a connection.
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+_HTTP2_SETTINGS = 4
+
+
+def _grpc_answer(host: str, port: int, timeout: float) -> str | None:
+    """None when ``host:port`` answers an HTTP/2 (gRPC) handshake as a gRPC server does; else what it did.
+
+    A Ray cluster's GCS (and Ray Client server) is a gRPC server: its first frame is SETTINGS. Any
+    other service (an HTTP/1 server, a database, a socket that reads and says nothing) is told
+    apart within ``timeout`` s; ``ray.init`` would keep retrying it for many minutes.
+    """
+    deadline = time.monotonic() + timeout
+    head = b""
     try:
-        yield from pool.imap_unordered(run_task, tasks, chunksize=1)
-        pool.close()
-    except BaseException:
-        pool.terminate()  # candidates in flight are lost; every finished one is already saved
-        raise
-    finally:
-        pool.join()
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            sock.sendall(_HTTP2_PREFACE)
+            while len(head) < 9:  # a frame header: length (3), type (1), flags (1), stream (4)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError
+                sock.settimeout(left)
+                chunk = sock.recv(9 - len(head))
+                if not chunk:
+                    return ("it closed the connection without a word" if not head
+                            else f"it answered {head!r} and closed the connection")
+                head += chunk
+    except TimeoutError:
+        return (f"it sent no answer within {timeout:g} s" if not head
+                else f"it answered {head!r}, then nothing within {timeout:g} s")
+    except OSError as err:
+        return f"the connection failed ({err.strerror or type(err).__name__})"
+    if head[3] == _HTTP2_SETTINGS and head[5:9] == bytes(4):
+        return None
+    return f"it answered {head!r}, not as a gRPC server"
 
 
 def check_ray(address: str | None, timeout: float = 5.0) -> None:
-    """Ray importable and, with ``address``, something listening there; else a StudyError, within ``timeout`` s.
+    """Ray importable and, with ``address``, a gRPC server there (as a Ray cluster is); else a StudyError.
 
-    Checked before anything is planned: ``ray.init`` keeps retrying an address where nothing
-    answers for many minutes (20 tries of ~40 s each in Ray 2.x) before it fails.
+    Checked before anything is planned or written, within a few times ``timeout`` s: ``ray.init``
+    keeps retrying an address where nothing answers for many minutes (20 tries of ~40 s each in
+    Ray 2.x) before it fails, and retries one where another service listens without end (a
+    socket that accepts but speaks no gRPC). With ``RAY_USE_TLS`` set the cluster expects a TLS
+    handshake first: only that something listens is checked then.
     """
     try:
         import ray.util
@@ -206,12 +321,23 @@ def check_ray(address: str | None, timeout: float = 5.0) -> None:
     hosts = [host]
     if host in ("localhost", "127.0.0.1", "::1"):  # Ray itself connects to this node's address instead
         hosts.append(ray.util.get_node_ip_address())
+    tls = os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true")
+    other = None  # (host, what it did) of a service there that is no gRPC server
     for h in hosts:
         try:
             socket.create_connection((h, int(port)), timeout=timeout).close()
-            return
         except OSError as err:
             reason = err.strerror or type(err).__name__
+            continue
+        why = None if tls else _grpc_answer(h, int(port), timeout)
+        if why is None:
+            return
+        other = other or (h, why)
+    if other is not None:
+        raise StudyError(f"no Ray cluster at {address!r}: something listens at {other[0]} port {port}, but {other[1]}; "
+                         f"a Ray cluster's address is its head node's GCS port (6379 unless `ray start --head --port` "
+                         f"set another; `ray status` prints it), or ray://host:port of its Ray Client server: fix "
+                         f"--address")
     raise StudyError(f"cannot reach the Ray cluster at {address!r}: nothing answers at {' or '.join(hosts)} "
                      f"port {port} ({reason}); start it (ray start --head) or fix --address")
 
@@ -222,6 +348,8 @@ def run_ray(tasks: list[Task], workers: int, address: str | None):
         import ray
     except ImportError:
         raise StudyError("the ray backend needs Ray: pip install 'ditree-gym[distributed]'") from None
+    if not tasks:
+        return  # nothing to plan: no Ray instance started or joined
     started_here = not ray.is_initialized()
     if started_here:
         on_term = signal.getsignal(signal.SIGTERM)
@@ -281,6 +409,10 @@ def plan_study(study: str, out, *, scenarios: Iterable[str] | None = None, budge
         raise StudyError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise StudyError(f"workers must be a positive integer, got {workers!r}")
+    if workers > max_workers() and not (backend == "ray" and address):  # a cluster's CPUs are its own
+        raise StudyError(f"workers={workers} is more than this machine's {max_workers()} CPUs (os.cpu_count()); "
+                         f"planning side by side beyond one per core only slows every candidate: use at most "
+                         f"{max_workers()}")
     if backend == "local" and address:
         raise StudyError("a Ray address is only used with --backend ray")
     if backend == "ray":

@@ -1,0 +1,161 @@
+"""Digests of short plans and fusions: the committed table that tells whether this machine finds what others found.
+
+A seed fixes a plan bit for bit on one machine; whether it does on *another* depends on every float
+operation the search makes. :data:`PLANS` (one short DiTree plan per scenario: seed 42, DGB 0.85, a
+fixed iteration budget) and :data:`FUSIONS` (H-Graph on three committed factorial pools) are
+re-made and their actions hashed; ``results/digests/digests.json`` holds the hashes made when the
+table was last written, with the machine that made them. ``tests/test_digests.py`` re-makes them
+on whatever machine runs the suite, so CI anywhere catches a divergence.
+
+Both use portable numerics (:mod:`ditree_gym.numerics`): the sampler as the ``flow`` proposer, the
+H-Graph tracker's expert as shipped (post-processing revision 3). ``python -m ditree_gym.digests --write`` rewrites the
+table (do so only when a planner, numerics or post-processing revision changes, and say so);
+``python -m ditree_gym.digests`` checks this machine against it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ditree_gym._io import read_json_object, write_json
+from ditree_gym.numerics import platform_record
+
+TABLE = Path(__file__).resolve().parent.parent / "results" / "digests" / "digests.json"
+FORMAT = "ditree-gym-digests-v1"
+
+#: Short plans: every scenario, the paper's baseline candidate, a budget of edges (not seconds, so
+#: that the run is the same on a slow machine). 24 edges is one and a half rounds of the 16-edge
+#: batch: every code path of the search (refill, collision, completion) runs, in about a second.
+PLAN_SEED, PLAN_DGB, PLAN_ITERATIONS = 42, 0.85, 24
+
+#: Fusions: H-Graph with the portable expert tracker on three committed factorial pools (each
+#: successful candidate replayed from its compact file), chosen for their sizes: few, medium and
+#: many bridge candidates.
+FUSIONS = ("Narrow", "Shapes2", "Boxes2")
+POOL_ROOT = Path(__file__).resolve().parent.parent / "results" / "study" / "factorial"
+
+
+def actions_digest(actions: np.ndarray) -> str:
+    """sha256 of actions (T, 8) as little-endian float64, C order: the exact bits of a trajectory."""
+    a = np.ascontiguousarray(np.asarray(actions, dtype="<f8"))
+    return hashlib.sha256(a.tobytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One digest: ``kind`` ("plan" or "fusion"), scenario, sha256 (a fusion: of its actions; a plan:
+    of its path's actions and its whole tree's edges), the path's steps and executed length."""
+
+    kind: str
+    scenario: str
+    sha256: str
+    steps: int
+    length: float
+
+    @property
+    def key(self) -> str:
+        return f"{self.kind}:{self.scenario}"
+
+
+def make_plan(scenario: str) -> Entry:
+    """The short plan of ``scenario`` (portable flow sampler, seed 42, DGB 0.85, 24 edges), digested."""
+    from ditree_gym.planners.proposer import proposer_factory
+    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+
+    proposer = proposer_factory("flow")[1](1.0)
+    res = KinodynamicRRT(scenario, proposer, dgb=PLAN_DGB, seed=PLAN_SEED).plan(Budget(iterations=PLAN_ITERATIONS, clock="cpu"))
+    # The whole tree, not only the returned path: a short plan that found nothing still grew edges
+    # (kept ones are in the tree's xy; collided ones decided what was kept), and every one of them
+    # must come out the same.
+    h = hashlib.sha256(bytes.fromhex(actions_digest(res.actions)))
+    h.update(np.ascontiguousarray(res.tree_edge_xy, dtype="<f4").tobytes())
+    h.update(np.ascontiguousarray(res.tree_parent, dtype="<i4").tobytes())
+    return Entry("plan", scenario, h.hexdigest(), len(res.actions), round(float(res.length), 9))
+
+
+def make_fusion(scenario: str, root: Path = POOL_ROOT) -> Entry:
+    """H-Graph on the committed factorial pool of ``scenario``, digested: the default configuration and
+    tracker (the shipped expert in portable numerics), i.e. exactly what ``study --from`` fuses, so
+    the digest is also that of the committed ``hgraph.npz``."""
+    from ditree_gym.hybrid import hybridize
+    from ditree_gym.planners.results import PlanResult
+
+    folder = Path(root) / scenario
+    manifest = read_json_object(Path(root) / "study.json", "study manifest")
+    cands = [PlanResult.load(folder / label, scenario=scenario) for label in manifest["candidates"]]
+    res = hybridize([c for c in cands if c.success], scenario)
+    return Entry("fusion", scenario, actions_digest(res.actions), len(res.actions), round(float(res.length), 9))
+
+
+def scenarios() -> list[str]:
+    from ditree_gym.envs.scenarios import load_scenarios
+
+    return list(load_scenarios())
+
+
+def make_all(plans=None, fusions=FUSIONS, progress: bool = False) -> list[Entry]:
+    out = []
+    jobs = [("plan", s) for s in (scenarios() if plans is None else plans)] + [("fusion", s) for s in fusions]
+    for kind, scen in jobs:
+        t0 = time.process_time()
+        out.append(make_plan(scen) if kind == "plan" else make_fusion(scen))
+        if progress:
+            print(f"{kind:6s} {scen:16s} {out[-1].sha256[:16]}  {out[-1].steps:5d} steps  "
+                  f"{time.process_time() - t0:6.1f} CPU-s", file=sys.stderr, flush=True)
+    return out
+
+
+def write_table(entries: list[Entry], path: Path = TABLE) -> Path:
+    write_json(path, {"format": FORMAT, "plan": {"seed": PLAN_SEED, "dgb": PLAN_DGB, "iterations": PLAN_ITERATIONS,
+                                                 "proposer": "flow"},
+                      "fusion": {"pools": "results/study/factorial", "tracker_numerics": "portable"},
+                      "made_on": platform_record(), "entries": [e.__dict__ for e in entries]})
+    return path
+
+
+def read_table(path: Path = TABLE) -> dict[str, Entry]:
+    meta = read_json_object(Path(path), "digest table")
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a {FORMAT} table (format {meta.get('format')!r})")
+    return {e.key: e for e in (Entry(**d) for d in meta["entries"])}
+
+
+def compare(made: list[Entry], table: dict[str, Entry]) -> list[str]:
+    """One line per entry whose digest differs from the table's (empty: this machine agrees)."""
+    bad = []
+    for e in made:
+        want = table.get(e.key)
+        if want is None:
+            bad.append(f"{e.key}: not in the table")
+        elif e.sha256 != want.sha256:
+            bad.append(f"{e.key}: actions {e.sha256[:16]} ({e.steps} steps, length {e.length:.6f}), "
+                       f"table {want.sha256[:16]} ({want.steps} steps, length {want.length:.6f})")
+    return bad
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m ditree_gym.digests", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--write", action="store_true", help=f"rewrite the committed table ({TABLE})")
+    ap.add_argument("--plans", nargs="*", default=None, help="scenarios to plan (default: all 15)")
+    ap.add_argument("--fusions", nargs="*", default=list(FUSIONS), help="pools to fuse (default: %(default)s)")
+    ap.add_argument("--table", type=Path, default=TABLE, help="the digest table to check or write (default: %(default)s)")
+    args = ap.parse_args(argv)
+    made = make_all(args.plans, args.fusions, progress=True)
+    if args.write:
+        print(write_table(made, args.table))
+        return 0
+    bad = compare(made, read_table(args.table))
+    print(json.dumps({"machine": platform_record(), "checked": len(made), "differ": bad}, indent=1))
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,300 @@
+"""Portable arithmetic: the same bits on every IEEE-754 machine, whatever its vector units or BLAS.
+
+Why this exists. A search amplifies the last bit: two machines whose float kernels differ by one
+ulp in one activation grow different trees from the same seed. Replays of saved actions agree
+across the machines we tried (MuJoCo's integrator is C, calling glibc's libm, which takes the
+same code path on every FMA-capable x86-64), but torch's float32 kernels, OpenBLAS's matrix
+products and numpy's vectorised transcendental functions all follow the CPU (AVX2 vs AVX-512 code
+paths, FMA or not, the summation order a kernel picks). Measured: the same code, seed and MuJoCo
+replanned on another x86-64 machine gave other trajectories, and ``ATEN_CPU_CAPABILITY=default``
+alone changed a run's trajectory here.
+
+What is portable. IEEE-754 makes every *elementwise* ``+ - * /`` and ``sqrt`` correctly rounded,
+so a numpy expression built from them, one ufunc at a time (numpy never fuses two ufuncs into an
+FMA), gives the same bits everywhere. What is not: reductions and matrix products, whose order
+(and FMA use) the kernel chooses, and ``exp``/``tanh``/``sin``/``cos``/``arctan2``, which numpy and
+libm implement differently per instruction set. This module replaces each of those:
+
+* :func:`exact_matmul`: a matrix product made *exact*, so that order cannot matter. The weights
+  are rounded once to integers times a power of two (``W_BITS`` significant bits), each input row
+  to integers times a power of two chosen for that row so that every partial sum is an integer below
+  2^53; a float64 BLAS product of such integers is exact on any kernel, in any order, on any
+  number of threads. The only rounding is the quantisation itself, which is elementwise.
+* :func:`tree_sum`: a sum in a fixed pairwise order, from elementwise additions.
+* :func:`exp`, :func:`tanh`, :func:`sigmoid`, :func:`silu`, :func:`sin_cos`: range reduction and
+  polynomials written with elementwise operations only (accurate to a few ulp of float64, far
+  below the float32 the models were trained in; what matters is that they are the same everywhere).
+
+Cost and limits: see ``docs/reproduction.md`` ("Across machines"). Randomness comes from numpy's
+``Generator`` (integer arithmetic, portable); its float32 normal sampler calls libm's ``expf`` /
+``log1pf`` in the ziggurat's rare wedge and tail paths, which glibc computes in double and rounds,
+so two machines could differ there only when a double result falls within an ulp of a float32
+rounding boundary.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import platform
+import sys
+
+import numpy as np
+
+#: Numerics revision: part of the identity of every result made with the portable path. Raise it
+#: whenever an operation here changes its bits.
+PORTABLE_REVISION = 1
+
+#: Significant bits kept of each weight matrix (relative to its largest entry). 20 bits is a
+#: relative rounding of 1e-6, beneath float32 training noise; it leaves 33 of float64's 53 bits
+#: for the inputs and the accumulation of up to a few thousand terms.
+W_BITS = 20
+
+#: Most fractional bits an input is quantised to (2^-30 ~ 1e-9 absolute); fewer when its range
+#: would let a partial sum reach 2^53 (:func:`exact_matmul` chooses per row).
+MAX_INPUT_BITS = 30
+
+_TWO53 = 2.0 ** 53
+
+
+class QuantizedWeights:
+    """A weight matrix ``W`` (K, N) stored as integers ``Wq`` times ``2^-bits``, ready for :func:`exact_matmul`.
+
+    ``colsum``: the largest column sum of ``|Wq|``, the bound that decides how finely an input may
+    be quantised.
+    """
+
+    __slots__ = ("q", "bits", "colsum", "shape")
+
+    def __init__(self, w: np.ndarray, w_bits: int = W_BITS):
+        w = np.asarray(w, dtype=np.float64)
+        if w.ndim != 2 or not np.all(np.isfinite(w)):
+            raise ValueError(f"weights must be a finite (K, N) matrix, got shape {w.shape}")
+        top = float(np.max(np.abs(w))) if w.size else 0.0
+        # frexp gives top = m * 2^e with 0.5 <= m < 1, so |w| * 2^(w_bits - e) < 2^w_bits.
+        e = int(np.frexp(top)[1]) if top > 0 else 0
+        self.bits = int(w_bits - e)
+        self.q = np.rint(np.ldexp(w, self.bits))
+        self.colsum = float(np.max(np.sum(np.abs(self.q), axis=0))) if w.size else 0.0
+        self.shape = w.shape
+
+
+def exact_matmul(x: np.ndarray, w: QuantizedWeights) -> np.ndarray:
+    """``x @ W`` for ``x`` (..., K), computed exactly on the quantised operands -> (..., N) float64.
+
+    Each row of ``x`` is rounded to a multiple of ``2^-a`` with the largest ``a <= MAX_INPUT_BITS``
+    for which ``max|row_q| * colsum(|W_q|) < 2^53``: then every product and every partial sum is an
+    integer that float64 represents exactly, so the BLAS result does not depend on its order. ``a``
+    depends only on that row's values, so a row's result is the same on every machine *and* in any
+    batch: the sampler's answer to one query never depends on the other queries beside it (nor
+    does a cached map encoding on the batch it was first computed in).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.size and not np.all(np.isfinite(x)):
+        raise ValueError("exact_matmul: the input holds NaN or inf")
+    top = np.max(np.abs(x), axis=-1, keepdims=True) if x.shape[-1] else np.zeros(x.shape[:-1] + (1,))
+    a = np.full(top.shape, MAX_INPUT_BITS, dtype=np.int64)
+    if w.colsum > 0:
+        # Largest a with 2^a * top * colsum < 2^53 (rounding may add half a unit per entry: keep a bit spare).
+        busy = top > 0
+        room = np.frexp(_TWO53 / np.where(busy, top * w.colsum, 1.0))[1].astype(np.int64) - 2
+        a = np.where(busy, np.minimum(a, room), a)
+    # Powers of two built from their exponent bits: exact scalings (|a| and |a + bits| stay far
+    # inside the normal range), cheaper than ldexp.
+    up = ((a + 1023) << 52).view(np.float64)
+    down = ((1023 - a - w.bits) << 52).view(np.float64)
+    return (np.rint(x * up) @ w.q) * down
+
+
+class ExactLinear:
+    """``y = x @ W + b`` with :func:`exact_matmul`; ``weight`` in torch's (N, K) layout, ``bias`` (N,) or None."""
+
+    __slots__ = ("w", "b")
+
+    def __init__(self, weight: np.ndarray, bias: np.ndarray | None):
+        self.w = QuantizedWeights(np.asarray(weight, dtype=np.float64).T)
+        self.b = None if bias is None else np.asarray(bias, dtype=np.float64)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        y = exact_matmul(x, self.w)
+        return y if self.b is None else y + self.b
+
+
+def tree_sum(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Sum along ``axis`` in a fixed pairwise order (zero-padded to a power of two), elementwise adds only."""
+    x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1)
+    n = x.shape[-1]
+    if n == 0:
+        return np.zeros(x.shape[:-1])
+    width = 1 << (n - 1).bit_length()
+    if width != n:
+        x = np.concatenate([x, np.zeros(x.shape[:-1] + (width - n,))], axis=-1)
+    while x.shape[-1] > 1:
+        half = x.shape[-1] // 2
+        x = x[..., :half] + x[..., half:]
+    return x[..., 0]
+
+
+def layer_norm(x: np.ndarray, eps: float = 1e-5) -> np.ndarray:
+    """``(x - mean) / sqrt(var + eps)`` over the last axis (biased variance, as torch's LayerNorm)."""
+    n = x.shape[-1]
+    mean = tree_sum(x) / n
+    d = x - mean[..., None]
+    var = tree_sum(d * d) / n
+    return d / np.sqrt(var + eps)[..., None]
+
+
+# ----- elementary functions ------------------------------------------------------------------------
+# Cody-Waite constants: LN2_HI has trailing zero bits, so k * LN2_HI is exact for |k| < 2^11.
+_LOG2E = 1.4426950408889634
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+# exp(r) on |r| <= ln(2)/2 by its Taylor series to r^10 (truncation below 3e-13 relative: the
+# networks were trained in float32, whose rounding is 6e-8; more terms would only cost time).
+_EXP_COEF = [1.0 / float(np.prod(np.arange(1, k + 1), dtype=np.float64)) for k in range(11)]
+
+
+def exp(x: np.ndarray) -> np.ndarray:
+    """``e^x`` elementwise (arguments clipped to [-708, 708])."""
+    x = np.clip(np.asarray(x, dtype=np.float64), -708.0, 708.0)
+    k = np.rint(x * _LOG2E)
+    r = (x - k * _LN2_HI) - k * _LN2_LO
+    p = np.full_like(r, _EXP_COEF[-1])
+    for c in reversed(_EXP_COEF[:-1]):
+        p = p * r + c
+    # p * 2^k with 2^k built from its exponent bits: exact (p in [0.7, 1.5], |k| <= 1021, so no
+    # overflow or subnormal), the same bits as np.ldexp at a tenth of its cost.
+    return p * ((k.astype(np.int64) + 1023) << 52).view(np.float64)
+
+
+def sigmoid(x: np.ndarray) -> np.ndarray:
+    """``1 / (1 + e^-x)`` elementwise."""
+    return 1.0 / (1.0 + exp(-np.asarray(x, dtype=np.float64)))
+
+
+def silu(x: np.ndarray) -> np.ndarray:
+    """``x * sigmoid(x)`` elementwise (torch's SiLU)."""
+    x = np.asarray(x, dtype=np.float64)
+    return x * sigmoid(x)
+
+
+def tanh(x: np.ndarray) -> np.ndarray:
+    """``tanh(x)`` elementwise: ``sign(x) (1 - e^-2|x|) / (1 + e^-2|x|)``, with ``-expm1`` near 0 by its series."""
+    x = np.asarray(x, dtype=np.float64)
+    a = np.abs(x)
+    e = exp(-2.0 * a)
+    big = (1.0 - e) / (1.0 + e)
+    # Near 0, 1 - e cancels: tanh(a) = a - a^3/3 + 2a^5/15 - 17a^7/315 + 62a^9/2835 (|a| < 0.05: error < 1e-17).
+    a2 = a * a
+    small = a * (1.0 + a2 * (-1.0 / 3 + a2 * (2.0 / 15 + a2 * (-17.0 / 315 + a2 * (62.0 / 2835)))))
+    return np.where(x < 0, -1.0, 1.0) * np.where(a < 0.05, small, big)
+
+
+# sin / cos: x = n (pi/2) + r by three-part Cody-Waite reduction (fdlibm's constants), then the
+# Taylor series on |r| <= pi/4 (truncation below 1e-16). Exact enough for |x| up to about 1e5.
+_2_OVER_PI = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e+00
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_3 = 2.02226624871116645580e-21
+_SIN_COEF = [(-1.0) ** k / float(np.prod(np.arange(1, 2 * k + 2), dtype=np.float64)) for k in range(10)]
+_COS_COEF = [(-1.0) ** k / float(np.prod(np.arange(1, 2 * k + 1), dtype=np.float64)) for k in range(10)]
+
+
+def sin_cos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(sin x, cos x)`` elementwise for |x| <= 1e5."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.size and float(np.max(np.abs(x))) > 1e5:
+        raise ValueError("sin_cos: arguments beyond 1e5 rad are not reduced accurately here")
+    n = np.rint(x * _2_OVER_PI)
+    r = ((x - n * _PIO2_1) - n * _PIO2_2) - n * _PIO2_3
+    r2 = r * r
+    s = np.full_like(r, _SIN_COEF[-1])
+    for c in reversed(_SIN_COEF[:-1]):
+        s = s * r2 + c
+    s = s * r
+    c_ = np.full_like(r, _COS_COEF[-1])
+    for c in reversed(_COS_COEF[:-1]):
+        c_ = c_ * r2 + c
+    q = np.mod(n, 4.0)
+    sin = np.where(q == 0, s, np.where(q == 1, c_, np.where(q == 2, -s, -c_)))
+    cos = np.where(q == 0, c_, np.where(q == 1, -s, np.where(q == 2, -c_, s)))
+    return sin, cos
+
+
+def heading(quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(cos yaw, sin yaw)`` of MuJoCo quaternions (..., 4) (w, x, y, z) without any trigonometry.
+
+    The yaw of ``atan2(2(wz + xy), 1 - 2(y^2 + z^2))`` has its cosine and sine as that pair divided
+    by its norm: two products, a square root and a division, all correctly rounded.
+    """
+    q = np.asarray(quat, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    sy = 2.0 * (w * z + x * y)
+    cy = 1.0 - 2.0 * (y * y + z * z)
+    r = np.sqrt(sy * sy + cy * cy)
+    ok = r > 0
+    safe = np.where(ok, r, 1.0)
+    return np.where(ok, cy / safe, 1.0), np.where(ok, sy / safe, 0.0)
+
+
+def half_angle(cos: np.ndarray, sin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(cos(t/2), sin(t/2))`` from ``(cos t, sin t)`` with t in (-pi, pi]: half-angle formulas, no trigonometry."""
+    cos, sin = np.asarray(cos, dtype=np.float64), np.asarray(sin, dtype=np.float64)
+    ch = np.sqrt(np.maximum(0.0, (1.0 + cos) * 0.5))
+    # sin(t/2) = sin t / (2 cos(t/2)) where cos(t/2) is not small; near t = pi, sqrt((1 - cos) / 2) with sin's sign.
+    far = ch > 0.5
+    sh = np.where(far, sin / (2.0 * np.where(far, ch, 1.0)),
+                  np.where(sin < 0, -1.0, 1.0) * np.sqrt(np.maximum(0.0, (1.0 - cos) * 0.5)))
+    return ch, sh
+
+
+@functools.lru_cache(maxsize=1)
+def platform_record() -> dict:
+    """The machine a result was made on: CPU model, architecture, C library (whose libm MuJoCo
+    calls), numpy's vector extensions, and the versions of the numeric libraries. Recorded with
+    every plan (``params["platform"]``), never part of its identity: what it explains is why a
+    non-portable run may differ elsewhere."""
+    import mujoco
+
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+        simd = [k for k, v in features.items() if v and k.startswith(("AVX", "FMA", "X86_V"))]
+    except ImportError:  # numpy < 2
+        simd = []
+    return {"cpu": cpu, "machine": platform.machine(), "system": platform.system(),
+            "libc": " ".join(platform.libc_ver()).strip(), "python": platform.python_version(), "numpy": np.__version__,
+            "numpy_simd": simd, "mujoco": mujoco.__version__}
+
+
+@contextlib.contextmanager
+def single_threaded(threads: int = 1):
+    """Run the block with ``threads`` BLAS threads and, when torch is loaded, ``threads`` torch
+    threads; the caller's settings are restored afterwards.
+
+    Why: a plan makes thousands of small products (batch 16). On two threads of a machine with
+    other work, each waits for the other core (measured: a 16 x 384 x 384 product 0.24 ms on one
+    OpenBLAS thread, 2.8 ms on two beside a busy core; torch's proposer 25x slower). Portable
+    numerics give the same bits on any thread count, so this is about speed only; torch numerics
+    also change their bits with the thread count, which this fixes for them.
+    """
+    from threadpoolctl import threadpool_limits
+
+    torch = sys.modules.get("torch")
+    before = torch.get_num_threads() if torch is not None else None
+    with threadpool_limits(limits=threads, user_api="blas"):
+        if torch is not None:
+            torch.set_num_threads(threads)
+        try:
+            yield
+        finally:
+            if torch is not None:
+                torch.set_num_threads(before)

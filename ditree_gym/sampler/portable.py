@@ -1,0 +1,157 @@
+"""The flow network evaluated with portable arithmetic (:mod:`ditree_gym.numerics`): same bits on every machine.
+
+:class:`PortableFlowNet` is :class:`~ditree_gym.sampler.model.FlowNet` re-expressed in numpy from
+the same checkpoint tensors: every matrix product (the linear layers and both convolutions, as
+products of image patches) is :func:`~ditree_gym.numerics.exact_matmul`, every reduction a
+:func:`~ditree_gym.numerics.tree_sum`, every SiLU, exponential and sinusoid a polynomial of
+elementwise operations. It agrees with the torch network to float32 precision (the equivalence test
+pins it) and, unlike it, gives the same bits under any CPU, BLAS kernel or thread count.
+
+It is also the faster of the two at the planner's batch sizes: torch spends most of a batch-16
+call in per-operator overhead, numpy in the few large products (``benchmarks/sampler_numerics.py``).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+
+from ditree_gym import numerics as nx
+
+#: Map-encoder outputs kept per network, keyed by the map's bytes. A tree's edges see the same
+#: local maps over and over (open floor, a corridor at the same heading); the encoder is a pure
+#: function of the map, so a hit returns the same bits it would compute.
+MAP_CACHE_SIZE = 4096
+
+
+def _np(t) -> np.ndarray:
+    return t.detach().cpu().numpy().astype(np.float64) if hasattr(t, "detach") else np.asarray(t, dtype=np.float64)
+
+
+def _conv3x3(x: np.ndarray, layer: nx.ExactLinear, out: int) -> np.ndarray:
+    """Same-padded 3x3 convolution of ``x`` (B, H, W, C), channels last -> (B, H, W, out), as one
+    exact product of patches. ``layer``'s weight is torch's (out, C, 3, 3) reordered to (out, 3, 3, C)
+    (:func:`_patch_weight`), so that a patch is the 9 neighbours' channel vectors side by side and
+    needs no transpose."""
+    b, h, w, c = x.shape
+    p = np.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
+    cols = np.concatenate([p[:, dy:dy + h, dx:dx + w] for dy in range(3) for dx in range(3)], axis=3)
+    return layer(cols.reshape(b * h * w, 9 * c)).reshape(b, h, w, out)
+
+
+def _patch_weight(weight: np.ndarray) -> np.ndarray:
+    """torch's conv weight (out, C, 3, 3) as (out, 9 C) in :func:`_conv3x3`'s patch order (dy, dx, c)."""
+    return weight.transpose(0, 2, 3, 1).reshape(len(weight), -1)
+
+
+def _maxpool2(x: np.ndarray) -> np.ndarray:
+    """2 x 2 max pooling of (B, H, W, C)."""
+    b, h, w, c = x.shape
+    return x.reshape(b, h // 2, 2, w // 2, 2, c).max(axis=(2, 4))
+
+
+class PortableFlowNet:
+    """:class:`~ditree_gym.sampler.model.FlowNet`'s forward pass in portable numpy; built with :meth:`from_torch`."""
+
+    def __init__(self, tensors: dict, config: dict):
+        t = {k: _np(v) for k, v in tensors.items()}
+        lin = lambda name: nx.ExactLinear(t[f"{name}.weight"], t.get(f"{name}.bias"))  # noqa: E731
+        self.config = dict(config)
+        self.chunk, self.action_dim = int(config["chunk"]), int(config["action_dim"])
+        self.time_features = int(config["time_features"])
+        self.conv1_out, self.conv2_out = t["map_encoder.net.0.weight"].shape[0], t["map_encoder.net.3.weight"].shape[0]
+        self.conv1 = nx.ExactLinear(_patch_weight(t["map_encoder.net.0.weight"]), t["map_encoder.net.0.bias"])
+        self.conv2 = nx.ExactLinear(_patch_weight(t["map_encoder.net.3.weight"]), t["map_encoder.net.3.bias"])
+        self.map_fc = lin("map_encoder.net.7")
+        self.cond1, self.cond2 = lin("cond_encoder.0"), lin("cond_encoder.2")
+        self.embed1, self.embed2 = lin("embed.0"), lin("embed.2")
+        self.inp, self.out = lin("inp"), lin("out")
+        n_blocks = int(config["blocks"])
+        self.blocks = [(lin(f"blocks.{i}.fc1"), lin(f"blocks.{i}.fc2")) for i in range(n_blocks)]
+        # Every block's FiLM reads the same embedding: one product for all of them (one large BLAS
+        # call is cheaper than four small ones at the planner's batch sizes).
+        self.films = nx.ExactLinear(np.concatenate([t[f"blocks.{i}.film.weight"] for i in range(n_blocks)]),
+                                    np.concatenate([t[f"blocks.{i}.film.bias"] for i in range(n_blocks)]))
+        self.out_scale, self.out_shift = t["out_norm.weight"], t["out_norm.bias"]
+        # Frequencies of the sinusoidal time features: exp(k * -ln(1000) / (half - 1)), portably.
+        half = self.time_features // 2
+        self.freqs = nx.exp(np.arange(half, dtype=np.float64) * (-6.907755278982137 / max(1, half - 1)))
+        self._map_cache: OrderedDict[bytes, np.ndarray] = OrderedDict()
+        self._conv1_table = None
+
+    @classmethod
+    def from_torch(cls, net) -> "PortableFlowNet":
+        """The portable twin of a torch :class:`~ditree_gym.sampler.model.FlowNet` (same weights)."""
+        return cls(net.state_dict(), net.config)
+
+    # ----- the pieces of FlowNet, one for one ------------------------------------------------------
+    def _conv1_silu(self, maps: np.ndarray) -> np.ndarray:
+        """SiLU of the first convolution, (B, 20, 20) -> (B, 20, 20, 16). An occupancy map is binary,
+        so each output is one of 512 values per channel, one per 3 x 3 neighbourhood: looked up.
+        The table is :func:`_conv3x3`'s own arithmetic on each pattern (an exact product of a 0/1
+        patch is the same sum of quantised weights in any batch), so a lookup has the bits the
+        convolution would have; a map that is not binary is convolved."""
+        if not np.all((maps == 0) | (maps == 1)):
+            return nx.silu(_conv3x3(maps[..., None], self.conv1, self.conv1_out))
+        if self._conv1_table is None:
+            patterns = ((np.arange(512)[:, None] >> np.arange(9)[None]) & 1).astype(np.float64)  # (512, 9)
+            self._conv1_table = nx.silu(self.conv1(patterns))  # (512, 16)
+        b, h, w = maps.shape
+        p = np.pad(maps, ((0, 0), (1, 1), (1, 1))).astype(np.int64)
+        code = sum(p[:, dy:dy + h, dx:dx + w] << (3 * dy + dx) for dy in range(3) for dx in range(3))
+        return self._conv1_table[code]
+
+    def _encode_maps(self, maps: np.ndarray) -> np.ndarray:
+        x = _maxpool2(self._conv1_silu(maps))
+        x = _maxpool2(nx.silu(_conv3x3(x, self.conv2, self.conv2_out)))
+        # torch flattens (C, H, W): the linear layer's columns are in that order
+        return nx.silu(self.map_fc(x.transpose(0, 3, 1, 2).reshape(len(x), -1)))
+
+    def map_features(self, maps: np.ndarray) -> np.ndarray:
+        """(B, 20, 20) occupancy -> (B, map_features), through the cache of maps seen before (the
+        :data:`MAP_CACHE_SIZE` most recently used; a row's encoding never depends on the batch, so a
+        cached one has the bits a fresh one would)."""
+        maps = np.ascontiguousarray(maps, dtype=np.float64)
+        keys = [m.tobytes() for m in maps]
+        cache, found = self._map_cache, {}
+        for k in keys:
+            if k in cache and k not in found:
+                cache.move_to_end(k)
+                found[k] = cache[k]
+        first = {}
+        for i, k in enumerate(keys):  # a batch may hold the same new map twice: encode it once
+            if k not in found:
+                first.setdefault(k, i)
+        if first:
+            for k, f in zip(first, self._encode_maps(maps[list(first.values())])):
+                found[k] = cache[k] = f
+            while len(cache) > MAP_CACHE_SIZE:
+                cache.popitem(last=False)
+        return np.stack([found[k] for k in keys])
+
+    def context(self, cond: np.ndarray, maps: np.ndarray) -> np.ndarray:
+        """The flow-time-independent embedding of normalised ``cond`` (B, C) and ``maps`` (B, 20, 20)."""
+        c = nx.silu(self.cond2(nx.silu(self.cond1(cond))))
+        return np.concatenate([c, self.map_features(maps)], axis=1)
+
+    def time_embedding(self, t: np.ndarray) -> np.ndarray:
+        sin, cos = nx.sin_cos(100.0 * np.asarray(t, dtype=np.float64)[:, None] * self.freqs[None])
+        return np.concatenate([sin, cos], axis=1)
+
+    def denoise(self, u: np.ndarray, t: np.ndarray, context: np.ndarray) -> np.ndarray:
+        """The predicted clean chunk (B, chunk, 8) from normalised ``u`` (B, chunk, 8) at flow times ``t`` (B,)."""
+        e = self.embed2(nx.silu(self.embed1(np.concatenate([context, self.time_embedding(t)], axis=1))))
+        h = self.inp(u.reshape(len(u), -1))
+        width = h.shape[1]
+        films = self.films(e)
+        for i, (fc1, fc2) in enumerate(self.blocks):
+            scale, shift = films[:, 2 * i * width:(2 * i + 1) * width], films[:, (2 * i + 1) * width:(2 * i + 2) * width]
+            y = nx.layer_norm(h) * (1.0 + scale) + shift
+            h = h + fc2(nx.silu(fc1(nx.silu(y))))
+        h = nx.layer_norm(h) * self.out_scale + self.out_shift
+        return self.out(h).reshape(len(u), self.chunk, self.action_dim)
+
+    def velocity(self, u: np.ndarray, t: np.ndarray, context: np.ndarray) -> np.ndarray:
+        """``du/dt`` toward the predicted chunk, as :meth:`FlowNet.velocity`."""
+        return (self.denoise(u, t, context) - u) / np.maximum(1.0 - t, 1e-3)[:, None, None]
