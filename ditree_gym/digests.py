@@ -8,8 +8,8 @@ table was last written, with the machine that made them. ``tests/test_digests.py
 on whatever machine runs the suite, so CI anywhere catches a divergence.
 
 Both use portable numerics (:mod:`ditree_gym.numerics`): the sampler as the ``flow`` proposer, the
-H-Graph tracker's expert as shipped (post-processing revision 3). ``python -m ditree_gym.digests --write`` rewrites the
-table (do so only when a planner, numerics or post-processing revision changes, and say so);
+H-Graph tracker's expert as shipped (post-processing revision 3).
+``python -m ditree_gym.digests --write`` rewrites the table (do so only when a planner, numerics or post-processing revision changes, and say so);
 ``python -m ditree_gym.digests`` checks this machine against it.
 """
 
@@ -33,12 +33,12 @@ FORMAT = "ditree-gym-digests-v1"
 
 #: Short plans: every scenario, the paper's baseline candidate, a budget of edges (not seconds, so
 #: that the run is the same on a slow machine). 24 edges is one and a half rounds of the 16-edge
-#: batch: every code path of the search (refill, collision, completion) runs, in about a second.
+#: batch: every code path of the search (refill, collision, completion) runs, in 2-3 CPU-seconds.
 PLAN_SEED, PLAN_DGB, PLAN_ITERATIONS = 42, 0.85, 24
 
-#: Fusions: H-Graph with the portable expert tracker on three committed factorial pools (each
-#: successful candidate replayed from its compact file), chosen for their sizes: few, medium and
-#: many bridge candidates.
+#: Fusions: H-Graph, as ``study --from`` runs it, on three committed factorial pools (each
+#: successful candidate replayed from its compact file): a corridor, free-standing shapes and boxes,
+#: each fused in 15-25 CPU-seconds.
 FUSIONS = ("Narrow", "Shapes2", "Boxes2")
 POOL_ROOT = Path(__file__).resolve().parent.parent / "results" / "study" / "factorial"
 

@@ -4,13 +4,10 @@ is no study: each is named and refused or rebuilt, never shown, and nothing is w
 can be right. Each test fails on the code before issue 20 (the "before" of its docstring)."""
 
 import json
-import math
 import pathlib
 import shutil
-import warnings
 from pathlib import Path
 
-import numpy as np
 import pytest
 from conftest import SMALL_MAP
 
