@@ -7,7 +7,7 @@ products of image patches) is :func:`~ditree_gym.numerics.exact_matmul`, every r
 elementwise operations. It agrees with the torch network to float32 precision (the equivalence test
 pins it) and, unlike it, gives the same bits under any CPU, BLAS kernel or thread count.
 
-It costs more: 1.85x the torch network's CPU time per call at the planner's batch of 16, mostly the
+It costs more: 1.8x the torch network's CPU time per call at the planner's batch of 16, mostly the
 float64 products (``benchmarks/numerics.py``, ``results/numerics/numerics.md``). Two things keep it
 down: the four blocks' FiLM layers are one product, and the map encoder's first convolution is a
 table lookup over the 512 binary 3 x 3 neighbourhoods, with encoded maps cached.
