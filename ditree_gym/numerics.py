@@ -56,6 +56,18 @@ MAX_INPUT_BITS = 30
 
 _TWO53 = 2.0 ** 53
 
+#: How a learned network is evaluated: ``"portable"`` (this module: the same bits everywhere) or
+#: ``"torch"`` (its float32 torch form, whose kernels follow the CPU). The sampler and the expert
+#: both take one of these.
+NUMERICS = ("portable", "torch")
+
+
+def check_numerics(numerics) -> str:
+    """``numerics`` when it is one of :data:`NUMERICS`, else a ValueError naming the choices."""
+    if numerics not in NUMERICS:
+        raise ValueError(f"numerics must be one of {', '.join(map(repr, NUMERICS))}, got {numerics!r}")
+    return numerics
+
 
 class QuantizedWeights:
     """A weight matrix ``W`` (K, N) stored as integers ``Wq`` times ``2^-bits``, ready for :func:`exact_matmul`.

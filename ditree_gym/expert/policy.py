@@ -22,6 +22,7 @@ import torch
 from torch import nn
 
 from ditree_gym.expert.goal_env import ACT_DIM, OBS_DIM, OBS_LAYOUT, expert_observation
+from ditree_gym.numerics import check_numerics
 
 #: Folder of the shipped artifact.
 ASSET_DIR: str = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "expert")
@@ -30,8 +31,6 @@ META_NAME: str = "expert.json"
 FORMAT_VERSION: int = 1
 
 _ACTIVATIONS = {"ReLU": nn.ReLU, "Tanh": nn.Tanh, "ELU": nn.ELU}
-#: How the policy is evaluated (see :meth:`ExpertPolicy.load`).
-NUMERICS = ("torch", "portable")
 
 
 class ExpertLoadError(RuntimeError):
@@ -102,8 +101,7 @@ class ExpertPolicy:
 
     def __init__(self, sb3_policy, mean: np.ndarray, var: np.ndarray, clip: float, epsilon: float, meta: dict,
                  numerics: str = "torch"):
-        if numerics not in NUMERICS:
-            raise ValueError(f"numerics must be one of {NUMERICS}, got {numerics!r}")
+        check_numerics(numerics)
         self.policy = sb3_policy.eval()
         self.mean = np.asarray(mean, dtype=np.float64)
         self.std = np.sqrt(np.asarray(var, dtype=np.float64) + epsilon)

@@ -29,19 +29,14 @@ from ditree_gym.sampler.params import ACTION_HORIZON, EULER_STEPS, HISTORY
 
 FORMAT = "ditree-gym-flow-v1"
 
-#: How a sampler evaluates its network. ``"portable"`` (the default): numpy with exact matrix
-#: products and elementwise elementary functions (:mod:`ditree_gym.numerics`), the same bits on
-#: every machine and under any thread setting. ``"torch"``: the float32 torch network the model was
-#: trained as, whose kernels follow the CPU; every result committed before the portable path
+#: How a sampler evaluates its network (:data:`ditree_gym.numerics.NUMERICS`). ``"portable"`` (the
+#: default): numpy with exact matrix products and elementwise elementary functions, the same bits
+#: on every machine and under any thread setting. ``"torch"``: the float32 torch network the model
+#: was trained as, whose kernels follow the CPU; every result committed before the portable path
 #: existed was planned with it (their proposer identity has no ``numerics`` entry).
-NUMERICS = ("portable", "torch")
+NUMERICS = nx.NUMERICS
 DEFAULT_NUMERICS = "portable"
-
-
-def check_numerics(numerics) -> str:
-    if numerics not in NUMERICS:
-        raise ValueError(f"numerics must be one of {', '.join(map(repr, NUMERICS))}, got {numerics!r}")
-    return numerics
+check_numerics = nx.check_numerics
 
 
 def numerics_identity(numerics: str) -> dict:
@@ -96,6 +91,14 @@ def _read_meta(path: Path) -> dict:
     if meta.get("history", HISTORY) != HISTORY:
         raise SamplerLoadError(f"{path}: history {meta.get('history')!r}, this code conditions on {HISTORY} states")
     return meta
+
+
+def _euler_schedule(lam: float, steps: int) -> list[tuple[float, float]]:
+    """``(t, dt)`` of each Euler step over the flow-time interval ``[1 - lam, 1]``: ``ceil(lam * steps)``
+    equal steps (at least one), so a full generation (lam = 1) takes ``steps`` of them."""
+    n = max(1, math.ceil(lam * steps))
+    dt = lam / n
+    return [(1.0 - lam + i * dt, dt) for i in range(n)]
 
 
 def check_refinement(rs) -> float:
@@ -249,13 +252,9 @@ class FlowSampler:
         else:
             prior = self.normalizer.actions(torch.as_tensor(warm, dtype=torch.float32))
             u = (1 - lam) * prior + lam * eps
-        t0 = 1.0 - lam
-        n = max(1, math.ceil(lam * steps))
-        dt = lam / n
         context = self.net.context(self.normalizer.cond(c), m)
-        for i in range(n):
-            t = torch.full((b,), t0 + i * dt)
-            u = u + dt * self.net.velocity(u, t, context)
+        for t, dt in _euler_schedule(lam, steps):
+            u = u + dt * self.net.velocity(u, torch.full((b,), t), context)
         return self.normalizer.unactions(u).clamp(-1.0, 1.0).double().numpy()
 
     def _sample_portable(self, cond, maps, generator, warm, lam, steps, shape) -> np.ndarray:
@@ -267,13 +266,9 @@ class FlowSampler:
         net, norm = self.portable_net, self._normalizer_arrays()
         eps = generator.standard_normal(shape, dtype=np.float32).astype(np.float64)
         u = eps if warm is None else (1 - lam) * ((warm - norm["action_mean"]) / norm["action_std"]) + lam * eps
-        t0 = 1.0 - lam
-        n = max(1, math.ceil(lam * steps))
-        dt = lam / n
         context = net.context((cond.astype(np.float64) - norm["cond_mean"]) / norm["cond_std"], maps)
-        for i in range(n):
-            t = np.full(len(u), t0 + i * dt)
-            u = u + dt * net.velocity(u, t, context)
+        for t, dt in _euler_schedule(lam, steps):
+            u = u + dt * net.velocity(u, np.full(len(u), t), context)
         # Rounded to float32, as the torch loop's output is: a correctly rounded (portable) step, and
         # compact result files keep float32 actions when that is exact (half the bytes).
         return np.clip(u * norm["action_std"] + norm["action_mean"], -1.0, 1.0).astype(np.float32).astype(np.float64)
