@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     from ditree_gym._io import write_csv, write_json, write_text
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.hybrid import hybridize
-    from ditree_gym.planners import make_agent
+    from ditree_gym.agents import make_agent
     from ditree_gym.planners.results import PlanResult
     from ditree_gym.planners.rrt import Budget
     from ditree_gym.study.analysis import markdown_table
@@ -89,14 +89,20 @@ def main(argv=None) -> int:
 
 
 def _plan_parallel(agent, scen, budget, out: Path, workers: int) -> None:
-    """Plan the agent's candidates on ``workers`` processes with the study's runner pieces (resumable)."""
-    from ditree_gym.study.runner import run_local, study_tasks, task_state
+    """Plan the agent's missing candidates as plan jobs on ``workers`` processes (the one runner; resumable).
 
-    tasks = study_tasks("factorial", agent, budget, [scen], out)
-    todo = [t for t in tasks if task_state(t, agent) == "todo"]
-    print(f"{len(tasks) - len(todo)} candidates saved, {len(todo)} to plan", file=sys.stderr, flush=True)
-    for row in run_local(todo, workers):
-        print(f"{row['label']}: {row['status']} {row.get('length')}", file=sys.stderr, flush=True)
+    ``out/<scenario>/<label>``, as the study's folders: the fusion then loads them in-process."""
+    from ditree_gym import runner
+    from ditree_gym.study.runner import study_jobs
+    from ditree_gym.agents.registry import reuse_plan
+
+    def show(done):
+        if not done.reused:
+            print(f"{done.job.key}: {done.sidecar['status']} {done.sidecar.get('length')}", file=sys.stderr, flush=True)
+
+    res = runner.run_all(study_jobs(agent, budget, [scen]), out, workers=workers, reuse=reuse_plan, on_done=show,
+                         progress=False)
+    print(f"{res['reused']} candidates saved, {res['made']} planned", file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":

@@ -46,7 +46,7 @@ def _drive(scenario, controller, max_steps: int, label: str):
     """Run ``controller(qpos, qvel, xy) -> action`` from the scenario's start through the true dynamics."""
     from ditree_gym.envs.dynamics import AntDynamics
     from ditree_gym.envs.validity import StateValidity
-    from ditree_gym.hybrid import Candidate
+    from ditree_gym.hybrid import PoolTrajectory
 
     dyn = AntDynamics()
     validity = StateValidity(scenario.maze, scenario.goal_xy)
@@ -61,7 +61,7 @@ def _drive(scenario, controller, max_steps: int, label: str):
         status = prop.status
         if status != "running":
             break
-    return Candidate(np.array(actions), np.array(states), success=status == "goal", label=label, meta={"status": status})
+    return PoolTrajectory(np.array(actions), np.array(states), success=status == "goal", label=label, meta={"status": status})
 
 
 def open_room_pool():
@@ -101,9 +101,9 @@ def navigator_pool(name: str, runs: int):
 
 def folder_pool(folder: Path, scenario_name: str | None):
     from ditree_gym.envs.scenarios import get_scenario
-    from ditree_gym.hybrid import load_pool
+    from ditree_gym.hybrid import load_trajectories
 
-    pool = load_pool(folder)
+    pool = load_trajectories(folder)
     baseline, found = None, scenario_name
     for meta_name in ("pool.json", "summary.json"):
         path = folder / meta_name

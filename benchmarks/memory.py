@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from ditree_gym.planners import make_agent
+    from ditree_gym.agents import make_agent
     from ditree_gym.planners.rrt import Budget
 
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

@@ -1,10 +1,10 @@
 """Planner benchmark: the baseline configuration on every scenario x seed (a benchmark, not a test).
 
     python benchmarks/planner.py [--proposer flow|uniform] [--budget 120] [--scenarios Narrow Shapes2 ...]
-                                 [--seeds 42 142 242] [--workers 2] [--out runs/benchmarks/planner]
+                                 [--seeds 42 142 242] [--clock cpu|wall] [--workers 2] [--out runs/benchmarks/planner]
 
 Each run is the baseline agent (``planners/baseline.toml``: DGB 0.85, RS 1) with the given seed and
-proposer, on one torch thread, for ``--budget`` wall-clock seconds. Per run it reports success, time
+proposer, on one torch thread, for ``--budget`` seconds on ``--clock`` (cpu by default, as the study). Per run it reports success, time
 to the first solution, iterations (edges attempted), tree size, path length and the time breakdown
 (proposer / physics / replay check / rest), and the rates (edges/s, env steps/s). Results go to
 ``<out>/<proposer>/``: every run's result files (``<scenario>/<label>.{npz,json}``, so a rerun skips
@@ -16,38 +16,25 @@ the machine: compare runs made with the same ``--workers``).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-DEFAULT_SCENARIOS = ["RandXLargeEasy", "Boxes", "Boxes2", "Boxes3", "Narrow", "Shapes", "Shapes2", "RandLarge2",
-                     "RandLarge3", "RandXLarge2", "RandXLarge3", "RandHugeEasy", "RandHugeMedium", "RandHugeMedium2",
-                     "RaceTrack"]
 COLUMNS = ["scenario", "seed", "proposer", "success", "time_to_solution", "wall_time", "iterations", "tree_size",
            "length", "steps", "proposer_s", "physics_s", "replay_s", "rest_s", "edges_per_s", "env_steps_per_s",
            "edges_kept", "edges_collided", "edges_flipped"]
 
 
-def run_one(scenario: str, seed: int, proposer: str, budget: float, out: str) -> dict:
-    """One baseline run (in a worker process); returns its table row."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
-
-    torch.set_num_threads(1)
-    from ditree_gym.planners import make_agent
-
-    agent = make_agent("baseline", proposer=proposer, seed=seed, progress=False)
-    res = agent.plan(scenario, budget, out=out)
-    tb, st = res.time_breakdown, res.stats
-    search = max(1e-9, res.wall_time - tb["replay"])
+def row_of(scenario: str, seed: int, proposer: str, res: dict) -> dict:
+    """The table row of one run, from its sidecar (:meth:`~ditree_gym.planners.results.PlanResult.summary`)."""
+    tb, st = res["time_breakdown"], res["stats"]
+    search = max(1e-9, res["wall_time"] - tb["replay"])
     return {
-        "scenario": scenario, "seed": seed, "proposer": proposer, "success": bool(res.success),
-        "time_to_solution": None if res.time_to_solution is None else round(res.time_to_solution, 3),
-        "wall_time": round(res.wall_time, 3), "iterations": res.iterations, "tree_size": res.tree_size,
-        "length": round(res.length, 3) if res.success else None, "steps": res.steps,
+        "scenario": scenario, "seed": seed, "proposer": proposer, "success": bool(res["success"]),
+        "time_to_solution": None if res["time_to_solution"] is None else round(res["time_to_solution"], 3),
+        "wall_time": round(res["wall_time"], 3), "iterations": res["iterations"], "tree_size": res["tree_size"],
+        "length": round(res["length"], 3) if res["success"] else None, "steps": res["steps"],
         "proposer_s": round(tb["proposer"], 3), "physics_s": round(tb["physics"], 3), "replay_s": round(tb["replay"], 3),
-        "rest_s": round(tb["rest"], 3), "edges_per_s": round(res.iterations / search, 2),
+        "rest_s": round(tb["rest"], 3), "edges_per_s": round(res["iterations"] / search, 2),
         "env_steps_per_s": round(st.get("env_steps", 0) / search, 1), "edges_kept": st.get("edges_kept"),
         "edges_collided": st.get("edges_collided"), "edges_flipped": st.get("edges_flipped"),
     }
@@ -56,8 +43,11 @@ def run_one(scenario: str, seed: int, proposer: str, budget: float, out: str) ->
 def write_tables(rows: list[dict], folder: Path, config: dict) -> None:
     from ditree_gym._io import write_csv, write_json
 
-    rows = sorted(rows, key=lambda r: (DEFAULT_SCENARIOS.index(r["scenario"]) if r["scenario"] in DEFAULT_SCENARIOS
-                                       else len(DEFAULT_SCENARIOS), r["scenario"], r["seed"]))
+    from ditree_gym.bench import table_scenarios
+
+    order = table_scenarios()
+    rows = sorted(rows, key=lambda r: (order.index(r["scenario"]) if r["scenario"] in order else len(order),
+                                       r["scenario"], r["seed"]))
     write_csv(folder / "planner.csv", rows, COLUMNS)
     write_json(folder / "planner.json", {"config": config, "runs": rows})
 
@@ -79,10 +69,14 @@ def print_table(rows: list[dict]) -> None:
 
 
 def main(argv=None) -> int:
+    from ditree_gym.bench import table_scenarios
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--proposer", choices=["flow", "flow-torch", "uniform"], default="flow")
-    parser.add_argument("--budget", type=float, default=120.0, help="wall-clock seconds per run (default 120)")
-    parser.add_argument("--scenarios", nargs="+", default=DEFAULT_SCENARIOS)
+    parser.add_argument("--budget", type=float, default=120.0, help="seconds per run (default 120)")
+    parser.add_argument("--clock", choices=["wall", "cpu"], default="cpu",
+                        help="what --budget counts: cpu (default, as the study) or wall")
+    parser.add_argument("--scenarios", nargs="+", default=table_scenarios())
     parser.add_argument("--seeds", nargs="+", type=int, default=[42, 142, 242])
     parser.add_argument("--workers", type=int, default=1, help="runs side by side, one process each (default 1)")
     parser.add_argument("--out", default="runs/benchmarks/planner")
@@ -90,44 +84,42 @@ def main(argv=None) -> int:
     if args.budget <= 0 or args.workers < 1:
         parser.error("--budget must be positive and --workers at least 1")
 
+    from ditree_gym import runner
+    from ditree_gym.agents import make_agent
+    from ditree_gym.agents.registry import plan_job_of, reuse_plan
     from ditree_gym.envs.scenarios import get_scenario
-    from ditree_gym.planners import load_preset, proposer_factory
+    from ditree_gym.planners import Budget, load_preset, proposer_factory
     from ditree_gym.planners.proposer import ProposerUnavailable
 
-    for name in args.scenarios:
-        get_scenario(name)  # fail on an unknown name before anything runs
-    try:  # and on a proposer that cannot be built here (e.g. no trained sampler shipped)
+    scenarios = [get_scenario(name) for name in args.scenarios]  # an unknown name fails before anything runs
+    try:  # and a proposer that cannot be built here (e.g. no trained sampler shipped)
         proposer_factory(args.proposer)[1](load_preset("baseline")["params"].get("rs", 1.0))
     except ProposerUnavailable as err:
         print(f"planner benchmark: {err}", file=sys.stderr)
         return 2
     folder = Path(args.out) / args.proposer
-    config = {"proposer": args.proposer, "budget": args.budget, "agent": "baseline", "workers": args.workers,
-              "scenarios": args.scenarios, "seeds": args.seeds, "torch_threads": 1}
-    jobs = [(s, seed) for s in args.scenarios for seed in args.seeds]
+    budget = Budget(args.budget, None, args.clock)
+    config = {"proposer": args.proposer, "budget": args.budget, "clock": args.clock, "agent": "baseline",
+              "workers": args.workers, "scenarios": args.scenarios, "seeds": args.seeds, "torch_threads": 1}
+    jobs, seed_of = [], {}
+    for sc in scenarios:
+        for seed in args.seeds:
+            agent = make_agent("baseline", proposer=args.proposer, seed=seed, progress=False)
+            cand = agent.candidates()[0]
+            jobs.append(plan_job_of(agent, sc, cand, budget, f"{sc.name}/{cand.label}"))
+            seed_of[jobs[-1].key] = seed
     rows: list[dict] = []
-    from tqdm.auto import tqdm
 
-    bar = tqdm(total=len(jobs), desc=f"planner benchmark ({args.proposer})", unit="run")
-    try:
-        if args.workers == 1:
-            for s, seed in jobs:
-                rows.append(run_one(s, seed, args.proposer, args.budget, str(folder)))
-                write_tables(rows, folder, config)
-                bar.update()
-        else:
-            import multiprocessing as mp
+    def add(done):
+        scenario = done.job.key.split("/", 1)[0]
+        rows.append(row_of(scenario, seed_of[done.job.key], args.proposer, done.sidecar))
+        write_tables(rows, folder, config)
 
-            with ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn")) as pool:
-                futures = [pool.submit(run_one, s, seed, args.proposer, args.budget, str(folder)) for s, seed in jobs]
-                for fut in as_completed(futures):
-                    rows.append(fut.result())
-                    write_tables(rows, folder, config)
-                    bar.update()
-    except KeyboardInterrupt:
+    res = runner.run_all(jobs, folder, workers=args.workers, reuse=reuse_plan, on_done=add,
+                         desc=f"planner benchmark ({args.proposer})")
+    print(f"planner benchmark: {res['reused']} runs reused, {res['made']} planned", file=sys.stderr)
+    if res["interrupted"]:
         print(f"\ninterrupted; {len(rows)} finished runs kept in {folder} (rerun to resume)", file=sys.stderr)
-    finally:
-        bar.close()
     write_tables(rows, folder, config)
     print_table(sorted(rows, key=lambda r: (r["scenario"], r["seed"])))
     print(f"\nwrote {folder / 'planner.csv'} and {folder / 'planner.json'}")

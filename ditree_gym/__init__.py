@@ -17,7 +17,8 @@ if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "egl"
 
 from ditree_gym.envs import MazeError, MazeMap, Scenario, get_scenario, load_scenarios, make_scenario
-from ditree_gym.envs.registration import ENV_REVISION, register_all
+from ditree_gym.envs.registration import register_all
+from ditree_gym.params import ENV_REVISION
 
 ENV_IDS = tuple(register_all())
 

@@ -6,10 +6,12 @@ import contextlib
 import csv
 import dataclasses
 import hashlib
+import io
 import json
 import math
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -151,40 +153,75 @@ def _temp_beside(path: Path) -> Path:
     return Path(tmp)
 
 
-def write_pair(npz, arrays: dict, sidecar, meta_of) -> tuple[Path, Path]:
+#: The zip timestamp of every npz member: fixed, so that equal arrays encode to equal bytes
+#: (numpy's savez stamps the current time, so two saves of one array differ in their bytes and checksum).
+_ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
+
+
+def npz_bytes(arrays: dict) -> bytes:
+    """``arrays`` as the bytes of a compressed ``.npz`` that :func:`numpy.load` reads, deterministically.
+
+    The members are written as :func:`numpy.savez_compressed` writes them (``<name>.npy``, deflate,
+    zip64), in the dict's order, but with a fixed timestamp and creator: the bytes depend on the
+    arrays alone (and on zlib's version, which fixes its deflate output), so every writer (a worker
+    process, a Ray node, the driver) gives the same file. No pickled objects.
+    """
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, value in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.create_system = 3  # unix, on every platform (ZipInfo says 0 on Windows)
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+    return buf.getvalue()
+
+
+def write_pair(npz, arrays: "dict | bytes | None", sidecar, meta_of) -> tuple[Path | None, Path]:
     """Write ``arrays`` to ``npz`` and the JSON object ``meta_of(sha256 of the npz)`` to ``sidecar``, as a pair.
 
-    Both are written in full to temporaries first; only then the old sidecar (if any) is removed,
-    the npz renamed into place and the sidecar last. A failure while writing (a full disk, a
-    read-only folder) leaves the previous pair as it was and no temporary: a :class:`SaveError`
-    naming the file. A sidecar on disk thus always has its own arrays beside it; a lone npz is an
-    interrupted save, which readers name. The sidecar records its content checksum
-    (:data:`SIDECAR_SHA256`).
+    The one writer of every result, fused result and runner product. ``arrays``: a dict of arrays
+    (encoded by :func:`npz_bytes`), the bytes :func:`npz_bytes` already made (a worker encodes, the
+    driver writes), or None for a JSON-only product (``meta_of(None)``; an older npz beside it is
+    removed). Both files are written in full to temporaries first; only then the old sidecar (if
+    any) is removed, the npz renamed into place and the sidecar last. A failure while writing (a
+    full disk, a read-only folder) leaves the previous pair as it was and no temporary: a
+    :class:`SaveError` naming the file. A sidecar on disk thus always has its own arrays beside it;
+    a lone npz is an interrupted save, which readers name. The sidecar records its content checksum
+    (:data:`SIDECAR_SHA256`). Returns ``(npz or None, sidecar)``.
     """
     npz, sidecar = Path(npz), Path(sidecar)
+    data = npz_bytes(arrays) if isinstance(arrays, dict) else arrays
     temps: list[Path] = []
     try:
-        npz.parent.mkdir(parents=True, exist_ok=True)
-        tmp_npz = _temp_beside(npz)
-        temps.append(tmp_npz)
+        sidecar.parent.mkdir(parents=True, exist_ok=True)
+        tmp_npz = None
+        if data is not None:
+            tmp_npz = _temp_beside(npz)
+            temps.append(tmp_npz)
+            tmp_npz.write_bytes(data)
         tmp_json = _temp_beside(sidecar)
         temps.append(tmp_json)
-        np.savez_compressed(tmp_npz, **arrays)
-        meta = json_safe(meta_of(sha256_file(tmp_npz)))
+        meta = json_safe(meta_of(None if data is None else hashlib.sha256(data).hexdigest()))
+        meta.pop(SIDECAR_SHA256, None)
         meta[SIDECAR_SHA256] = content_sha256(meta)
         tmp_json.write_text(json.dumps(meta, indent=2, allow_nan=False) + "\n")
         for t in temps:
             os.chmod(t, 0o666 & ~_umask())
         sidecar.unlink(missing_ok=True)  # from here on, the old pair is no longer a result
-        os.replace(tmp_npz, npz)
+        if tmp_npz is not None:
+            os.replace(tmp_npz, npz)
         os.replace(tmp_json, sidecar)
+        if data is None:
+            npz.unlink(missing_ok=True)  # an older pair's arrays are not this JSON-only product's
     except OSError as err:
         raise SaveError(f"cannot save the result {sidecar.with_suffix('')} ({err.strerror or err}"
                         f"{'' if not err.filename else ': ' + str(err.filename)}); it is not saved and no partial file is left") from None
     finally:
         for t in temps:
             t.unlink(missing_ok=True)
-    return npz, sidecar
+    return (None if data is None else npz), sidecar
 
 
 def is_temp_file(path) -> bool:

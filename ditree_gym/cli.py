@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, read_json_object, write_json
+from ditree_gym._io import atomic_path, write_json
 
 
 def cmd_scenarios(args) -> int:
@@ -101,8 +101,8 @@ def cmd_rollout(args) -> int:
 
 def cmd_plan(args) -> int:
     from ditree_gym.envs.scenarios import get_scenario
-    from ditree_gym.planners import AGENTS, hgraph_names, make_agent
-    from ditree_gym.planners.artifacts import result_row, write_artifacts
+    from ditree_gym.agents import AGENTS, hgraph_names, make_agent
+    from ditree_gym.agents.artifacts import result_row, write_artifacts
     from ditree_gym.planners.results import PlanResult, PoolResult, result_paths
     from ditree_gym.planners.rrt import Budget
 
@@ -135,6 +135,11 @@ def cmd_plan(args) -> int:
         if (args.agent in AGENTS and AGENTS[args.agent].pool) or args.agent in hgraph_names():
             raise ValueError(f"--seed applies to single-run agents; {args.agent!r} takes its seeds from its preset in planners/")
         overrides["seed"] = args.seed
+    for flag, key in (("revision", "revision"), ("physics_threads", "physics_threads")):
+        if getattr(args, flag) is not None:
+            if args.agent.startswith("ompl-"):
+                raise ValueError(f"--{flag.replace('_', '-')} applies to DiTree agents; {args.agent!r} is OMPL's planner")
+            overrides[key] = getattr(args, flag)
     agent = make_agent(args.agent, **overrides)
     if given is None:  # the preset's budget, counted on --clock
         if agent.budget is None:
@@ -183,9 +188,9 @@ def _post_shortcut(scenario, result, out: Path, agent_name: str, rounds: int | N
     (:func:`~ditree_gym.hybrid.core.made_with`) is reused, as planning resumes."""
     import hashlib
 
-    from ditree_gym.hybrid import HybridResult, ShortcutConfig, shortcut
+    from ditree_gym.hybrid import ShortcutConfig, shortcut
     from ditree_gym.hybrid.core import made_with
-    from ditree_gym.hybrid.result import HybridResultError, gain_pct
+    from ditree_gym.hybrid.result import gain_pct, saved_hybrid
     from ditree_gym.planners.results import PoolResult
     from ditree_gym.render import plot_trajectories, write_rollout_video
 
@@ -196,14 +201,7 @@ def _post_shortcut(scenario, result, out: Path, agent_name: str, rounds: int | N
     config = ShortcutConfig() if rounds is None else ShortcutConfig(rounds=rounds)
     made_from = {"input_actions_sha256": digest, "agent": agent_name, "made_with": made_with(config)}
     stem = out / scenario.name / f"{agent_name}+shortcut"
-    done = None
-    if stem.with_suffix(".json").is_file():
-        try:
-            side = read_json_object(stem.with_suffix(".json"), "shortcut result")
-            if all(side.get(k) == v for k, v in made_from.items()):
-                done = HybridResult.load(stem, scenario=scenario)
-        except (HybridResultError, ValueError) as err:
-            print(f"ditree-gym: {err}; shortcutting again", file=sys.stderr)
+    done = saved_hybrid(stem, made_from, scenario=scenario)
     if done is None:
         done = shortcut(source, scenario, config)
         done.save(stem, extra=made_from)
@@ -260,9 +258,10 @@ def cmd_study(args) -> int:
 
 def cmd_video(args) -> int:
     """Videos from saved results, without planning: one per result, or with --compare one grid."""
+    from ditree_gym.agents.saved import load_saved, saved_results, scenario_of
     from ditree_gym.hybrid.result import HybridResult
     from ditree_gym.render import (VIDEO_EVERY, check_video_path, comparison_frames, frame_count, hybrid_frames,
-                                   load_saved, plan_frames, saved_results, scenario_of, write_video)
+                                   plan_frames, write_video)
 
     every = VIDEO_EVERY if args.every is None else args.every
     for name, value, low in (("--every", every, 1), ("--height", args.height, 64), ("--limit", args.limit, 1)):
@@ -449,6 +448,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "flow-torch: the same model as float32 torch (what the committed study was planned with; "
                         "its bits follow the CPU); uniform: classical uniform controls "
                         "(default: the preset's, flow for the DiTree agents)")
+    p.add_argument("--revision", type=int, choices=[1, 2], default=None,
+                   help="planner revision of DiTree agents (default: the preset's, 1, the paper's and the committed "
+                        "study's; 2 grows the tree one edge at a time and retires nodes whose edges keep failing, "
+                        "several times faster on the benchmark mazes: see planners/params.py); part of a run's identity")
+    p.add_argument("--physics-threads", type=int, default=None,
+                   help="threads stepping a round's edges in revision 1 (default 1; the result is the same)")
     p.add_argument("--out", default="runs/plan", help="output folder; a rerun resumes, skipping finished runs")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads outside the search (H-Graph and shortcut tracking); the search itself always "

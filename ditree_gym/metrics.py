@@ -10,13 +10,19 @@ the within-class Fréchet spread. All coordinates are maze units in the world fr
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Sequence
+from typing import Protocol, Sequence
 
 import numpy as np
 from scipy import ndimage
 
-if TYPE_CHECKING:  # only for annotations: envs imports this module, so no run-time import back
-    from ditree_gym.envs.maze import MazeMap
+
+class MazeLike(Protocol):
+    """What the obstacle functions read of a maze (a :class:`~ditree_gym.envs.maze.MazeMap` has it):
+    metrics sit below envs, which import them, so they name the two members they use, not the class."""
+
+    walls: np.ndarray  # (H, W) bool, True = wall, row 0 at the top
+
+    def cell_to_xy(self, rc) -> np.ndarray: ...  # (row, col) -> (2,) xy, maze units, world
 
 
 def _as_points(xy, what: str) -> np.ndarray:
@@ -77,7 +83,7 @@ def free_obstacles(walls) -> list[np.ndarray]:
     return [g.astype(np.int64) for g in groups]
 
 
-def obstacle_anchor(cells, maze: "MazeMap") -> np.ndarray:
+def obstacle_anchor(cells, maze: MazeLike) -> np.ndarray:
     """One point strictly inside an obstacle, from which its h-signature ray is cast.
 
     ``cells``: (k, 2) int (row, col) cells of one obstacle (an entry of :func:`free_obstacles`).
@@ -95,7 +101,7 @@ def obstacle_anchor(cells, maze: "MazeMap") -> np.ndarray:
     return np.asarray(maze.cell_to_xy(nearest), dtype=float)
 
 
-def obstacle_anchors(maze: "MazeMap") -> np.ndarray:
+def obstacle_anchors(maze: MazeLike) -> np.ndarray:
     """Anchors of all free-standing obstacles of ``maze``, in :func:`free_obstacles` order: (K, 2) xy, maze units, world."""
     anchors = [obstacle_anchor(c, maze) for c in free_obstacles(maze.walls)]
     return np.array(anchors, dtype=float).reshape(-1, 2)

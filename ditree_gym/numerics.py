@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 import platform
 import sys
 
@@ -100,22 +101,55 @@ def exact_matmul(x: np.ndarray, w: QuantizedWeights) -> np.ndarray:
     depends only on that row's values, so a row's result is the same on every machine *and* in any
     batch: the sampler's answer to one query never depends on the other queries beside it (nor
     does a cached map encoding on the batch it was first computed in).
+
+    Written for few numpy calls (a planner makes about 30 of these per sampler call, at batch 1 to
+    16, where each call's fixed cost is comparable to the product): one reduction gives the row
+    maxima and, through them, the NaN / inf check; scalings are in place. The operations on every
+    element are those of the reference formulation (``tests/test_speed_equivalence.py`` pins it).
     """
     x = np.asarray(x, dtype=np.float64)
-    if x.size and not np.all(np.isfinite(x)):
+    if not x.shape[-1]:
+        return np.zeros(x.shape[:-1] + (w.shape[1],))
+    top = np.maximum.reduce(np.abs(x), axis=-1)  # NaN and inf propagate into the row maximum
+    if top.ndim == 0 or top.size == 1:
+        # One row (the planner's batch 1): the scaling in Python floats, the same IEEE operations
+        # as the array form below (a product, a division, frexp's exponent), without array calls.
+        t = float(top.reshape(-1)[0]) if top.size else 0.0
+        if not math.isfinite(t):
+            raise ValueError("exact_matmul: the input holds NaN or inf")
+        a = MAX_INPUT_BITS
+        if w.colsum > 0 and t > 0:
+            a = min(a, math.frexp(_TWO53 / (t * w.colsum))[1] - 2)
+        xq = x * math.ldexp(1.0, a)
+        np.rint(xq, out=xq)
+        y = xq @ w.q
+        y *= math.ldexp(1.0, -(a + w.bits))
+        return y
+    top = top[..., None]
+    if not np.isfinite(top).all():
         raise ValueError("exact_matmul: the input holds NaN or inf")
-    top = np.max(np.abs(x), axis=-1, keepdims=True) if x.shape[-1] else np.zeros(x.shape[:-1] + (1,))
-    a = np.full(top.shape, MAX_INPUT_BITS, dtype=np.int64)
     if w.colsum > 0:
-        # Largest a with 2^a * top * colsum < 2^53 (rounding may add half a unit per entry: keep a bit spare).
-        busy = top > 0
-        room = np.frexp(_TWO53 / np.where(busy, top * w.colsum, 1.0))[1].astype(np.int64) - 2
-        a = np.where(busy, np.minimum(a, room), a)
+        # Largest a with 2^a * top * colsum < 2^53 (rounding may add half a unit per entry: keep a
+        # bit spare). An all-zero row takes a = MAX_INPUT_BITS, as any a gives it the same zeros.
+        denom = top * w.colsum
+        busy = denom > 0
+        idle = not busy.all()
+        if idle:
+            denom[~busy] = 1.0
+        a = np.frexp(_TWO53 / denom)[1].astype(np.int64)
+        a -= 2
+        np.minimum(a, MAX_INPUT_BITS, out=a)
+        if idle:
+            a[~busy] = MAX_INPUT_BITS
+    else:
+        a = np.full(top.shape, MAX_INPUT_BITS, dtype=np.int64)
     # Powers of two built from their exponent bits: exact scalings (|a| and |a + bits| stay far
     # inside the normal range), cheaper than ldexp.
-    up = ((a + 1023) << 52).view(np.float64)
-    down = ((1023 - a - w.bits) << 52).view(np.float64)
-    return (np.rint(x * up) @ w.q) * down
+    xq = x * ((a + 1023) << 52).view(np.float64)
+    np.rint(xq, out=xq)
+    y = xq @ w.q
+    y *= ((1023 - w.bits - a) << 52).view(np.float64)
+    return y
 
 
 class ExactLinear:
@@ -129,31 +163,42 @@ class ExactLinear:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         y = exact_matmul(x, self.w)
-        return y if self.b is None else y + self.b
+        if self.b is not None:
+            y += self.b  # in place: y + b, elementwise, the same bits
+        return y
 
 
 def tree_sum(x: np.ndarray, axis: int = -1) -> np.ndarray:
     """Sum along ``axis`` in a fixed pairwise order (zero-padded to a power of two), elementwise adds only."""
-    x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1)
+    x = np.asarray(x, dtype=np.float64)
+    if axis not in (-1, x.ndim - 1):
+        x = np.moveaxis(x, axis, -1)
     n = x.shape[-1]
     if n == 0:
         return np.zeros(x.shape[:-1])
     width = 1 << (n - 1).bit_length()
-    if width != n:
-        x = np.concatenate([x, np.zeros(x.shape[:-1] + (width - n,))], axis=-1)
-    while x.shape[-1] > 1:
-        half = x.shape[-1] // 2
-        x = x[..., :half] + x[..., half:]
-    return x[..., 0]
+    # One scratch buffer, halved in place level by level: the additions (and the +0.0 padding) of
+    # the reference form, without an array per level.
+    buf = np.zeros(x.shape[:-1] + (width,))
+    buf[..., :n] = x
+    while width > 1:
+        width //= 2
+        np.add(buf[..., :width], buf[..., width : 2 * width], out=buf[..., :width])
+    return buf[..., 0]
 
 
 def layer_norm(x: np.ndarray, eps: float = 1e-5) -> np.ndarray:
     """``(x - mean) / sqrt(var + eps)`` over the last axis (biased variance, as torch's LayerNorm)."""
     n = x.shape[-1]
-    mean = tree_sum(x) / n
+    mean = tree_sum(x)
+    mean /= n
     d = x - mean[..., None]
-    var = tree_sum(d * d) / n
-    return d / np.sqrt(var + eps)[..., None]
+    var = tree_sum(d * d)
+    var /= n
+    var += eps
+    np.sqrt(var, out=var)
+    d /= var[..., None]
+    return d
 
 
 # ----- elementary functions ------------------------------------------------------------------------
@@ -168,26 +213,43 @@ _EXP_COEF = [1.0 / float(np.prod(np.arange(1, k + 1), dtype=np.float64)) for k i
 
 def exp(x: np.ndarray) -> np.ndarray:
     """``e^x`` elementwise (arguments clipped to [-708, 708])."""
-    x = np.clip(np.asarray(x, dtype=np.float64), -708.0, 708.0)
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 0:
+        return exp(x.reshape(1)).reshape(())
+    x = np.maximum(x, -708.0)  # np.clip's values (NaN kept), without its Python-level wrapper
+    np.minimum(x, 708.0, out=x)
     k = np.rint(x * _LOG2E)
-    r = (x - k * _LN2_HI) - k * _LN2_LO
-    p = np.full_like(r, _EXP_COEF[-1])
-    for c in reversed(_EXP_COEF[:-1]):
-        p = p * r + c
+    t = k * _LN2_HI
+    r = np.subtract(x, t, out=x)  # x is this function's own copy
+    np.multiply(k, _LN2_LO, out=t)
+    r -= t
+    # Horner from the top coefficient, in place: p = c10; p = p * r + c for c = c9 .. c0.
+    p = r * _EXP_COEF[-1]
+    p += _EXP_COEF[-2]
+    for c in reversed(_EXP_COEF[:-2]):
+        p *= r
+        p += c
     # p * 2^k with 2^k built from its exponent bits: exact (p in [0.7, 1.5], |k| <= 1021, so no
     # overflow or subnormal), the same bits as np.ldexp at a tenth of its cost.
-    return p * ((k.astype(np.int64) + 1023) << 52).view(np.float64)
+    ki = k.astype(np.int64)
+    ki += 1023
+    ki <<= 52
+    p *= ki.view(np.float64)
+    return p
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
     """``1 / (1 + e^-x)`` elementwise."""
-    return 1.0 / (1.0 + exp(-np.asarray(x, dtype=np.float64)))
+    e = exp(np.negative(np.asarray(x, dtype=np.float64)))
+    e += 1.0
+    return np.divide(1.0, e, out=e)
 
 
 def silu(x: np.ndarray) -> np.ndarray:
     """``x * sigmoid(x)`` elementwise (torch's SiLU)."""
     x = np.asarray(x, dtype=np.float64)
-    return x * sigmoid(x)
+    s = sigmoid(x)
+    return np.multiply(x, s, out=s)
 
 
 def tanh(x: np.ndarray) -> np.ndarray:

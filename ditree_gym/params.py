@@ -58,6 +58,11 @@ CONTROL_DT: float = 0.01 * FRAME_SKIP
 LOCAL_MAP_SIZE: int = 20
 LOCAL_MAP_RESOLUTION: float = 0.5
 
+#: The revision of the environments' semantics (dynamics, spaces, rewards, episode ends): bumped
+#: whenever they change, carried in each environment's ``metadata["revision"]`` and recorded by every
+#: saved result (see ``ditree_gym/envs/registration.py`` and the CHANGELOG).
+ENV_REVISION: int = 1
+
 #: Episode limit of the registered environments (10,000 steps = 500 s simulated). Generous on
 #: purpose: the longest trajectory the paper reports is about 2,300 states, and a planned
 #: trajectory replayed through ``evaluate_policy`` must never be cut off by the time limit.

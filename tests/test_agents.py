@@ -10,21 +10,13 @@ from conftest import SMALL_MAP, counting_factory
 from ditree_gym.cli import main
 from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import make_scenario
+from ditree_gym.agents import AGENTS, Baseline, ClassicalRRT, DGBOnly, Factorial, ResultClash, RSSweep, SeedOnly, make_agent
 from ditree_gym.planners import (
-    AGENTS,
-    Baseline,
-    ClassicalRRT,
-    DGBOnly,
-    Factorial,
     PlanResult,
     PoolResult,
     ProposerUnavailable,
-    ResultClash,
-    RSSweep,
-    SeedOnly,
     UniformControlProposer,
     list_presets,
-    make_agent,
     proposer_factory,
 )
 
@@ -236,3 +228,26 @@ def test_plan_command_pool_and_errors(tmp_path, capsys):
     ]:
         assert main(argv + ["--out", str(tmp_path / "x"), "--no-progress"]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_the_planner_revision_is_an_agent_setting_and_part_of_each_runs_identity(tmp_path):
+    """Revision 2 (one edge at a time, planners/params.py) is opt-in: an agent records it, its runs
+    are other runs than revision 1's (never reused for them), and OMPL agents' jobs ignore it."""
+    from ditree_gym.agents.registry import plan_job
+    from ditree_gym.planners import Budget
+
+    tiny = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
+    assert make_agent("baseline").revision == 1 and make_agent("baseline").batch == 16
+    fast = make_agent("baseline", proposer="uniform", revision=2, seed=1)
+    assert fast.batch == 1 and fast.config()["planner_revision"] == 2
+    res = fast.plan(tiny, iterations=300, out=tmp_path)
+    assert res.params["planner_revision"] == 2 and res.params["batch"] == 1
+    with pytest.raises(ResultClash, match="planner_revision: saved 2, now None"):
+        make_agent("baseline", proposer="uniform", seed=1).plan(tiny, iterations=300, out=tmp_path)
+    with pytest.raises(ValueError, match="revision 2 grows one edge at a time"):
+        make_agent("baseline", revision=2, batch=4)
+    with pytest.raises(ValueError, match="revision must be one of"):
+        make_agent("baseline", revision=3)
+    agent = make_agent("ompl-rrt")
+    kwargs = agent.job_kwargs("Narrow", agent.candidates()[0], Budget(None, 5, "cpu"))
+    assert kwargs["revision"] == 1 and plan_job(**kwargs)[1]["params"]["agent"] == "ompl-rrt"

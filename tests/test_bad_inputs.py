@@ -18,7 +18,7 @@ from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
 from ditree_gym.envs.dynamics import ant_layout
 from ditree_gym.envs.maze import MazeError, MazeMap
 from ditree_gym.envs.scenarios import make_scenario
-from ditree_gym.hybrid import Candidate, HybridResult, PoolError, load_pool, save_pool
+from ditree_gym.hybrid import HybridResult, PoolError, PoolTrajectory, load_trajectories, save_pool
 from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, MAZE_SCALE, SUCCESS_RADIUS
 from ditree_gym.sampler import FlowProposer, FlowSampler, SamplerLoadError
 from ditree_gym.sampler.sampler import ASSET_DIR
@@ -97,7 +97,7 @@ def test_good_arguments_still_build_and_are_stored_as_given():
 
 def test_a_thin_disk_is_accepted_by_the_env_but_refused_by_the_planners():
     # Below the ant's reach, wall-free propagation is no longer exact (params.COLLISION_RADIUS).
-    from ditree_gym.planners.agents import resolve_problem
+    from ditree_gym.agents import resolve_problem
 
     env = gym.make("DiTreeAntMaze-Shapes2", collision_radius=0.5)
     assert env.unwrapped.validity.collision_radius == 0.5
@@ -267,7 +267,7 @@ def test_a_damaged_hybrid_sidecar_names_the_file(tmp_path, edit):
 
 def _saved_candidate(folder, name="a", **kwargs):
     actions, snapshots = _small_trajectory()
-    return Candidate(actions, snapshots, label=name, **kwargs).save(folder / name)
+    return PoolTrajectory(actions, snapshots, label=name, **kwargs).save(folder / name)
 
 
 @pytest.mark.parametrize("damage", [b"", b"not a zip", "truncated"])
@@ -276,7 +276,7 @@ def test_a_damaged_candidate_npz_names_the_file(tmp_path, damage):
     npz = tmp_path / "a.npz"
     npz.write_bytes(npz.read_bytes()[:100] if damage == "truncated" else damage)
     with pytest.raises(PoolError, match=r"a\.npz"):
-        Candidate.load(tmp_path / "a")
+        PoolTrajectory.load(tmp_path / "a")
 
 
 @pytest.mark.parametrize("edit", [
@@ -293,17 +293,17 @@ def test_a_damaged_candidate_sidecar_names_the_file(tmp_path, edit):
     _edit_json(side, edit)
     # Before: "params": null loaded as meta {"params": None}, "success": "no" as True, a list as AttributeError.
     with pytest.raises(PoolError, match=r"a\.json"):
-        Candidate.load(tmp_path / "a")
+        PoolTrajectory.load(tmp_path / "a")
 
 
 def test_a_planner_sidecar_with_params_still_loads(tmp_path):
     side = _saved_candidate(tmp_path)
     _edit_json(side, lambda m: {"success": True, "params": {"seed": 42}, "arrays": "a.npz"})
-    cand = Candidate.load(tmp_path / "a")
+    cand = PoolTrajectory.load(tmp_path / "a")
     assert cand.meta == {"params": {"seed": 42}} and cand.label == "a" and cand.success is True
 
 
-def test_load_pool_ignores_the_temporaries_of_a_killed_write(tmp_path):
+def test_load_trajectories_ignores_the_temporaries_of_a_killed_write(tmp_path):
     _saved_candidate(tmp_path, "a")
     _saved_candidate(tmp_path, "b")
     # What atomic_path leaves behind when the writer is killed: .{stem}.XXXX{suffix}, possibly half-written.
@@ -311,20 +311,20 @@ def test_load_pool_ignores_the_temporaries_of_a_killed_write(tmp_path):
     (tmp_path / ".b.q8w1z0.npz").write_bytes(b"")
     (tmp_path / ".b.q8w1z0.json").write_text("{")
     # Before: BadZipFile / EOFError from the hidden files.
-    assert [c.label for c in load_pool(tmp_path)] == ["a", "b"]
+    assert [c.label for c in load_trajectories(tmp_path)] == ["a", "b"]
 
 
-def test_load_pool_names_a_damaged_index(tmp_path):
+def test_load_trajectories_names_a_damaged_index(tmp_path):
     actions, snapshots = _small_trajectory()
-    save_pool(tmp_path / "pool", [Candidate(actions, snapshots, label="a")])
+    save_pool(tmp_path / "pool", [PoolTrajectory(actions, snapshots, label="a")])
     index = tmp_path / "pool" / "pool.json"
     index.write_text(index.read_text()[:20])
     with pytest.raises(PoolError, match=r"pool\.json"):
-        load_pool(tmp_path / "pool")
+        load_trajectories(tmp_path / "pool")
     index.write_text(json.dumps({"candidates": ["../a"]}))
     with pytest.raises(PoolError, match=r"pool\.json.*file names"):
-        load_pool(tmp_path / "pool")
+        load_trajectories(tmp_path / "pool")
     (tmp_path / "study").mkdir()
     (tmp_path / "study" / "summary.json").write_text(json.dumps({"results": [{"label": None}]}))
     with pytest.raises(PoolError, match=r"summary\.json"):
-        load_pool(tmp_path / "study")
+        load_trajectories(tmp_path / "study")

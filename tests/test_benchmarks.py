@@ -1,33 +1,21 @@
-"""The benchmark scripts' own logic (benchmarks/*.py are scripts, loaded here from their files):
+"""The benchmarks' own logic (:mod:`ditree_gym.bench`; benchmarks/*.py are thin scripts over it):
 the peers benchmark's per-planner seeds, its clock, its compact resumable runs."""
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 from conftest import SMALL_MAP
 
+from ditree_gym._io import SIDECAR_SHA256
+from ditree_gym.bench import ompl_steps, peer_pools, peers
 from ditree_gym.envs.scenarios import make_scenario
 from ditree_gym.planners import Budget, KinodynamicRRT, UniformControlProposer
 
-BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
 
 
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCHMARKS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def peers():
-    return _script("peers")
-
-
-def test_planner_seeds_are_parsed_and_bad_ones_named(peers):
+def test_planner_seeds_are_parsed_and_bad_ones_named():
     planners = ["ditree", "ompl-rrt"]
     assert peers.parse_planner_seeds(["ompl-rrt=42", "ditree=1,2"], planners) == {"ompl-rrt": [42], "ditree": [1, 2]}
     for bad, message in ((["ompl-kpiece=42"], "PLANNER one of"), (["ompl-rrt"], "expected PLANNER=SEED"),
@@ -50,7 +38,7 @@ def test_times_are_read_on_the_budgets_clock():
         res.clock_times("cpu")
 
 
-def test_the_peers_benchmark_saves_compact_runs_and_resumes_them(peers, tmp_path, capsys):
+def test_the_peers_benchmark_saves_compact_runs_and_resumes_them(tmp_path, capsys):
     out = tmp_path / "peers"
     args = ["--planners", "rrt", "--scenarios", "Shapes2", "--seeds", "5", "--budget", "1", "--clock", "cpu",
             "--workers", "1", "--out", str(out)]
@@ -70,7 +58,7 @@ def test_the_peers_benchmark_saves_compact_runs_and_resumes_them(peers, tmp_path
     assert "rrt: seeds [5, 6] only" in summary and "CPU seconds" in summary
 
 
-def test_the_ompl_log_is_read_by_ompls_own_benchmark_reader(peers, tmp_path):
+def test_the_ompl_log_is_read_by_ompls_own_benchmark_reader(tmp_path):
     """The ``ompl/<scenario>.log`` files are for OMPL's tools: its reader must load them into the Planner
     Arena database with every run and the values we wrote, a success's time being its time to solution."""
     import sqlite3
@@ -104,39 +92,38 @@ def test_peer_pools_fuse_committed_runs_and_reuse_a_row_only_while_it_is_current
 
     import ditree_gym.hybrid
 
-    pools = _script("peer_pools")
     committed = Path(__file__).resolve().parent.parent / "results" / "peers" / "runs" / "ditree" / "Shapes2"
     peers_dir = tmp_path / "peers"
     shutil.copytree(committed, peers_dir / "runs" / "ditree" / "Shapes2")
     args = ["--peers", str(peers_dir), "--planners", "ditree", "--out", str(tmp_path / "pools")]
-    assert pools.main(args) == 0
+    assert peer_pools.main(args) == 0
     saved = tmp_path / "pools" / "rows" / "ditree-Shapes2.json"
     row = json.loads(saved.read_text())["row"]
     assert row["candidates"] == 3 and row["hgraph_over_bound"] <= row["best_over_bound"]
     assert row["fallback"] == bool(row["fallback_reason"])
     csv_header = (tmp_path / "pools" / "peer_pools.csv").read_text().splitlines()[0]
-    assert csv_header.split(",") == pools.COLUMNS
+    assert csv_header.split(",") == peer_pools.COLUMNS
 
     def no_fusion(*a, **k):
         raise AssertionError("fused again")
 
     monkeypatch.setattr(ditree_gym.hybrid, "hybridize", no_fusion)
-    assert pools.main(args) == 0  # current: read back, not fused again
+    assert peer_pools.main(args) == 0  # current: read back, not fused again
     capsys.readouterr()
     older = json.loads(saved.read_text())
-    older["format"] = pools.ROW_FORMAT - 1  # a row written before a field was added is made again
+    older.pop(SIDECAR_SHA256)  # written as the committed rows were, before sidecars had a checksum
+    older["format"] = peer_pools.ROW_FORMAT - 1  # a row written before a field was added is made again
     saved.write_text(json.dumps(older))
     with pytest.raises(AssertionError, match="fused again"):
-        pools.main(args)
+        peer_pools.main(args)
     with pytest.raises(SystemExit):  # no peers benchmark there: a clear error, not a traceback
-        pools.main(["--peers", str(tmp_path / "nothing"), "--out", str(tmp_path / "pools")])
+        peer_pools.main(["--peers", str(tmp_path / "nothing"), "--out", str(tmp_path / "pools")])
     assert "no runs/ folder" in capsys.readouterr().err
 
 
 def test_the_ompl_steps_benchmark_accounts_for_every_simulated_step(tmp_path, capsys):
-    steps = _script("ompl_steps")
     out = tmp_path / "steps"
-    assert steps.main(["--planners", "rrt", "kpiece", "--scenarios", "Narrow", "--budget", "2", "--workers", "1",
+    assert ompl_steps.main(["--planners", "rrt", "kpiece", "--scenarios", "Narrow", "--budget", "2", "--workers", "1",
                        "--out", str(out)]) == 0
     rows = _read_csv(out / "ompl_steps.csv")
     assert [r["planner"] for r in rows] == ["rrt", "kpiece"]
@@ -147,10 +134,10 @@ def test_the_ompl_steps_benchmark_accounts_for_every_simulated_step(tmp_path, ca
     assert "served / simulated" in (out / "ompl_steps.md").read_text()
     capsys.readouterr()
     with pytest.raises(SystemExit):
-        steps.main(["--budget", "0", "--out", str(out)])
+        ompl_steps.main(["--budget", "0", "--out", str(out)])
     assert "--budget must be positive" in capsys.readouterr().err
     with pytest.raises(ValueError, match="SST cannot be constructed"):  # named before any planning
-        steps.main(["--planners", "sst", "--out", str(out)])
+        ompl_steps.main(["--planners", "sst", "--out", str(out)])
 
 
 def _read_csv(path):

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from ditree_gym.study import StudyError, plan_study
-from ditree_gym.study import runner
+from ditree_gym import runner
 
 NO_RAY = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs ray (the test extra has it)")
 NO_OMPL = pytest.mark.skipif(importlib.util.find_spec("ompl") is None, reason="needs ompl (the test extra has it)")
@@ -135,77 +135,8 @@ def test_a_real_ray_cluster_passes_the_check():
 
 
 # ----- W5: a worker killed mid-candidate ------------------------------------------------------------
-
-# A stand-in for runner.run_task, imported by reference in the spawned workers (so it must live in a
-# module of its own): a "die-once" task kills its worker the first time, "die-always" every time
-# (after the other tasks finished); the others return at once.
-_KILLER = '''
-import os, signal, time
-from pathlib import Path
-
-def task(t):
-    if t.label.startswith("die"):
-        marker = Path(t.stem + ".tried")
-        if t.label == "die-always" or not marker.exists():
-            marker.touch()
-            time.sleep(1.0)
-            os.kill(os.getpid(), signal.SIGKILL)
-    return {"label": t.label, "scenario": t.scenario, "worker": os.getpid()}
-
-def init():  # the runner's worker setup without its torch import (seconds per worker on a loaded machine)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-'''
-
-_DRIVER = '''
-import json, sys, warnings
-sys.path.insert(0, {folder!r})
-import killer
-from ditree_gym.study import runner
-runner.run_task, runner._worker_init = killer.task, killer.init
-tasks = [runner.Task("Narrow", 0, 0.0, None, None, 1, "cpu", "test", "uniform", 1, 1, {folder!r} + "/" + label)
-         for label in {labels!r}]
-done, error = [], None
-with warnings.catch_warnings(record=True) as caught:
-    warnings.simplefilter("always")
-    try:
-        for row in runner.run_local(tasks, 2):
-            done.append(row["label"])
-    except runner.StudyError as err:
-        error = str(err)
-print(json.dumps({{"done": done, "error": error, "warnings": [str(w.message) for w in caught]}}))
-'''
-
-
-def _run_killer(tmp_path: Path, labels: list[str]) -> tuple[dict, float]:
-    (tmp_path / "killer.py").write_text(_KILLER)
-    script = _DRIVER.format(folder=str(tmp_path), labels=labels)
-    t0 = time.perf_counter()
-    try:
-        proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=150,
-                              env=dict(os.environ, MUJOCO_GL="egl", OMP_NUM_THREADS="1"))
-    except subprocess.TimeoutExpired:
-        pytest.fail("the local pool hung after its worker was killed")
-    took = time.perf_counter() - t0
-    assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout.strip().splitlines()[-1]), took
-
-
-def test_a_killed_worker_loses_nothing_its_candidates_are_planned_again(tmp_path):
-    labels = ["ok-1", "die-once", "ok-2", "ok-3"]
-    out, took = _run_killer(tmp_path, labels)
-    assert out["error"] is None
-    assert sorted(out["done"]) == sorted(labels)  # every task once: the lost one retried, none twice
-    assert any("die-once" in w and "fresh pool" in w for w in out["warnings"]), out["warnings"]
-    print(f"killed worker, retried: {took:.1f} s")
-
-
-def test_a_candidate_that_always_kills_its_worker_is_named_after_bounded_retries(tmp_path):
-    out, took = _run_killer(tmp_path, ["ok-1", "ok-2", "die-always"])
-    assert sorted(out["done"]) == ["ok-1", "ok-2"]  # the others finished (and a study saves them)
-    assert out["error"] is not None and "Narrow/die-always" in out["error"], out
-    assert f"died (killed, or out of memory?) {runner.POOL_RESTARTS + 1} times" in out["error"]
-    assert "ok-1" not in out["error"] and "rerun" in out["error"]
-    print(f"always-killed worker, named: {took:.1f} s")
+# The study plans on ditree_gym.runner: its local pool's bounded restarts (a killed worker's jobs run
+# again in a fresh pool, a job that always kills its worker named) are tested in tests/test_runner.py.
 
 
 # ----- --workers: bounded, and no pool for nothing -------------------------------------------------------
@@ -217,12 +148,12 @@ def test_no_pool_and_no_ray_instance_is_started_when_nothing_is_left(monkeypatch
         raise AssertionError("a worker process was started with nothing to plan")
 
     monkeypatch.setattr(multiprocessing.process.BaseProcess, "start", no_process)
-    assert list(runner.run_local([], 2)) == []
+    assert list(runner._run_local([], 2, {})) == []
     if importlib.util.find_spec("ray") is not None:
         import ray
 
         monkeypatch.setattr(ray, "init", lambda *a, **k: (_ for _ in ()).throw(AssertionError("ray.init for nothing")))
-        assert list(runner.run_ray([], 2, None)) == []
+        assert list(runner._run_ray([], 2, None, {})) == []
 
 
 @pytest.mark.parametrize("workers, message", [
@@ -268,12 +199,14 @@ def saved(tmp_path):
 
 @pytest.fixture
 def nothing_loaded_or_rendered(monkeypatch):
+    import ditree_gym.agents.saved as saved
     import ditree_gym.render as render
 
     def refuse(*args, **kwargs):
         raise AssertionError("loaded or rendered before the output path was checked")
 
-    for name in ("load_saved", "plan_frames", "comparison_frames"):
+    monkeypatch.setattr(saved, "load_saved", refuse)
+    for name in ("plan_frames", "comparison_frames"):
         monkeypatch.setattr(render, name, refuse)
 
 
@@ -373,8 +306,8 @@ def test_set_snapshot_and_the_planning_paths_refuse_nan_naming_the_entries():
 def test_ompl_runs_end_without_nanobind_leak_reports(tmp_path):
     script = textwrap.dedent("""
         from ditree_gym.envs.scenarios import make_scenario
-        from ditree_gym.planners import make_agent
-        from ditree_gym.planners.ompl_peers import OMPLPlanner
+        from ditree_gym.agents import make_agent
+        from ditree_gym.planners.ompl import OMPLPlanner
 
         tiny = make_scenario([[1, 1, 1, 1, 1], [1, 0, 0, 0, 1], [1, 1, 1, 0, 1], [1, 0, 0, 0, 1], [1, 1, 1, 1, 1]],
                              (1, 1), (1, 2), name="Tiny")

@@ -11,8 +11,9 @@ from ditree_gym.envs.dynamics import AntDynamics, ant_layout
 from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import make_scenario
 from ditree_gym.envs.validity import StateValidity
-from ditree_gym.hybrid import (Candidate, ExpertTracker, HGraph, HybridResult, KinodynamicVerifier, PoolError, Verdict,
-                               align, gain_pct, hybridize, hybridize_xy, load_pool, prepare_pool, save_pool)
+from ditree_gym.hybrid import (ExpertTracker, HGraph, HybridResult, KinodynamicVerifier, PoolError, PoolTrajectory,
+                               Verdict, align, gain_pct, hybridize, hybridize_xy, load_trajectories, prepare_pool,
+                               save_pool)
 from ditree_gym.hybrid.params import DELTA
 from ditree_gym.metrics import path_length
 
@@ -84,7 +85,7 @@ def test_single_candidate_and_candidates_that_never_meet_give_the_best_candidate
 
 
 def test_geometric_pools_are_filtered_and_errors_are_clear():
-    failed = Candidate(np.zeros((len(ZIG_B) - 1, 8)), np.zeros((len(ZIG_B), 0)), ZIG_B, success=False, label="B")
+    failed = PoolTrajectory(np.zeros((len(ZIG_B) - 1, 8)), np.zeros((len(ZIG_B), 0)), ZIG_B, success=False, label="B")
     res = hybridize_xy([ZIG_A, failed])
     assert res.length == pytest.approx(ZIG_LENGTH) and res.dropped == [("B", "not successful")]
     with pytest.raises(PoolError, match="empty"):
@@ -180,7 +181,7 @@ def real_pool():
             actions.append(prop.actions[-1])
             if prop.status != "running":
                 break
-        pool.append(Candidate(np.array(actions), np.array(states), success=prop.status == "goal", label=label))
+        pool.append(PoolTrajectory(np.array(actions), np.array(states), success=prop.status == "goal", label=label))
     assert all(c.success for c in pool)
     return scenario, pool
 
@@ -240,13 +241,13 @@ def test_degenerate_real_pools_fall_back_to_the_best_candidate(real_pool):
     single = hybridize([a], scenario)
     assert single.fallback and "single" in single.fallback_reason and single.source == "A"
     assert np.array_equal(single.actions, a.actions) and single.length == pytest.approx(a.length)
-    twins = hybridize([a, Candidate(a.actions, a.snapshots, label="A again")], scenario, verify_replay=False)
+    twins = hybridize([a, PoolTrajectory(a.actions, a.snapshots, label="A again")], scenario, verify_replay=False)
     # Twins leave nothing to splice: either no bridge verifies, or one does (a bridge between two
     # nearby states of the same path) and the re-tracked route is no shorter. Either way the result
     # is the best candidate itself (which of the two depends on the tracker's last bits).
     assert twins.fallback and np.array_equal(twins.actions, a.actions)
     assert ("no bridge" in twins.fallback_reason and twins.bridges_verified == 0) or "not shorter" in twins.fallback_reason
-    failed = Candidate(pool[1].actions[:50], pool[1].snapshots[:51], success=False, label="B cut")
+    failed = PoolTrajectory(pool[1].actions[:50], pool[1].snapshots[:51], success=False, label="B cut")
     res = hybridize([failed, a], scenario, verify_replay=False)
     assert res.dropped == [["B cut", "not successful"]] and res.n_candidates == 2 and res.n_successful == 1
 
@@ -256,16 +257,16 @@ def test_pool_errors_are_clear(real_pool):
     with pytest.raises(PoolError, match="empty"):
         hybridize([], scenario)
     with pytest.raises(PoolError, match="no successful candidate"):
-        hybridize([Candidate(pool[0].actions, pool[0].snapshots, success=False)], scenario)
-    cut = Candidate(pool[0].actions[:40], pool[0].snapshots[:41], label="claims success")
+        hybridize([PoolTrajectory(pool[0].actions, pool[0].snapshots, success=False)], scenario)
+    cut = PoolTrajectory(pool[0].actions[:40], pool[0].snapshots[:41], label="claims success")
     with pytest.raises(PoolError, match="from the goal"):
         hybridize([cut], scenario)
     with pytest.raises(PoolError, match="actions must have shape"):
-        prepare_pool([Candidate(pool[0].actions[:, :4], pool[0].snapshots)])
+        prepare_pool([PoolTrajectory(pool[0].actions[:, :4], pool[0].snapshots)])
     moved = pool[1].snapshots.copy()
     moved[:, ant_layout().qpos.start] += 0.5
     with pytest.raises(PoolError, match="different state"):
-        prepare_pool([pool[0], Candidate(pool[1].actions, moved)])
+        prepare_pool([pool[0], PoolTrajectory(pool[1].actions, moved)])
     with pytest.raises(PoolError, match="not a candidate"):
         prepare_pool([object()])
 
@@ -286,29 +287,29 @@ def test_verifier_caches_prefixes(real_pool):
 def test_pool_folder_round_trip(real_pool, tmp_path):
     _, pool = real_pool
     save_pool(tmp_path / "pool", pool, meta={"scenario": "OpenRoom"})
-    back = load_pool(tmp_path / "pool")
+    back = load_trajectories(tmp_path / "pool")
     assert [c.label for c in back] == ["A", "B", "C"]
     assert all(np.array_equal(x.snapshots, y.snapshots) and np.array_equal(x.actions, y.actions) for x, y in zip(pool, back))
     with pytest.raises(PoolError, match="not found"):
-        load_pool(tmp_path / "nowhere")
+        load_trajectories(tmp_path / "nowhere")
     # A planner study's folder: candidates named by label, with dots (seed42-dgb0.15-rs1), no pool.json.
     for c, label in zip(pool, ("seed42-dgb0.15-rs1", "seed42-dgb0.5-rs1", "seed42-dgb0.85-rs1")):
-        Candidate(c.actions, c.snapshots, label=label).save(tmp_path / "study" / label)
-    assert [c.label for c in load_pool(tmp_path / "study")] == ["seed42-dgb0.15-rs1", "seed42-dgb0.5-rs1", "seed42-dgb0.85-rs1"]
+        PoolTrajectory(c.actions, c.snapshots, label=label).save(tmp_path / "study" / label)
+    assert [c.label for c in load_trajectories(tmp_path / "study")] == ["seed42-dgb0.15-rs1", "seed42-dgb0.5-rs1", "seed42-dgb0.85-rs1"]
 
 
 # ----- the H-Graph agent ---------------------------------------------------------------------------
 
 def _stub_pool_agent(scenario, trajectories, successes):
     """A pool agent that 'plans' by returning the given trajectories (no planner runs)."""
-    from ditree_gym.planners import Agent, PlanResult, PoolResult
-    from ditree_gym.planners.agents import Candidate as Run
+    from ditree_gym.agents import Agent, RunSpec
+    from ditree_gym.planners import PlanResult, PoolResult
 
     class StubPool(Agent):
         name, pool = "stub", True
 
         def candidates(self):
-            return [Run(s, 0.85, 1.0) for s in (42, 142, 242)][: len(trajectories)]
+            return [RunSpec(s, 0.85, 1.0) for s in (42, 142, 242)][: len(trajectories)]
 
         def plan(self, problem, budget=None, *, iterations=None, out=None, progress=None):
             runs = [PlanResult(ok, "goal" if ok else "iterations", c.snapshots, c.actions, c.length, 0.0, None, 1, 1, {},
@@ -320,7 +321,7 @@ def _stub_pool_agent(scenario, trajectories, successes):
 
 
 def test_hgraph_agent_plans_the_pool_then_fuses_it(real_pool, tmp_path):
-    from ditree_gym.hybrid.agent import HGraphAgent, make_hgraph_agent
+    from ditree_gym.agents import HGraphAgent, make_hgraph_agent
 
     scenario, pool = real_pool
     agent = HGraphAgent(_stub_pool_agent(scenario, pool, [True] * 3), {"strategy": "alignment"})
@@ -355,8 +356,7 @@ def test_real_bridges_that_fail_are_removed_until_the_best_candidate_is_left(rea
 
 
 def test_make_agent_builds_the_hgraph_agents():
-    from ditree_gym.hybrid.agent import HGraphAgent
-    from ditree_gym.planners import agent_names, make_agent
+    from ditree_gym.agents import HGraphAgent, agent_names, make_agent
 
     agent = make_agent("hgraph-rs", proposer="uniform")
     assert isinstance(agent, HGraphAgent) and agent.name == "hgraph-rs" and agent.inner.name == "rs-sweep"
@@ -390,7 +390,7 @@ def test_hybrid_figure_marks_the_bridges_used(real_pool, fused, tmp_path):
 
 
 def test_hgraph_agent_ctrl_c_keeps_the_pool_and_fuses_nothing(real_pool):
-    from ditree_gym.hybrid.agent import HGraphAgent
+    from ditree_gym.agents import HGraphAgent
 
     scenario, pool = real_pool
     inner = _stub_pool_agent(scenario, pool, [True] * 3)
@@ -407,3 +407,33 @@ def test_hgraph_agent_ctrl_c_keeps_the_pool_and_fuses_nothing(real_pool):
         agent.plan(scenario)
     assert agent.result is None and agent.pool_results[scenario.name].interrupted
     assert agent.study([scenario], progress=False) == {}  # a study stops there, as for a pool agent
+
+
+def test_hgraph_agent_reuses_its_fused_result_only_while_candidates_and_config_are_unchanged(tmp_path, monkeypatch):
+    """The one reuse rule for fused results: planning resumes the pool, and fusing it again is
+    skipped while the saved fused result was made from the same candidate files by the same config."""
+    import ditree_gym.agents.hgraph as hgraph_module
+    from ditree_gym.agents import HGraphAgent
+    from conftest import SMALL_MAP
+
+    tiny = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
+    first = HGraphAgent("seed-only", proposer="uniform", seeds=(1, 2), dgb=0.5).plan(tiny, iterations=400, out=tmp_path)
+    side = tmp_path / "Tiny" / "hgraph-seed-only.json"
+    assert side.is_file() and first.n_candidates == 2
+    calls = []
+    real = hgraph_module.hybridize
+    monkeypatch.setattr(hgraph_module, "hybridize", lambda *a, **k: calls.append(1) or real(*a, **k))
+    again = HGraphAgent("seed-only", proposer="uniform", seeds=(1, 2), dgb=0.5).plan(tiny, iterations=400, out=tmp_path)
+    assert calls == [] and np.array_equal(again.actions, first.actions) and again.length == first.length
+    # Another H-Graph config is another fused result: fused again (and saved in place of the old one).
+    HGraphAgent("seed-only", {"drift_tolerance": 0.7}, proposer="uniform", seeds=(1, 2), dgb=0.5).plan(
+        tiny, iterations=400, out=tmp_path)
+    assert calls == [1]
+    # An edited fused sidecar is named and fused again, never shown.
+    meta = json.loads(side.read_text())
+    meta["length"] = 1.0
+    side.write_text(json.dumps(meta))
+    with pytest.warns(UserWarning, match="edited after it was saved"):
+        HGraphAgent("seed-only", {"drift_tolerance": 0.7}, proposer="uniform", seeds=(1, 2), dgb=0.5).plan(
+            tiny, iterations=400, out=tmp_path)
+    assert calls == [1, 1]

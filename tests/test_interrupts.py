@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from ditree_gym.planners.agents import make_agent
+from ditree_gym.agents import make_agent
 
 SCENARIO = "Narrow"
 ITERATIONS = "3"

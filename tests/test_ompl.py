@@ -1,4 +1,4 @@
-"""OMPL's control planners as peers (ditree_gym/planners/ompl_peers.py): construction, honesty of their
+"""OMPL's control planners as peers (ditree_gym/planners/ompl.py, the agents in ditree_gym/agents/ompl.py): construction, honesty of their
 results, the propagator against the project's dynamics, determinism, and bad input."""
 
 import hashlib
@@ -16,10 +16,11 @@ from ditree_gym.envs.dynamics import AntDynamics, smooth_random_actions
 from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import make_scenario
 from ditree_gym.envs.validity import StateValidity
-from ditree_gym.planners import AGENTS, PlanResult, make_agent
-from ditree_gym.planners import ompl_peers
-from ditree_gym.planners.ompl_peers import (OMPL_AGENTS, OMPLPlanner, OMPLUnavailable, import_ompl, planner_class_name,
-                                            probe_planners)
+from ditree_gym.agents import AGENTS, make_agent
+from ditree_gym.agents.ompl import OMPL_AGENTS
+from ditree_gym.planners import PlanResult
+from ditree_gym.planners import ompl as ompl_planners
+from ditree_gym.planners.ompl import OMPLPlanner, OMPLUnavailable, import_ompl, planner_class_name, probe_planners
 from ditree_gym.planners.params import REPLAY_ATOL
 
 from conftest import SMALL_MAP
@@ -67,7 +68,7 @@ def test_which_control_planners_construct():
     # The module docstring says SST and PDST are unreachable with ompl 2.0.1; a wheel that binds them fails here.
     for cls in ("SST", "PDST"):
         assert "no constructor defined" in probe[cls]
-    assert ompl_peers.ompl_version() == ompl_peers.OMPL_VERSION
+    assert ompl_planners.ompl_version() == ompl_planners.OMPL_VERSION
 
 
 def test_every_ompl_agent_constructs_from_its_preset():
@@ -121,7 +122,7 @@ def test_a_missing_ompl_names_the_extra(monkeypatch):
 @needs_ompl
 def test_ompl_propagation_is_ant_dynamics_propagate():
     ob, oc, ou = import_ompl()
-    prob = ompl_peers._AntProblem(TINY, ob, oc)
+    prob = ompl_planners._AntProblem(TINY, ob, oc)
     dyn, validity = AntDynamics(), StateValidity(TINY.maze, TINY.goal_xy)
     root = dyn.initial_snapshot(TINY.start_xy)
     action = smooth_random_actions(np.random.default_rng(0), 1)[0]
@@ -157,7 +158,7 @@ def test_ompl_propagation_is_ant_dynamics_propagate():
     prob.si.propagate(prob.start_state(inside), control, 1, stepped)
     assert not prob.si.isValid(stepped)
     after = (prob.calls, prob.simulated_steps, prob.lookaheads, prob.first_step_failures)
-    assert np.subtract(after, before).tolist() == [1, ompl_peers.LOOKAHEAD_STEPS, 1, 1]
+    assert np.subtract(after, before).tolist() == [1, ompl_planners.LOOKAHEAD_STEPS, 1, 1]
 
 
 # ----- planning: honest results, determinism, files -------------------------------------------------
@@ -199,7 +200,7 @@ def test_a_seed_and_an_iteration_budget_fix_the_run_bit_for_bit():
     # A fresh process (where OMPL's generators start from scratch) gives the same run.
     here = Path(__file__).resolve().parent
     code = (f"import sys; sys.path.insert(0, {str(here)!r}); from test_ompl import TINY, _digest; "
-            "from ditree_gym.planners.ompl_peers import OMPLPlanner; "
+            "from ditree_gym.planners.ompl import OMPLPlanner; "
             "print('DIGEST', _digest(OMPLPlanner(TINY, 'rrt', seed=3).plan(120, iterations=60)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True,
                          cwd=here.parent).stdout
@@ -213,7 +214,7 @@ def test_a_replay_mismatch_is_reported_not_hidden(monkeypatch):
         rep.snapshots[1:] += 1e-6  # as if the env diverged from OMPL's states
         return rep
 
-    monkeypatch.setattr(ompl_peers, "replay", drifting_replay)
+    monkeypatch.setattr(ompl_planners, "replay", drifting_replay)
     seed, iterations = SOLVING["rrt"]
     with pytest.warns(UserWarning, match="replay_mismatch"):
         res = OMPLPlanner(TINY, "rrt", seed=seed).plan(120, iterations=iterations)
@@ -234,7 +235,7 @@ def test_an_ompl_agent_saves_resumes_and_acts(tmp_path):
     assert np.array_equal(loaded.actions, res.actions) and loaded.status == "goal"
     again = make_agent("ompl-est", seed=seed, progress=False).plan(TINY, iterations=iterations, out=tmp_path)
     assert again.wall_time == res.wall_time  # loaded, not planned again
-    from ditree_gym.planners import ResultClash
+    from ditree_gym.agents import ResultClash
 
     with pytest.raises(ResultClash):  # the same label by another planner is another run
         make_agent("ompl-rrt", seed=seed, progress=False).plan(TINY, iterations=iterations, out=tmp_path)

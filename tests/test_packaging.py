@@ -46,7 +46,7 @@ def test_installed_wheel_finds_its_data(wheel, tmp_path):
         "assert p.__file__.startswith(sys.argv[1]); ExpertPolicy.load(); "
         "from ditree_gym.sampler import FlowSampler; import ditree_gym.sampler.sampler as fs; "
         "assert fs.__file__.startswith(sys.argv[1]); assert FlowSampler.load().steering is not None; "
-        "from ditree_gym.planners import make_agent; make_agent('baseline'); print('ok')"
+        "from ditree_gym.agents import make_agent; make_agent('baseline'); print('ok')"
     )
     proc = subprocess.run([sys.executable, "-c", code, str(site)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -12,8 +12,8 @@ from conftest import SMALL_MAP, counting_factory as counting
 from ditree_gym._io import write_json
 from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import make_scenario
-from ditree_gym.planners import (Baseline, DGBOnly, PlanResult, PoolResult, ResultClash, ResultLoadError, SeedOnly,
-                                 make_agent)
+from ditree_gym.agents import Baseline, DGBOnly, ResultClash, SeedOnly, make_agent
+from ditree_gym.planners import PlanResult, PoolResult, ResultLoadError
 from ditree_gym.planners.results import candidate_label, exact_number, result_paths
 
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
@@ -46,7 +46,7 @@ def test_a_result_records_the_problem_proposer_and_revision_it_is_matched_on(tmp
     ident = saved.identity
     assert ident["problem"]["fingerprint"] == TINY.fingerprint and ident["env_revision"] == 1
     assert ident["proposer_identity"] == {"name": "uniform", "chunk": 64, "hold_steps": 8, "action_horizon": 64}
-    assert ident["budget_iterations"] == 2 and ident["budget_clock"] == "wall"
+    assert ident["budget_iterations"] == 2 and ident["budget_clock"] == "cpu"  # Budget defaults to cpu, as the command lines
     assert "agent" not in ident  # a candidate is the same run whichever agent asked for it
 
 

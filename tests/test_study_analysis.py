@@ -76,7 +76,7 @@ def test_a_fused_result_is_reused_only_while_its_inputs_are_unchanged(study_copy
     assert (study_copy / "factorial" / "Narrow" / "hgraph.json").stat().st_mtime_ns == stamp  # reused
     assert np.array_equal(first.actions, again.actions)
     saved = json.loads((study_copy / "factorial" / "Narrow" / "hgraph.json").read_text())
-    assert set(saved["inputs"]) == {c.label for c in analysis.load_pool(study_copy, "factorial", scenario).successes}
+    assert set(saved["inputs"]) == {c.label for c in analysis.load_study_pool(study_copy, "factorial", scenario).successes}
 
 
 def test_a_fused_result_is_not_reused_after_a_code_or_mujoco_change(study_copy, monkeypatch):
@@ -108,8 +108,8 @@ def test_a_fused_result_is_not_reused_after_a_code_or_mujoco_change(study_copy, 
 
 def test_the_ablation_uses_subsets_of_the_same_files(study_copy):
     scenario = get_scenario("Narrow")
-    seed_only = analysis.load_pool(study_copy, "seed-only", scenario)
-    dgb_only = analysis.load_pool(study_copy, "dgb-only", scenario)
+    seed_only = analysis.load_study_pool(study_copy, "seed-only", scenario)
+    dgb_only = analysis.load_study_pool(study_copy, "dgb-only", scenario)
     assert seed_only.labels == [f"seed{s}-dgb0.85-rs1" for s in (42, 142, 242, 342, 442)]
     assert dgb_only.labels == [f"seed42-dgb{d}-rs1" for d in ("0.15", "0.5", "0.85")]
     assert seed_only.folder == dgb_only.folder == study_copy / "factorial" / "Narrow"
@@ -120,7 +120,7 @@ def test_homotopy_signatures_of_real_candidates_close_at_the_goal(study_copy):
     row = analysis.homotopy_row(study_copy, "factorial", scenario, gain=1.0)
     anchors = obstacle_anchors(scenario.maze)
     assert row["obstacles"] == len(anchors)
-    pool = analysis.load_pool(study_copy, "factorial", scenario, replay=True)  # xy from the replay
+    pool = analysis.load_study_pool(study_copy, "factorial", scenario, replay=True)  # xy from the replay
     for c in pool.successes:
         assert row["signatures"][c.label] == list(h_signature(c.xy, anchors, scenario.goal_xy))
     assert row["classes"] == len({tuple(s) for s in row["signatures"].values()})

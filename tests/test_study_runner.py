@@ -119,7 +119,7 @@ def test_unreachable_ray_address_is_refused_quickly(tmp_path):
     ({"workers": 0}, "workers must be a positive integer, got 0"),
     ({"workers": -1}, "workers must be a positive integer"),
     ({"workers": 1.5}, "workers must be a positive integer"),
-    ({"address": "127.0.0.1:6379"}, "only used with --backend ray"),
+    ({"address": "127.0.0.1:6379"}, "only used with the ray backend"),
     ({"clock": "sundial"}, "budget clock must be one of .*, got 'sundial'"),
 ])
 def test_bad_settings_are_refused_before_planning(tmp_path, kwargs, message):

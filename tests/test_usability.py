@@ -104,7 +104,7 @@ def test_version(capsys):
 
 
 def test_help_names_every_subcommand_agent_choice_and_default(capsys):
-    from ditree_gym.planners import agent_names
+    from ditree_gym.agents import agent_names
     from ditree_gym.planners.rrt import CLOCKS
     from ditree_gym.render import VIDEO_EVERY
     from ditree_gym.study.runner import BACKENDS

@@ -15,7 +15,8 @@ from ditree_gym._io import SIDECAR_SHA256, SaveError
 from ditree_gym.cli import main
 from ditree_gym.envs.scenarios import get_scenario, make_scenario
 from ditree_gym.hybrid.result import HybridResult, HybridResultError
-from ditree_gym.planners import Baseline, PlanResult, ResultClash, ResultLoadError
+from ditree_gym.agents import Baseline, ResultClash
+from ditree_gym.planners import PlanResult, ResultLoadError
 from ditree_gym.planners.results import result_paths
 from ditree_gym.study import analysis
 
@@ -144,7 +145,7 @@ def test_w1_an_edited_fused_sidecar_never_reaches_a_table(shapes2):
     side = shapes2 / "factorial" / "Shapes2" / "hgraph-dgb-only.json"
     assert (shapes2 / "factorial" / "Shapes2" / "hgraph-dgb-only.npz").is_file()
     _edit(side, length=30.0, candidate_bridges=99999)
-    with pytest.warns(UserWarning, match=r"hgraph-dgb-only\.json.*fusing again"):
+    with pytest.warns(UserWarning, match=r"hgraph-dgb-only\.json: edited after it was saved.*made again"):
         again = analysis.pool_row(shapes2, "dgb-only", sc)
     assert again["hgraph"] == first["hgraph"] != 30.0 and again["bridges_found"] == first["bridges_found"] != 99999
     assert json.loads(side.read_text())["length"] != 30.0  # the sidecar was made again
@@ -175,7 +176,7 @@ def test_w3_a_candidate_of_another_budget_or_proposer_is_named_and_left_out(shap
     assert PlanResult.load(stem, replay=False).params["budget_clock"] == other.params["budget_clock"]  # a valid file
     with pytest.warns(UserWarning, match=rf"{REF}\.json is not a candidate of the study.*"
                                          rf"({'|'.join(k.replace('_', ' ') if k == 'proposer_identity' else k for k in change)})"):
-        data = analysis.load_pool(shapes2, "dgb-only", sc)
+        data = analysis.load_study_pool(shapes2, "dgb-only", sc)
     assert REF not in data.results and not data.complete
     with pytest.warns(UserWarning, match="not a candidate of the study"):
         row = analysis.pool_row(shapes2, "dgb-only", sc, fuse_now=False)

@@ -13,10 +13,9 @@ import numpy as np
 
 from ditree_gym.envs.dynamics import SNAPSHOT_SPEC, StateLayout, check_finite, step_in_place
 from ditree_gym.envs.maze import MapLike
-from ditree_gym.envs.registration import ENV_REVISION
 from ditree_gym.envs.scenarios import Scenario, get_scenario, make_scenario
 from ditree_gym.envs.validity import COLLISION, FLIP, VALID, StateValidity
-from ditree_gym.params import COLLISION_RADIUS, CONTROL_DT, FLIP_UP_Z, FRAME_SKIP, MAZE_HEIGHT, SUCCESS_RADIUS
+from ditree_gym.params import COLLISION_RADIUS, CONTROL_DT, ENV_REVISION, FLIP_UP_Z, FRAME_SKIP, MAZE_HEIGHT, SUCCESS_RADIUS
 
 # gymnasium-robotics prints a notice about its Adroit environments to stderr on import; it does not
 # concern AntMaze, and `import ditree_gym` must stay silent.

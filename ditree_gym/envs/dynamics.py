@@ -199,32 +199,16 @@ class AntDynamics:
         model, data, fs = self.model, self.data, self.frame_skip
         mujoco.mj_setState(model, data, s0, SNAPSHOT_SPEC)
         out = np.empty((len(acts), self.layout.size))
-        sub = np.empty((CHECK_CHUNK * fs, 7))
-        q = data.qpos
+        torso = np.empty((CHECK_CHUNK * fs, 7))
         for start in range(0, len(acts), CHECK_CHUNK):
             stop = min(start + CHECK_CHUNK, len(acts))
-            for t in range(start, stop):
-                data.ctrl[:] = acts[t]
-                base = (t - start) * fs
-                for k in range(fs):
-                    mujoco.mj_step(model, data)
-                    sub[base + k] = q[:7]
-                mujoco.mj_getState(model, data, out[t], SNAPSHOT_SPEC)
-            n = stop - start
-            codes = validity.classify(sub[: n * fs]).reshape(n, fs).max(axis=1)
-            bad = np.flatnonzero(codes != VALID)
-            if stop_at_goal:
-                xy = self.layout.xy(out[start:stop])
-                goal = np.flatnonzero(validity.at_goal(xy))
-            else:
-                goal = np.empty(0, dtype=np.int64)
-            if bad.size and (not goal.size or bad[0] <= goal[0]):
-                t = start + int(bad[0])
-                status = STATUS_NAMES[int(codes[bad[0]])]
+            run_actions(model, data, acts[start:stop], fs, out[start:stop], torso)
+            codes = step_codes(validity, torso[: (stop - start) * fs], fs)
+            goal = validity.at_goal(self.layout.xy(out[start:stop])) if stop_at_goal else None
+            t, status = first_event(codes, goal)
+            if t >= 0:
+                t += start
                 return Propagation(out[: t + 1], acts[: t + 1], status, t, self.layout, simulated=stop)
-            if goal.size:
-                t = start + int(goal[0])
-                return Propagation(out[: t + 1], acts[: t + 1], "goal", t, self.layout, simulated=stop)
         return Propagation(out, acts, "running", -1, self.layout, simulated=len(acts))
 
     def propagate_batch(self, snapshots, actions, validity: StateValidity, stop_at_goal: bool = True) -> list[Propagation]:
@@ -262,14 +246,61 @@ def check_finite(label: str, values: np.ndarray, shown: int = 6) -> None:
     raise ValueError(f"{label} must be finite numbers, no NaN or inf; not finite: {', '.join(names)}{more}")
 
 
+# ----- the step loop: one implementation for the planner, the propagator, the env and the replay ------
+
+def run_actions(model: mujoco.MjModel, data: mujoco.MjData, actions: np.ndarray, frame_skip: int,
+                states: np.ndarray | None, torso: np.ndarray) -> None:
+    """Execute ``actions`` (n, 8) in place from ``data``'s current state, ``frame_skip`` physics
+    steps each: the one step loop of this project.
+
+    ``torso`` (>= n * frame_skip, 7) receives qpos[:7] (torso xyz and quaternion) after every
+    physics sub-step, what :func:`step_codes` judges; ``states`` (n, S), when given, the snapshot
+    (``SNAPSHOT_SPEC``) after each action. Nothing is checked here (callers check shapes and
+    finiteness once, where the actions enter): this is the inner loop of every search.
+    :class:`AntDynamics.propagate <AntDynamics>`, the planner (``KinodynamicRRT``), the gym
+    environment's ``step`` (through :func:`step_in_place`) and the replay of a result all run it, so
+    they cannot differ in one bit.
+    """
+    ctrl, qpos = data.ctrl, data.qpos
+    step, get_state = mujoco.mj_step, mujoco.mj_getState
+    row = 0
+    for t in range(len(actions)):
+        ctrl[:] = actions[t]
+        for _ in range(frame_skip):
+            step(model, data)
+            torso[row] = qpos[:7]
+            row += 1
+        if states is not None:
+            get_state(model, data, states[t], SNAPSHOT_SPEC)
+
+
+def step_codes(validity: StateValidity, torso: np.ndarray, frame_skip: int) -> np.ndarray:
+    """VALID / COLLISION / FLIP of each env step from its sub-steps' torso poses (n * frame_skip, 7)
+    -> (n,): the worst code over the step's physics sub-steps (a flip outranks a collision)."""
+    return validity.classify(torso).reshape(-1, frame_skip).max(axis=1)
+
+
+def first_event(codes: np.ndarray, at_goal: np.ndarray | None) -> tuple[int, str]:
+    """The step at which a run of env steps ends, and why: ``(t, status)`` for the first invalid
+    step (``"collision"`` / ``"flip"``) or the first step in the goal region (``"goal"``), a
+    collision winning a tie (a step whose sub-steps collided is no arrival); ``(-1, "running")``
+    when neither happens. ``codes`` (n,) from :func:`step_codes`; ``at_goal`` (n,) bool or None
+    (goal not checked)."""
+    bad = np.flatnonzero(codes != VALID)
+    goal = np.flatnonzero(at_goal) if at_goal is not None else ()
+    if bad.size and (not len(goal) or bad[0] <= goal[0]):
+        return int(bad[0]), STATUS_NAMES[int(codes[bad[0]])]
+    if len(goal):
+        return int(goal[0]), "goal"
+    return -1, "running"
+
+
 def step_in_place(model: mujoco.MjModel, data: mujoco.MjData, action, frame_skip: int, validity: StateValidity) -> int:
     """One env step of the full model in place: VALID, COLLISION or FLIP over its physics sub-steps.
 
-    The gym environment uses this so that it judges collisions exactly as :meth:`AntDynamics.propagate` does.
+    The gym environment uses this so that it judges collisions exactly as :meth:`AntDynamics.propagate` does
+    (both run :func:`run_actions` and :func:`step_codes`).
     """
-    data.ctrl[:] = action
-    sub = np.empty((frame_skip, 7))
-    for k in range(frame_skip):
-        mujoco.mj_step(model, data)
-        sub[k] = data.qpos[:7]
-    return int(validity.classify(sub).max())
+    torso = np.empty((frame_skip, 7))
+    run_actions(model, data, np.asarray(action, dtype=np.float64).reshape(1, -1), frame_skip, None, torso)
+    return int(step_codes(validity, torso, frame_skip)[0])

@@ -17,7 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
-from ditree_gym.envs.dynamics import AntDynamics, Propagation, check_finite, snapshot_xy
+from ditree_gym.envs.dynamics import (CHECK_CHUNK, AntDynamics, Propagation, check_finite, first_event, run_actions,
+                                      snapshot_xy, step_codes)
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.envs.validity import StateValidity, torso_yaw
 from ditree_gym.metrics import path_length
@@ -140,11 +141,45 @@ class Replay:
 
 def replay(scenario: "Scenario | str", actions, seed: int = 0) -> Replay:
     """Execute ``actions`` (T, 8) in a fresh gym environment of ``scenario`` (full maze model, walls
-    physical) from its exact start. This is the check every reported success passes."""
+    physical) from its exact start. This is the check every reported success passes.
+
+    The environment is reset as a user's would be, then stepped with the project's one step loop
+    (:func:`~ditree_gym.envs.dynamics.run_actions`, which the env's ``step`` runs too) in chunks
+    of :data:`~ditree_gym.envs.dynamics.CHECK_CHUNK` actions, judged as ``step`` judges: the
+    episode ends at the first step that collides or flips, or that ends in the goal region (a
+    collision winning a tie, as ``step``'s ``info["success"]`` requires no collision). The same
+    physics as a loop of ``env.step``, without building an observation per step
+    (``tests/test_speed_equivalence.py`` compares the two).
+    """
     acts = np.asarray(actions, dtype=np.float64)
     if acts.ndim != 2 or acts.shape[1] != 8:
         raise ValueError(f"actions must have shape (T, 8), got {acts.shape}")
     check_finite("actions", acts)
+    env = DiTreeAntMazeEnv(get_scenario(scenario))
+    try:
+        env.reset(seed=seed)
+        model, data, fs, validity = env.model, env.data, env.ant_env.frame_skip, env.validity
+        snapshots = np.empty((len(acts) + 1, env.layout.size))
+        snapshots[0] = env.get_snapshot()
+        torso = np.empty((CHECK_CHUNK * fs, 7))
+        status, n = "running", len(acts)
+        for start in range(0, len(acts), CHECK_CHUNK):
+            stop = min(start + CHECK_CHUNK, len(acts))
+            run_actions(model, data, acts[start:stop], fs, snapshots[start + 1 : stop + 1], torso)
+            codes = step_codes(validity, torso[: (stop - start) * fs], fs)
+            t, event = first_event(codes, validity.at_goal(snapshot_xy(snapshots[start + 1 : stop + 1])))
+            if t >= 0:  # the env here terminates on a collision (its default), as on the goal
+                status, n = event, start + t + 1
+                break
+        snapshots = snapshots[: n + 1]
+        return Replay(snapshots, acts[:n], status, path_length(snapshot_xy(snapshots)))
+    finally:
+        env.close()
+
+
+def replay_by_steps(scenario: "Scenario | str", actions, seed: int = 0) -> Replay:
+    """:func:`replay` as a loop of ``env.step`` (the reference the fast replay is tested against)."""
+    acts = np.asarray(actions, dtype=np.float64)
     env = DiTreeAntMazeEnv(get_scenario(scenario))
     try:
         env.reset(seed=seed)

@@ -4,7 +4,8 @@ Ids are unversioned, ``DiTreeAntMaze-<Scenario>``, so that ``gym.make("DiTreeAnt
 resolves without a warning: Gymnasium warns when an unversioned ``make`` falls back to the latest
 of several versions, and refuses to register a versioned and an unversioned id of the same name.
 
-How versions evolve: the semantics behind the ids are numbered by ``ENV_REVISION``, which the
+How versions evolve: the semantics behind the ids are numbered by ``ENV_REVISION`` (defined in
+:mod:`ditree_gym.params`, below the environments that carry it, and handed on here), which the
 environments carry in ``metadata["revision"]`` and saved results record. A change to dynamics,
 spaces, rewards or episode ends bumps it and goes into the README's list; the previous behaviour
 stays reachable through the environment's keyword arguments, never through copied classes.
@@ -15,12 +16,12 @@ from __future__ import annotations
 import gymnasium as gym
 
 from ditree_gym.envs.scenarios import load_scenarios
-from ditree_gym.params import MAX_EPISODE_STEPS
+from ditree_gym.params import ENV_REVISION, MAX_EPISODE_STEPS
 
 ENV_PREFIX = "DiTreeAntMaze-"
 ENTRY_POINT = "ditree_gym.envs.ant_maze:DiTreeAntMazeEnv"
-#: Bumped whenever the environments' semantics change (see module docstring).
-ENV_REVISION = 1
+
+__all__ = ["ENTRY_POINT", "ENV_PREFIX", "ENV_REVISION", "env_id", "register_all"]
 
 
 def env_id(scenario_name: str) -> str:

@@ -18,7 +18,7 @@ import numpy as np
 
 from ditree_gym._resources import data_dir
 from ditree_gym.envs.maze import Cell, MapLike, MazeError, MazeMap
-from ditree_gym.params import COLLISION_RADIUS, MAZE_SCALE, SUCCESS_RADIUS
+from ditree_gym.params import COLLISION_RADIUS, ENV_REVISION, MAZE_SCALE, SUCCESS_RADIUS
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,8 +66,6 @@ class Scenario:
 
     def identity(self) -> dict:
         """What a saved result is matched on for this problem: name, fingerprint, cells and the env revision."""
-        from ditree_gym.envs.registration import ENV_REVISION
-
         return {"scenario": self.name, "fingerprint": self.fingerprint, "start_cell": list(self.start_cell),
                 "goal_cell": list(self.goal_cell), "env_revision": ENV_REVISION}
 

@@ -7,7 +7,7 @@ The goal is reached when the torso centre is within ``success_radius`` of the go
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -45,6 +45,7 @@ class StateValidity:
     collision_radius: float = COLLISION_RADIUS
     success_radius: float = SUCCESS_RADIUS
     flip_up_z: float = FLIP_UP_Z
+    _clear: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         goal = np.asarray(self.goal_xy, dtype=float).reshape(2)
@@ -55,6 +56,47 @@ class StateValidity:
                 raise ValueError(f"{label} must be a positive number of maze units, got {value!r}")
         if not -1.0 <= self.flip_up_z <= 1.0:
             raise ValueError(f"flip_up_z is a cosine and must lie in [-1, 1], got {self.flip_up_z!r}")
+        object.__setattr__(self, "_clear", _clear_boxes(self.maze, float(self.collision_radius)))
+
+    def disk_collides(self, xy) -> np.ndarray:
+        """:meth:`MazeMap.disk_collides` with this collision radius: the same answer per point, faster.
+
+        A disk inside a free cell can only reach walls among the cell's 8 neighbours (cells are
+        wider than the disk), whose distances from a point are those to the cell's edges (a side
+        neighbour) and corners (a diagonal one). Computed that way, a distance farther than a
+        margin (:data:`CLEAR_MARGIN`, a billion times any rounding of these few operations) from
+        the radius decides the point; a point within the margin of the radius, in a wall cell or off
+        the map goes through :meth:`MazeMap.disk_collides` itself (elementwise, so a subset gets the
+        bits it would get in the whole batch). ``tests/test_speed_equivalence.py`` compares the two.
+        """
+        p = np.asarray(xy, dtype=float)
+        flat = p.reshape(-1, 2)
+        free, walls8, x0, y0 = self._clear
+        maze, s = self.maze, self.maze.scale
+        h, w = maze.shape
+        cells = maze.xy_to_cell(flat)
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+        r, c = np.clip(cells[:, 0], 0, h - 1), np.clip(cells[:, 1], 0, w - 1)
+        u = flat[:, 0] - (x0 + c * s)  # offset from the cell's left edge
+        v = (y0 - r * s) - flat[:, 1]  # offset from the cell's top edge
+        nb = walls8[r, c]  # (N, 8) walls: left, right, top, bottom, top-left, top-right, bottom-left, bottom-right
+        su, sv = s - u, s - v
+        d2 = np.where(nb[:, 0], u * u, np.inf)
+        np.minimum(d2, np.where(nb[:, 1], su * su, np.inf), out=d2)
+        np.minimum(d2, np.where(nb[:, 2], v * v, np.inf), out=d2)
+        np.minimum(d2, np.where(nb[:, 3], sv * sv, np.inf), out=d2)
+        np.minimum(d2, np.where(nb[:, 4], u * u + v * v, np.inf), out=d2)
+        np.minimum(d2, np.where(nb[:, 5], su * su + v * v, np.inf), out=d2)
+        np.minimum(d2, np.where(nb[:, 6], u * u + sv * sv, np.inf), out=d2)
+        np.minimum(d2, np.where(nb[:, 7], su * su + sv * sv, np.inf), out=d2)
+        rad = float(self.collision_radius)
+        far, near = (rad + CLEAR_MARGIN) ** 2, (rad - CLEAR_MARGIN) ** 2
+        ok = inside & free[r, c] & (u >= 0) & (u <= s) & (v >= 0) & (v <= s)
+        out = ok & (d2 < near)
+        undecided = ~ok | ((d2 >= near) & (d2 <= far))
+        if undecided.any():
+            out[undecided] = maze.disk_collides(flat[undecided], rad)
+        return out.reshape(p.shape[:-1])
 
     def classify(self, qpos7) -> np.ndarray:
         """VALID / COLLISION / FLIP per state. ``qpos7``: (..., >=7) torso xyz + quaternion -> (...,) int.
@@ -62,9 +104,31 @@ class StateValidity:
         A flip is reported as FLIP even when the disk also touches a wall.
         """
         q = np.asarray(qpos7, dtype=float)
-        codes = np.where(self.maze.disk_collides(q[..., :2], self.collision_radius), COLLISION, VALID)
+        codes = np.where(self.disk_collides(q[..., :2]), COLLISION, VALID)
         return np.where(torso_up_z(q[..., 3:7]) < self.flip_up_z, FLIP, codes)
 
     def at_goal(self, xy) -> np.ndarray:
         """Whether each point is within ``success_radius`` of the goal. ``xy``: (..., 2), maze units, world -> (...,) bool."""
         return np.linalg.norm(np.asarray(xy, dtype=float) - self.goal_xy, axis=-1) <= self.success_radius
+
+
+#: Band around the collision radius (maze units) within which :meth:`StateValidity.disk_collides`
+#: leaves a point to the maze's own distance test: far above float64 rounding of a few operations
+#: on coordinates of tens of units (1e-14), far below anything physical.
+CLEAR_MARGIN = 1e-6
+
+
+def _clear_boxes(maze: MazeMap, radius: float) -> tuple:
+    """What :meth:`StateValidity.disk_collides` looks up: per cell (H, W) whether it is free and, when
+    the disk cannot reach past the 8 neighbours, which of them are walls ((H, W, 8), in the method's
+    order); the map's left and top edges."""
+    h, w = maze.shape
+    s = maze.scale
+    pad = np.pad(maze.walls, 1, constant_values=True)  # outside the map is wall
+    near = lambda dr, dc: pad[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]  # noqa: E731  wall at (r + dr, c + dc)
+    walls8 = np.stack([near(0, -1), near(0, 1), near(-1, 0), near(1, 0), near(-1, -1), near(-1, 1), near(1, -1),
+                       near(1, 1)], axis=-1)
+    free = ~maze.walls
+    if not radius + CLEAR_MARGIN < s:  # the disk reaches past the neighbours: always the maze's test
+        free = np.zeros_like(free)
+    return free, walls8, -w * s / 2, h * s / 2

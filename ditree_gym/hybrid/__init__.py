@@ -11,9 +11,10 @@ lazy shortest-route search, the geometric :func:`hybridize_xy`), :mod:`~ditree_g
 (kinodynamic verification: replay, re-tracking, the pluggable tracker), :mod:`~ditree_gym.hybrid.core`
 (:func:`hybridize`, :class:`HybridConfig`), :mod:`~ditree_gym.hybrid.shortcut` (kinodynamic
 shortcutting of one trajectory, alone or after H-Graph), :mod:`~ditree_gym.hybrid.result` (:class:`HybridResult`),
-:mod:`~ditree_gym.hybrid.params` (tuning constants), :mod:`~ditree_gym.hybrid.agent` (the H-Graph
-agents, also ``ditree_gym.planners.make_agent("hgraph-rs")``), :mod:`~ditree_gym.hybrid.plots` (the
-paper-style figure and the files ``ditree-gym plan`` writes for a fused result).
+:mod:`~ditree_gym.hybrid.params` (tuning constants), :mod:`~ditree_gym.hybrid.plots` (the
+paper-style figure and the files ``ditree-gym plan`` writes for a fused result). The H-Graph agents,
+which plan a pool and fuse it, are one floor up: :mod:`ditree_gym.agents.hgraph`
+(``ditree_gym.agents.make_agent("hgraph-rs")``).
 """
 
 from ditree_gym.hybrid.bridges import ExecutedRoute, ExpertTracker, KinodynamicVerifier, RouteFollower, Tracker
@@ -21,14 +22,15 @@ from ditree_gym.hybrid.core import HybridConfig, hybridize
 from ditree_gym.hybrid.graph import (STRATEGIES, Bridge, FusedRoute, GeometricResult, HGraph, RouteVerifier,
                                      SearchOutcome, Segment, Verdict, align, alignment_bridges, hybridize_xy,
                                      radius_bridges)
-from ditree_gym.hybrid.pool import Candidate, CandidateLike, PoolError, PreparedPool, load_pool, prepare_pool, save_pool
+from ditree_gym.hybrid.pool import (CandidateLike, PoolError, PoolTrajectory, PreparedPool, load_trajectories, prepare_pool,
+                                    save_pool)
 from ditree_gym.hybrid.result import HybridResult, gain_pct
 from ditree_gym.hybrid.shortcut import ShortcutConfig, shortcut, track_route
 
 __all__ = [
-    "STRATEGIES", "Bridge", "Candidate", "CandidateLike", "ExecutedRoute", "ExpertTracker", "FusedRoute",
-    "GeometricResult", "HGraph", "HybridConfig", "HybridResult", "KinodynamicVerifier", "PoolError", "PreparedPool",
+    "STRATEGIES", "Bridge", "CandidateLike", "ExecutedRoute", "ExpertTracker", "FusedRoute",
+    "GeometricResult", "HGraph", "HybridConfig", "HybridResult", "KinodynamicVerifier", "PoolError", "PoolTrajectory", "PreparedPool",
     "RouteFollower", "RouteVerifier", "SearchOutcome", "Segment", "Tracker", "Verdict", "align", "alignment_bridges",
-    "ShortcutConfig", "gain_pct", "hybridize", "hybridize_xy", "load_pool", "prepare_pool", "radius_bridges",
+    "ShortcutConfig", "gain_pct", "hybridize", "hybridize_xy", "load_trajectories", "prepare_pool", "radius_bridges",
     "save_pool", "shortcut", "track_route",
 ]

@@ -6,7 +6,7 @@ leaves and the one it joins); the title gives the best candidate's length, the H
 the gain, and says when the result fell back to the best candidate. :func:`write_hybrid_artifacts`
 writes that figure and the H-Graph video of the fused trajectory's replay next to the saved result
 (``ditree-gym plan --agent hgraph-rs`` calls it through
-:func:`ditree_gym.planners.artifacts.write_artifacts`).
+:func:`ditree_gym.agents.artifacts.write_artifacts`).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ A candidate is any object with
 * ``success``: whether the trajectory reached the goal without collision;
 * optionally ``label`` (a string naming it, e.g. ``"seed=42 dgb=0.85"``).
 
-The planners' results provide these attributes; :class:`Candidate` is the module's own small
+The planners' results provide these attributes; :class:`PoolTrajectory` is the module's own small
 implementation (tests, pools read from disk). The H-Graph never asks where a candidate came from.
 
 Pools are cleaned by :func:`prepare_pool`: unsuccessful candidates are dropped (and listed, with the
@@ -29,7 +29,7 @@ from typing import Any, Iterable, Protocol, runtime_checkable
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, is_temp_file, read_json_object, with_extension, write_json
+from ditree_gym._io import is_temp_file, read_json_object, with_extension, write_json, write_pair
 from ditree_gym.envs.dynamics import ACTION_DIM, ant_layout, snapshot_xy
 from ditree_gym.hybrid.params import START_TOLERANCE
 from ditree_gym.metrics import path_length
@@ -50,8 +50,8 @@ class CandidateLike(Protocol):
 
 
 @dataclass
-class Candidate:
-    """One candidate trajectory. ``xy`` defaults to the torso xy of ``snapshots``.
+class PoolTrajectory:
+    """One candidate trajectory of a pool, held in memory or read from files. ``xy`` defaults to the torso xy of ``snapshots``.
 
     For purely geometric use (:func:`ditree_gym.hybrid.hybridize_xy`) only ``xy`` matters; the
     kinodynamic path needs ``actions`` and ``snapshots``.
@@ -79,20 +79,21 @@ class Candidate:
 
     # ----- files ----------------------------------------------------------------------------
     def save(self, path) -> Path:
-        """Write ``<path>.npz`` (actions, snapshots, xy) and the ``<path>.json`` sidecar, atomically.
-
-        ``path`` may carry either suffix or none; returns the json path.
+        """Write ``<path>.npz`` (actions, snapshots, xy) and the ``<path>.json`` sidecar, atomically, as a
+        pair (:func:`~ditree_gym._io.write_pair`, the project's one writer; the sidecar records the
+        npz's SHA-256). ``path`` may carry either suffix or none; returns the json path.
         """
         base = _stem(path)
-        with atomic_path(with_extension(base, ".npz")) as tmp:
-            np.savez_compressed(tmp, actions=self.actions, snapshots=self.snapshots, xy=self.xy)
-        return write_json(with_extension(base, ".json"), {
-            "kind": "ditree_gym.hybrid.Candidate", "label": self.label, "success": bool(self.success),
-            "steps": int(len(self.actions)), "length": float(self.length), "arrays": with_extension(base, ".npz").name,
-            "meta": self.meta})
+        npz = with_extension(base, ".npz")
+        return write_pair(npz, {"actions": self.actions, "snapshots": self.snapshots, "xy": self.xy},
+                          with_extension(base, ".json"), lambda sha: {
+                              "kind": "ditree_gym.hybrid.PoolTrajectory", "label": self.label,
+                              "success": bool(self.success), "steps": int(len(self.actions)),
+                              "length": float(self.length), "arrays": {"file": npz.name, "sha256": sha},
+                              "meta": self.meta})[1]
 
     @classmethod
-    def load(cls, path) -> "Candidate":
+    def load(cls, path) -> "PoolTrajectory":
         """Read a candidate written by :meth:`save` (or any npz with ``actions`` and ``snapshots``).
 
         The json sidecar is optional: without it the label is the file stem and the candidate is
@@ -100,6 +101,8 @@ class Candidate:
         that is there must be intact: an object with a bool ``success`` (both this class and the
         planners write one), ``label`` a string and ``meta`` / ``params`` objects where present.
         Raises :class:`PoolError` naming the file for a missing, truncated or malformed one.
+        Files written before the class was renamed say ``"kind": "ditree_gym.hybrid.Candidate"``; the
+        kind is not read back, so they load alike.
         """
         base = _stem(path)
         npz = with_extension(base, ".npz")
@@ -178,12 +181,12 @@ def save_pool(folder, candidates: Iterable, meta: dict | None = None) -> Path:
     return write_json(folder / "pool.json", {"kind": "ditree_gym.hybrid.pool", "candidates": names, "meta": meta or {}})
 
 
-def load_pool(folder) -> list[Candidate]:
-    """The candidates of a pool folder, in order.
+def load_trajectories(folder) -> list[PoolTrajectory]:
+    """The candidate trajectories of a pool folder, in order.
 
     Those listed in ``pool.json`` (written by :func:`save_pool`), else those of a planner study's
     ``summary.json`` (its ``results[*].label``), else every ``*.npz`` whose sidecar is not a saved
-    hybridization result. Each candidate is read by :meth:`Candidate.load`.
+    hybridization result. Each candidate is read by :meth:`PoolTrajectory.load`.
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -211,7 +214,7 @@ def load_pool(folder) -> list[Candidate]:
         bad = [n for n in names if Path(n).name != n or n in ("", ".", "..") or is_temp_file(n)]
         if bad:
             raise PoolError(f"{source}: candidate names must be file names in {folder}, got {bad}")
-    return [Candidate.load(folder / n) for n in names]
+    return [PoolTrajectory.load(folder / n) for n in names]
 
 
 def _is_hybrid_result(sidecar: Path) -> bool:
@@ -228,8 +231,8 @@ def _label(obj, index: int) -> str:
     return str(label) if label not in (None, "") else f"candidate {index}"
 
 
-def as_candidate(obj, index: int = 0, geometric: bool = False) -> Candidate:
-    """Check a :class:`CandidateLike` and convert it to a :class:`Candidate` (arrays as float64).
+def as_candidate(obj, index: int = 0, geometric: bool = False) -> PoolTrajectory:
+    """Check a :class:`CandidateLike` and convert it to a :class:`PoolTrajectory` (arrays as float64).
 
     ``geometric``: only ``xy`` is required and checked (``success`` defaults to True), and a bare
     (T + 1, 2) array is accepted as an xy-only candidate.
@@ -248,7 +251,7 @@ def as_candidate(obj, index: int = 0, geometric: bool = False) -> Candidate:
     success = bool(getattr(obj, "success", True))
     meta = dict(getattr(obj, "meta", None) or {})
     if geometric:
-        return Candidate(np.zeros((len(xy) - 1, ACTION_DIM)), np.zeros((len(xy), 0)), xy, success, label, meta)
+        return PoolTrajectory(np.zeros((len(xy) - 1, ACTION_DIM)), np.zeros((len(xy), 0)), xy, success, label, meta)
     actions = np.asarray(obj.actions, dtype=np.float64)
     snapshots = np.asarray(obj.snapshots, dtype=np.float64)
     size = ant_layout().size
@@ -263,7 +266,7 @@ def as_candidate(obj, index: int = 0, geometric: bool = False) -> Candidate:
         raise PoolError(f"{label}: actions or snapshots contain NaN or inf")
     if not np.allclose(xy, snapshot_xy(snapshots), atol=1e-9):
         raise PoolError(f"{label}: xy is not the torso xy of its snapshots")
-    return Candidate(actions, snapshots, xy, success, label, meta)
+    return PoolTrajectory(actions, snapshots, xy, success, label, meta)
 
 
 @dataclass
@@ -275,7 +278,7 @@ class _XYOnly:
 class PreparedPool:
     """A cleaned pool: the successful ``candidates`` and what was ``dropped`` (label, reason)."""
 
-    candidates: list[Candidate]
+    candidates: list[PoolTrajectory]
     dropped: list[tuple[str, str]]
     n_input: int
 
@@ -288,7 +291,7 @@ class PreparedPool:
         return int(np.argmin(self.lengths))
 
     @property
-    def best(self) -> Candidate:
+    def best(self) -> PoolTrajectory:
         return self.candidates[self.best_index]
 
 

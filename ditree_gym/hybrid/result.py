@@ -25,8 +25,8 @@ import numpy as np
 
 from ditree_gym._io import content_check, exact_float32, json_safe, sha256_file, with_extension, write_pair
 from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
-from ditree_gym.envs.registration import ENV_REVISION
 from ditree_gym.metrics import path_length
+from ditree_gym.params import ENV_REVISION
 from ditree_gym.hybrid.pool import read_arrays, read_sidecar
 
 FORMAT = "ditree_gym.hybrid.HybridResult"
@@ -235,6 +235,39 @@ class HybridResult:
             return bool(content_check(read_json_object(with_extension(base, ".json"), "HybridResult sidecar")))
         except ValueError:
             return False
+
+
+def saved_hybrid(stem, identity: dict, *, scenario=None, candidate_lengths: dict | None = None) -> HybridResult | None:
+    """The fused (or shortcut) result saved at ``stem`` when it may be reused, else None (make it again).
+
+    First the project's one reuse rule (:func:`ditree_gym.runner.saved`: the files are intact and the
+    sidecar records ``identity``, e.g. the inputs' checksums and :func:`~ditree_gym.hybrid.core.made_with`),
+    then what only a post-processed result needs: a sidecar that records its content checksum (its
+    bridge counts and times are not fixed by its arrays; one written before sidecars had it, or
+    edited since, is not vouched for), its length verified by replaying its arrays (:meth:`HybridResult.load`)
+    and, with ``candidate_lengths`` (label -> replayed length of each input), its inputs' lengths
+    those of the replayed candidates. Anything else is named in a warning and None is returned.
+    """
+    import warnings
+
+    from ditree_gym.runner import saved
+
+    side = with_extension(Path(stem), ".json")
+    try:
+        if saved(stem, identity, stale="redo") is None:
+            return None
+        if not HybridResult.sidecar_verifiable(stem):
+            raise HybridResultError(f"{side}: written before its sidecar recorded its content checksum, so its bridge "
+                                    f"counts and times cannot be verified")
+        res = HybridResult.load(stem, scenario=scenario)
+        if candidate_lengths is not None and (
+                len(res.labels) != len(res.candidate_lengths)
+                or any(candidate_lengths.get(l) != x for l, x in zip(res.labels, res.candidate_lengths))):
+            raise HybridResultError(f"{side}: its candidates' lengths are not the replayed ones of its inputs")
+        return res
+    except ValueError as err:
+        warnings.warn(f"{err}; making it again", stacklevel=2)
+        return None
 
 
 def _replayed_states(side: Path, kwargs: dict, actions: np.ndarray, xy: np.ndarray, scenario) -> np.ndarray:

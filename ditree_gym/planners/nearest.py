@@ -29,6 +29,7 @@ class GridNearest:
         self._xy = np.empty((max(1, int(capacity)), 2))
         self._n = 0
         self._cells: dict[tuple[int, int], list[int]] = {}
+        self._retired: set[int] = set()
 
     def __len__(self) -> int:
         return self._n
@@ -55,13 +56,34 @@ class GridNearest:
         self._cells.setdefault(self._key(x, y), []).append(i)
         return i
 
-    def brute_force(self, xy) -> int:
-        """Index of the nearest point by a scan of all points (the reference the grid must equal)."""
+    def retire(self, i: int) -> None:
+        """Take point ``i`` out of :meth:`nearest` (it keeps its index and stays in :attr:`points`;
+        :meth:`brute_force` still sees it unless asked not to). At least one point stays active."""
+        i = int(i)
+        if not 0 <= i < self._n:
+            raise IndexError(f"no point {i} in an index of {self._n}")
+        if i in self._retired:
+            return
+        if len(self._retired) + 1 >= self._n:
+            raise ValueError("cannot retire the last active point")
+        self._retired.add(i)
+        self._cells[self._key(*self._xy[i])].remove(i)
+
+    @property
+    def retired(self) -> frozenset[int]:
+        return frozenset(self._retired)
+
+    def brute_force(self, xy, active_only: bool = False) -> int:
+        """Index of the nearest point by a scan of all points (the reference the grid must equal);
+        ``active_only``: of the points not retired (what :meth:`nearest` answers)."""
         if self._n == 0:
             raise ValueError("nearest neighbour of an empty index")
         q = np.asarray(xy, dtype=float).reshape(2)
         d = self.points - q
-        return int(np.argmin(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))
+        d2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+        if active_only and self._retired:
+            d2[list(self._retired)] = np.inf
+        return int(np.argmin(d2))
 
     def nearest(self, xy) -> int:
         """Index of the point nearest to ``xy`` (2,) (smallest index among equally near points)."""
@@ -75,7 +97,7 @@ class GridNearest:
         r = 0
         while True:
             if (2 * r + 1) ** 2 > n:  # rings now cost more than scanning every point
-                return self.brute_force(q)
+                return self.brute_force(q, active_only=True)
             found: list[int] = []
             if r == 0:
                 found.extend(cells.get((cx, cy), ()))

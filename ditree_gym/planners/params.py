@@ -41,3 +41,44 @@ UNIFORM_HOLD_STEPS: int = 8
 #: ``replay_identical``); anything beyond 1e-9 units / rad would be a real divergence, far above
 #: float64 rounding over thousands of steps (about 1e-12) and far below any physical effect.
 REPLAY_ATOL: float = 1e-9
+
+#: Planner revisions (``KinodynamicRRT(revision=...)``): what a seed means. A revision changes which
+#: trajectory a seed gives, so it is part of a run's identity (``params["planner_revision"]``,
+#: recorded from revision 2 on; a run without the key, every committed result, is revision 1).
+#:
+#: 1. The committed study's planner: ``EDGE_BATCH`` edges in flight, each refilled slot choosing its
+#:    node from the tree as it stands (edges still in flight are not in it); a node stays a
+#:    candidate of the nearest-node search forever.
+#: 2. The tree grows one edge at a time (batch 1): every iteration's nearest node is chosen from a
+#:    tree that holds the outcome of every earlier iteration (the textbook RRT's one extension per
+#:    iteration; the paper does not say how many edges grow side by side); and, beyond the paper,
+#:    a node from which ``RETIRE_AFTER_FAILURES`` edges collided or flipped leaves the nearest-node
+#:    search (it stays in the tree).
+#:
+#: Why revision 2 (issue 22; seed 42, DGB 0.85, RS 1, portable sampler; each comparison side by side
+#: in one run of ``benchmarks/speed.py``): at DGB 0.85 about 13 of every 16 refills of revision 1
+#: start from the same node toward the goal, so its tree grows in generations of 16 near-duplicate
+#: edges, and the depth of the tree, not the number of edges, sets the time to a solution.
+#: Narrow, Shapes2, Boxes2 and RandLarge2 grown one edge at a time simulated 9-10x fewer env steps
+#: and reached the goal in 0.45-0.5x the CPU time (1.6-1.9x the sampler calls, each about a third of
+#: the cost of a call at batch 16). Alone, one edge at a time can stall where the node nearest the
+#: goal sits against a wall: Narrow, seed 142, 208 of 223 edges collided, most within a few steps,
+#: every goal-biased iteration starting from that node again (1197 sampler calls); retiring a node
+#: after 3 failed edges: 570 calls (after 2: 565, but Narrow seed 42 went from 490 to 621 as useful
+#: nodes were retired; after 5: 614), the other five problems tried unchanged. Revision 2 against
+#: revision 1 at seed 142 (Narrow, Shapes2, Boxes2, RandLarge2, RandHugeEasy; 60 CPU-s): 5 of 5
+#: solved against 4, median time to the first solution 6.9 against 24.9 CPU-s, 1,301 env steps
+#: per solution against 17,880; its paths are 3% shorter to 17% longer (one candidate edge per iteration
+#: instead of the best of about 13 near-duplicates). Tried and dropped: 4
+#: edges in flight (0.6-0.8x the CPU time of 16, above one edge at a time on all four), and keeping
+#: the valid prefix of a colliding edge as a node, as OMPL's control planners do (Boxes2: 2.5x the
+#: CPU time: the prefixes end near walls, where the goal-biased queries keep starting edges that
+#: collide).
+PLANNER_REVISIONS: tuple[int, ...] = (1, 2)
+#: The revision a planner gets when none is named: 1, the one the committed study, the presets and
+#: the digest table were planned with (a new revision is chosen explicitly, and recorded).
+DEFAULT_PLANNER_REVISION: int = 1
+
+#: Revision 2: failed edges (collision or flip) from one node after which the node leaves the
+#: nearest-node search (measured above: 3).
+RETIRE_AFTER_FAILURES: int = 3

@@ -23,13 +23,13 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from ditree_gym.envs.dynamics import ACTION_DIM
 from ditree_gym.planners.params import EDGE_STEPS, UNIFORM_HOLD_STEPS
+from ditree_gym.sampler.query import ProposalQuery
 
 #: Learned sampler name on the command line and in presets: the shipped flow model in portable
 #: numerics (the same trajectory from a seed on every machine).
@@ -39,27 +39,6 @@ FLOW = "flow"
 FLOW_TORCH = "flow-torch"
 UNIFORM = "uniform"
 DEFAULT_PROPOSER = FLOW
-
-
-@dataclass
-class ProposalQuery:
-    """One row per edge being grown. Maze units, world frame, unless stated otherwise.
-
-    ``qpos``: (B, H, 15) the last H states' qpos, oldest first (the earliest state repeated when
-    fewer than H exist, i.e. near the root); ``qvel``: (B, H, 14); ``prev_action``: (B, 8) the
-    action that led to the newest state (zeros at the root); ``target_xy``: (B, 2) the steering
-    target; ``local_map``: (B, 20, 20) float32 occupancy around the newest state in its heading
-    frame (``MazeMap.local_map(xy, yaw)``).
-    """
-
-    qpos: np.ndarray
-    qvel: np.ndarray
-    prev_action: np.ndarray
-    target_xy: np.ndarray
-    local_map: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.qpos)
 
 
 @runtime_checkable

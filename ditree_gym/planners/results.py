@@ -1,7 +1,7 @@
 """Planning results and their files: arrays in an ``.npz``, everything else in a JSON sidecar.
 
 ``result.save("runs/x/seed42-dgb0.85-rs1")`` writes ``seed42-dgb0.85-rs1.npz`` and
-``seed42-dgb0.85-rs1.json`` as a pair (:func:`~ditree_gym._io.write_pair`: both to temporaries, then
+``seed42-dgb0.85-rs1.json`` as a pair (:func:`~ditree_gym.runner.write_product`, the one writer: both to temporaries, then
 renamed, the JSON last), so its presence marks a complete result and a save that fails (a full
 disk) leaves the previous pair as it was; a lone ``.npz`` is named as an interrupted save. The
 sidecar records the SHA-256 and the shapes of its arrays and the SHA-256 of its own content, so a
@@ -33,9 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import content_check, content_sha256, exact_float32, json_safe, read_json_object, sha256_file, write_pair
+from ditree_gym._io import content_check, content_sha256, exact_float32, json_safe, read_json_object, sha256_file
 from ditree_gym.metrics import path_length
 from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
+from ditree_gym.runner import Product, write_product
 
 FORMAT_VERSION = 2
 
@@ -50,9 +51,10 @@ _SIDECAR_FIELDS = ("success", "status", "length", "steps", "wall_time", "time_to
 #: iteration budget bit for bit; under a time budget the same run cut at the same wall-clock limit).
 #: ``mujoco`` is the MuJoCo version: releases change the integrator's arithmetic, so a run planned
 #: under another version is another run (and need not replay here); ``anytime`` is set only for
-#: runs that went on past their first solution.
+#: runs that went on past their first solution; ``planner_revision`` only from revision 2 on
+#: (``planners/params.py``: a run without it, every committed one, is revision 1).
 IDENTITY_KEYS = ("problem", "proposer_identity", "seed", "dgb", "rs", "budget_seconds", "budget_iterations",
-                 "budget_clock", "edge_steps", "batch", "env_revision", "mujoco", "anytime")
+                 "budget_clock", "edge_steps", "batch", "env_revision", "mujoco", "anytime", "planner_revision")
 
 
 class ResultLoadError(ValueError):
@@ -82,6 +84,23 @@ def identity_mismatch(saved: dict, wanted: dict) -> dict:
     """``{key: (saved value, wanted value)}`` for every identity key on which two runs' params differ."""
     a, b = identity_of(saved), identity_of(wanted)
     return {k: (a[k], b[k]) for k in IDENTITY_KEYS if a[k] != b[k]}
+
+
+def clock_times(summary: dict, clock: str) -> tuple[float | None, float]:
+    """``(time to solution, search seconds)`` on ``clock`` (``"wall"`` or ``"cpu"``) of a result's summary
+    (:meth:`PlanResult.summary`, or a sidecar as saved); the time is None for a failure.
+
+    Search seconds: the planning call less its replay check (on the CPU clock the replay's elapsed
+    time is taken as its CPU time: it runs on one thread). A run saved without its CPU time to
+    solution (before it was recorded) has no CPU time: a ValueError.
+    """
+    stats, success = summary.get("stats") or {}, bool(summary["success"])
+    replay = (summary.get("time_breakdown") or {}).get("replay", 0.0)
+    if clock == "wall":
+        return summary["time_to_solution"], max(1e-9, summary["wall_time"] - replay)
+    if "cpu_time" not in stats or (success and stats.get("cpu_time_to_solution") is None):
+        raise ValueError("the run records no CPU time to solution")
+    return (stats["cpu_time_to_solution"] if success else None), max(1e-9, stats["cpu_time"] - replay)
 
 
 def describe_mismatch(differ: dict) -> str:
@@ -221,18 +240,8 @@ class PlanResult:
         return identity_of(self.params)
 
     def clock_times(self, clock: str) -> tuple[float | None, float]:
-        """``(time to solution, search seconds)`` on ``clock`` (``"wall"`` or ``"cpu"``); the time is None for a failure.
-
-        Search seconds: the planning call less its replay check (on the CPU clock the replay's elapsed
-        time is taken as its CPU time: it runs on one thread). A run saved without its CPU time to
-        solution (before it was recorded) has no CPU time: a ValueError.
-        """
-        replay = self.time_breakdown.get("replay", 0.0)
-        if clock == "wall":
-            return self.time_to_solution, max(1e-9, self.wall_time - replay)
-        if "cpu_time" not in self.stats or (self.success and self.stats.get("cpu_time_to_solution") is None):
-            raise ValueError("the run records no CPU time to solution")
-        return (self.stats["cpu_time_to_solution"] if self.success else None), max(1e-9, self.stats["cpu_time"] - replay)
+        """``(time to solution, search seconds)`` on ``clock``: :func:`clock_times` of this result's summary."""
+        return clock_times(self.summary(), clock)
 
     def edge_xy(self, node: int) -> np.ndarray:
         """(k, 2) xy of the states of the edge that created tree node ``node`` (empty for the root)."""
@@ -252,15 +261,16 @@ class PlanResult:
         }
 
     # ----- files -------------------------------------------------------------------------------
-    def save(self, stem, *, compact: bool = False) -> tuple[Path, Path]:
-        """Write ``stem.npz`` and ``stem.json`` as a pair (:func:`~ditree_gym._io.write_pair`); returns both paths.
+    def product(self, compact: bool = False):
+        """This result as a runner product (:class:`~ditree_gym.runner.Product`): its arrays and its sidecar.
 
         ``compact``: keep only ``actions``, in float32 when that is exact, as the learned sampler's
         are (a committed study result; :meth:`load` rebuilds the states and xy by replay); a
         failure keeps no trajectory at all, only its summary (loaded back with no actions and the
-        start state). The sidecar records the npz's SHA-256 and array shapes.
+        start state). The writer (:func:`~ditree_gym.runner.write_product`) adds the npz's file
+        name, SHA-256 and array shapes to the sidecar's ``arrays`` record. A worker returns this to
+        the driver, which writes it: the same bytes as :meth:`save` in the worker.
         """
-        npz, js = result_paths(stem)
         omitted = compact and not self.success
         if omitted:
             # A failure's partial path (to the node nearest the goal) is never reported or fused, so
@@ -271,18 +281,18 @@ class PlanResult:
             arrays = {"actions": exact_float32(np.asarray(self.actions, dtype=np.float64))}
         else:
             if self.snapshots is None:
-                raise ValueError(f"{js.with_suffix('')}: this result was loaded without its snapshots; save it compact")
+                raise ValueError("this result was loaded without its snapshots; save it compact")
             arrays = {k: getattr(self, k) for k in _ARRAYS}
-        summary = self.summary()
+        record = {"compact": bool(compact)}
+        if omitted:
+            record["trajectory_omitted"] = True
+        return Product(arrays, dict(self.summary(), format_version=FORMAT_VERSION, arrays=record))
 
-        def sidecar(digest):
-            record = {"file": npz.name, "compact": bool(compact), "sha256": digest,
-                      "shapes": {k: list(np.shape(v)) for k, v in arrays.items()}}
-            if omitted:
-                record["trajectory_omitted"] = True
-            return dict(summary, format_version=FORMAT_VERSION, arrays=record)
-
-        return write_pair(npz, arrays, js, sidecar)
+    def save(self, stem, *, compact: bool = False) -> tuple[Path, Path]:
+        """Write :meth:`product` (``compact``: see there) to ``stem.npz`` and ``stem.json`` as a pair,
+        through the one writer (:func:`~ditree_gym.runner.write_product`); returns both paths."""
+        npz, _ = result_paths(stem)
+        return write_product(npz.with_name(npz.name[: -len('.npz')]), self.product(compact))
 
     @classmethod
     def load(cls, stem, *, scenario=None, replay: bool = True, verify: bool = True) -> "PlanResult":
@@ -523,4 +533,4 @@ def candidate_label(params: dict) -> str:
 
 
 __all__ = ["IDENTITY_KEYS", "PlanResult", "PoolResult", "ResultLoadError", "candidate_label", "exact_number",
-           "identity_mismatch", "identity_of", "read_sidecar", "result_exists", "result_paths"]
+           "clock_times", "identity_mismatch", "identity_of", "read_sidecar", "result_exists", "result_paths"]

@@ -18,7 +18,15 @@ answers every live edge, then each live edge executes its actions in its own per
 vectorised over all sub-steps of all edges. A slot whose edge ended is refilled at once, from the
 tree as it stands then. Slots are processed in index order and the tree is only changed between
 rounds, so a seed fixes the run: under an iteration budget the same seed gives the same trajectory
-bit for bit, and a wall-clock run is a prefix of that same sequence of edges.
+bit for bit, and a wall-clock run is a prefix of that same sequence of edges. ``physics_threads``
+steps the edges of a round in threads (MuJoCo releases the GIL; each edge owns its ``MjData``):
+the same results, less elapsed time. Every env step, here as in ``AntDynamics.propagate``, the
+gym env and the replay, runs :func:`~ditree_gym.envs.dynamics.run_actions`.
+
+Revisions (``planners/params.py``). Revision 1 (the default, the committed study's) is the above
+with 16 edges in flight. Revision 2 grows one edge at a time, so each iteration's nearest node is
+chosen from a tree holding every earlier outcome, and retires from the nearest-node search a node
+whose edges failed ``RETIRE_AFTER_FAILURES`` times; it is recorded as ``planner_revision``.
 
 Randomness. ``SeedSequence(seed)`` is split into two streams, one for steering targets and one
 handed to the proposer, so a proposer drawing more or fewer numbers never shifts the targets.
@@ -31,24 +39,28 @@ mismatch raises :class:`ReplayMismatch`: it is a bug, never a result.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from ditree_gym import numerics as nx
-from ditree_gym.envs.dynamics import ACTION_DIM, SNAPSHOT_SPEC, AntDynamics
+from ditree_gym.envs.dynamics import ACTION_DIM, SNAPSHOT_SPEC, AntDynamics, first_event, run_actions, step_codes
 from ditree_gym.envs.planning import replay
-from ditree_gym.envs.registration import ENV_REVISION
 from ditree_gym.envs.scenarios import Scenario, get_scenario
-from ditree_gym.envs.validity import FLIP, VALID, StateValidity
+from ditree_gym.envs.validity import VALID, StateValidity
 from ditree_gym.metrics import path_length
+from ditree_gym.params import ENV_REVISION
 from ditree_gym.planners.nearest import GridNearest
-from ditree_gym.planners.params import EDGE_BATCH, EDGE_STEPS, REPLAY_ATOL
-from ditree_gym.planners.proposer import ActionProposer, ProposalQuery, check_proposer, proposer_identity, proposer_name
+from ditree_gym.planners.params import (DEFAULT_PLANNER_REVISION, EDGE_BATCH, EDGE_STEPS, PLANNER_REVISIONS, REPLAY_ATOL,
+                                       RETIRE_AFTER_FAILURES)
+from ditree_gym.planners.proposer import ActionProposer, check_proposer, proposer_identity, proposer_name
 from ditree_gym.planners.results import PlanResult
+from ditree_gym.sampler.query import ProposalQuery
 
 
 class ReplayMismatch(RuntimeError):
@@ -68,7 +80,7 @@ class Budget:
 
     seconds: float | None = None
     iterations: int | None = None
-    clock: str = "wall"
+    clock: str = "cpu"  # what every command line defaults to (study, plan, benchmarks)
 
     def __post_init__(self):
         if self.clock not in CLOCKS:
@@ -109,6 +121,25 @@ def check_positive_int(label: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"{label} must be a positive integer, got {value!r}")
     return int(value)
+
+
+def check_revision(revision) -> int:
+    """``revision`` as one of :data:`~ditree_gym.planners.params.PLANNER_REVISIONS`, or a ValueError."""
+    if isinstance(revision, bool) or not isinstance(revision, (int, np.integer)) or int(revision) not in PLANNER_REVISIONS:
+        raise ValueError(f"revision must be one of {PLANNER_REVISIONS} (planners/params.py), got {revision!r}")
+    return int(revision)
+
+
+def check_batch(revision: int, batch) -> int:
+    """Edges in flight for planner ``revision``: ``batch``, or the revision's own when None (16 for
+    revision 1, one for revision 2, which takes no other); a ValueError for anything else."""
+    if batch is None:
+        return EDGE_BATCH if revision == 1 else 1
+    batch = check_positive_int("batch", batch)
+    if revision == 2 and batch != 1:
+        raise ValueError(f"revision 2 grows one edge at a time (batch 1, planners/params.py), got batch={batch!r}; "
+                         f"edges in flight side by side are revision 1")
+    return batch
 
 
 def check_seed(seed) -> int:
@@ -167,12 +198,16 @@ class KinodynamicRRT:
     the goal, in [0, 1]), ``seed``, ``edge_steps`` (env steps per edge), ``batch`` (edges grown side
     by side), ``record`` (extra entries for the result's ``params``, e.g. agent and rs), ``anytime``
     (keep searching after the first solution until the budget is spent and return the shortest
-    solution; ``stats["improvements"]`` lists each new best as ``[cpu s, wall s, length]``).
+    solution; ``stats["improvements"]`` lists each new best as ``[cpu s, wall s, length]``),
+    ``revision`` (the planner revision, ``planners/params.py``: 1, the committed study's, by
+    default; 2 grows the tree one edge at a time), ``physics_threads`` (threads stepping the edges
+    of a round, results unchanged; only with ``batch`` > 1). ``batch`` defaults to the revision's
+    own (16, resp. 1; revision 2 takes no other).
     """
 
     def __init__(self, scenario: "Scenario | str", proposer: ActionProposer, *, dgb: float = 0.85, seed: int = 42,
-                 edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH, record: dict | None = None,
-                 anytime: bool = False):
+                 edge_steps: int = EDGE_STEPS, batch: int | None = None, record: dict | None = None,
+                 anytime: bool = False, revision: int = DEFAULT_PLANNER_REVISION, physics_threads: int = 1):
         self.scenario = get_scenario(scenario)
         if not isinstance(anytime, (bool, np.bool_)):
             raise ValueError(f"anytime must be True or False, got {anytime!r}")
@@ -181,7 +216,9 @@ class KinodynamicRRT:
         self.proposer = proposer
         self.dgb = check_unit_interval("DGB", dgb)
         self.seed = check_seed(seed)
-        self.edge_steps, self.batch = check_positive_int("edge_steps", edge_steps), check_positive_int("batch", batch)
+        self.revision = check_revision(revision)
+        self.edge_steps, self.batch = check_positive_int("edge_steps", edge_steps), check_batch(self.revision, batch)
+        self.physics_threads = check_positive_int("physics_threads", physics_threads)
         self.validity = StateValidity(self.scenario.maze, self.scenario.goal_xy)
         self.dynamics = AntDynamics()
         self.record = dict(record or {})
@@ -190,6 +227,9 @@ class KinodynamicRRT:
         p = self.proposer
         # ``anytime`` is recorded only when set, so first-solution runs keep the identity they always had.
         extra = {"anytime": True} if self.anytime else {}
+        # Likewise the revision, from 2 on: a run without it (every committed result) is revision 1.
+        if self.revision != 1:
+            extra["planner_revision"] = self.revision
         return dict(
             self.record, **extra, scenario=self.scenario.name, seed=self.seed, dgb=self.dgb, proposer=self.record.get("proposer", proposer_name(p)),
             budget_seconds=budget.seconds, budget_iterations=budget.iterations, budget_clock=budget.clock,
@@ -197,6 +237,7 @@ class KinodynamicRRT:
             batch=self.batch, history=int(p.history), chunk=int(p.chunk), action_horizon=int(p.action_horizon),
             env_revision=ENV_REVISION, mujoco=mujoco.__version__, problem=self.scenario.identity(), proposer_identity=proposer_identity(p),
             platform=dict(nx.platform_record()),  # not identity: says where a run was made (docs/reproduction.md)
+            **({"physics_threads": self.physics_threads} if self.physics_threads > 1 else {}),  # not identity either: same result
         )
 
     # ----- the search ----------------------------------------------------------------------------
@@ -208,10 +249,14 @@ class KinodynamicRRT:
         the only setting under which torch numerics are repeatable.
         """
         budget = Budget.of(budget, iterations)
-        with nx.single_threaded():
-            return self._search(budget)
+        # Physics threads: MuJoCo's mj_step releases the GIL, and every edge owns its MjData and
+        # its rows of the slot arrays, so the edges of a round step side by side with the same
+        # results as one after another (the elapsed time falls, the CPU time does not).
+        threads = self.physics_threads if self.batch > 1 else 1
+        with nx.single_threaded(), (ThreadPoolExecutor(threads) if threads > 1 else contextlib.nullcontext()) as pool:
+            return self._search(budget, pool)
 
-    def _search(self, budget: Budget) -> PlanResult:
+    def _search(self, budget: Budget, pool: ThreadPoolExecutor | None = None) -> PlanResult:
         t_start, cpu_start = time.perf_counter(), time.process_time()
         clock = _CLOCK_FUNCS[budget.clock]  # the budget's clock; reported times are wall-clock
         deadline = clock() + budget.seconds if budget.seconds is not None else math.inf
@@ -246,7 +291,9 @@ class KinodynamicRRT:
         new_xy = np.empty((B, h, 2))
 
         t_prop = t_phys = 0.0
-        n_iter = rounds = kept = collided = flipped = env_steps = 0
+        n_iter = rounds = kept = collided = flipped = env_steps = retired = 0
+        failures: dict[int, int] = {}  # revision 2: failed edges (collision or flip) per start node
+        retire_after = RETIRE_AFTER_FAILURES if self.revision >= 2 else 0
         goal_node, t_solution, cpu_solution, status = None, None, None, None
         best = None  # anytime mode: the shortest goal edge so far (parent, actions, xy, end snapshot, path cost)
         cost = [0.0]  # anytime mode: xy length of the path from the root to each node
@@ -290,55 +337,63 @@ class KinodynamicRRT:
                 raise ValueError(f"proposer {proposer_name(proposer)} returned NaN or inf actions")
             acts = np.clip(chunk[:, :h], -1.0, 1.0)
 
-            # Physics: each live edge steps its own MjData; sub-step torso poses go to `sub`.
+            # Physics: each live edge steps its own MjData (dynamics.run_actions, the project's one
+            # step loop); sub-step torso poses go to `sub`, judged for all edges in one call.
             n_exec = np.minimum(h, L - slot_steps[idx])
-            for j in range(k):
-                i, n, s0 = idx[j], int(n_exec[j]), int(slot_steps[idx[j]])
-                d, states, actions, sj = datas[i], slot_states[i], slot_actions[i], sub[j]
-                q = d.qpos
-                for t in range(n):
-                    d.ctrl[:] = acts[j, t]
-                    actions[s0 + t] = acts[j, t]
-                    base = t * fs
-                    for m in range(fs):
-                        mujoco.mj_step(model, d)
-                        sj[base + m] = q[:7]
-                    mujoco.mj_getState(model, d, states[s0 + t], SNAPSHOT_SPEC)
-                new_xy[j, :n] = states[s0 : s0 + n, x0 : x0 + 2]
-                if n < h:  # pad with the last pose; masked below
-                    sj[n * fs :] = sj[n * fs - 1]
-                    new_xy[j, n:] = new_xy[j, n - 1]
-                env_steps += n
+
+            def physics(js, idx=idx, n_exec=n_exec, acts=acts):
+                for j in js:
+                    i, n, s0 = idx[j], int(n_exec[j]), int(slot_steps[idx[j]])
+                    states, sj = slot_states[i], sub[j]
+                    slot_actions[i, s0 : s0 + n] = acts[j, :n]
+                    run_actions(model, datas[i], acts[j, :n], fs, states[s0 : s0 + n], sj)
+                    new_xy[j, :n] = states[s0 : s0 + n, x0 : x0 + 2]
+                    if n < h:  # pad with the last pose; masked below
+                        sj[n * fs :] = sj[n * fs - 1]
+                        new_xy[j, n:] = new_xy[j, n - 1]
+
+            if pool is None or k < 2:
+                physics(range(k))
+            else:  # edges interleaved over the threads; each writes only its own slots' arrays
+                list(pool.map(physics, [range(t, k, self.physics_threads) for t in range(self.physics_threads)]))
+            env_steps += int(n_exec.sum())
             done = np.arange(h)[None, :] < n_exec[:, None]
-            codes = np.where(done, validity.classify(sub[:k]).reshape(k, h, fs).max(axis=2), VALID)
+            codes = np.where(done, step_codes(validity, sub[:k].reshape(k * h * fs, 7), fs).reshape(k, h), VALID)
             at_goal = validity.at_goal(new_xy[:k]) & done
             t_phys += time.perf_counter() - t1
 
             # Outcomes, in slot order: discard collisions, advance, commit completed edges, stop at the goal.
             for j in range(k):
                 i = idx[j]
-                bad, goal = np.flatnonzero(codes[j] != VALID), np.flatnonzero(at_goal[j])
-                if bad.size and (not goal.size or bad[0] <= goal[0]):
+                t_event, event = first_event(codes[j], at_goal[j])
+                if event in ("collision", "flip"):
                     live[i] = False
-                    if codes[j, bad[0]] == FLIP:
+                    if event == "flip":
                         flipped += 1
                     else:
                         collided += 1
+                    if retire_after:  # revision 2: a node whose edges keep failing leaves the nearest-node search
+                        n_fail = failures.get(int(slot_node[i]), 0) + 1
+                        failures[int(slot_node[i])] = n_fail
+                        if n_fail == retire_after and len(tree) - len(tree.nn.retired) > 1:
+                            tree.nn.retire(int(slot_node[i]))
+                            retired += 1
                     continue
+                reached = event == "goal"
                 s0 = int(slot_steps[i])
-                s1 = s0 + (int(goal[0]) + 1 if goal.size else int(n_exec[j]))
+                s1 = s0 + (t_event + 1 if reached else int(n_exec[j]))
                 states = slot_states[i]
                 slot_hq[i] = np.concatenate([slot_hq[i], states[s0:s1, qp]])[-H:]
                 slot_hv[i] = np.concatenate([slot_hv[i], states[s0:s1, qv]])[-H:]
                 slot_prev[i] = slot_actions[i, s1 - 1]
                 slot_steps[i] = s1
-                if goal.size or s1 == L:
+                if reached or s1 == L:
                     live[i] = False
                     kept += 1
                     edge_xy, parent = states[:s1, x0 : x0 + 2].copy(), int(slot_node[i])
                     if self.anytime:
                         edge_cost = cost[parent] + path_length(np.concatenate([tree.nn.points[parent][None], edge_xy]))
-                        if goal.size:
+                        if reached:
                             # A goal edge is a solution, not a node: growing from inside the goal disk
                             # would only waste the goal-biased iterations that follow.
                             if best is None or edge_cost < best["cost"]:
@@ -352,7 +407,7 @@ class KinodynamicRRT:
                         cost.append(edge_cost)
                     node = tree.add(states[s1 - 1, x0 : x0 + 2], states[s1 - 1].copy(), slot_hq[i].copy(), slot_hv[i].copy(),
                                     slot_prev[i].copy(), parent, slot_actions[i, :s1].copy(), edge_xy)
-                    if goal.size:
+                    if reached:
                         goal_node = node
                         t_solution, cpu_solution = time.perf_counter() - t_start, time.process_time() - cpu_start
                         break
@@ -392,6 +447,7 @@ class KinodynamicRRT:
             params=self.params(budget),
             stats={"rounds": rounds, "proposer_calls": rounds, "edges_kept": kept, "edges_collided": collided,
                    "edges_flipped": flipped, "edges_abandoned": int(live.sum()), "env_steps": env_steps,
+                   **({"nodes_retired": retired} if self.revision >= 2 else {}),
                    "cpu_time": time.process_time() - cpu_start, "cpu_time_to_solution": cpu_solution,
                    **({"improvements": improvements, "ended_by": ended_by} if self.anytime else {})},
             replay_identical=identical,

@@ -41,6 +41,7 @@ from ditree_gym.envs.validity import StateValidity
 from ditree_gym.metrics import path_length
 from ditree_gym.sampler.features import local_maps
 from ditree_gym.sampler.params import EULER_STEPS
+from ditree_gym.sampler.query import ProposalQuery
 from ditree_gym.sampler.sampler import DEFAULT_NUMERICS, NUMERICS
 
 RS_VALUES = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -96,8 +97,6 @@ def corridor_tasks(n: int, rng: np.random.Generator) -> list[Task]:
 
 def run_policy(proposer, tasks: list[Task], seed: int, progress: bool = False) -> list[dict]:
     """Run ``proposer`` (an ``ActionProposer``) as a receding-horizon policy on every task, batched."""
-    from ditree_gym.planners.proposer import ProposalQuery
-
     dyn = AntDynamics()
     rng = np.random.default_rng(seed)
     layout = dyn.layout

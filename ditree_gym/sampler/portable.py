@@ -37,8 +37,12 @@ def _conv3x3(x: np.ndarray, layer: nx.ExactLinear, out: int) -> np.ndarray:
     (:func:`_patch_weight`), so that a patch is the 9 neighbours' channel vectors side by side and
     needs no transpose."""
     b, h, w, c = x.shape
-    p = np.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
-    cols = np.concatenate([p[:, dy:dy + h, dx:dx + w] for dy in range(3) for dx in range(3)], axis=3)
+    p = np.zeros((b, h + 2, w + 2, c))  # zero padding (np.pad's result, at a fraction of its cost)
+    p[:, 1:-1, 1:-1] = x
+    cols = np.empty((b, h, w, 9, c))
+    for dy in range(3):
+        for dx in range(3):
+            cols[:, :, :, 3 * dy + dx] = p[:, dy:dy + h, dx:dx + w]
     return layer(cols.reshape(b * h * w, 9 * c)).reshape(b, h, w, out)
 
 
@@ -80,6 +84,7 @@ class PortableFlowNet:
         half = self.time_features // 2
         self.freqs = nx.exp(np.arange(half, dtype=np.float64) * (-6.907755278982137 / max(1, half - 1)))
         self._map_cache: OrderedDict[bytes, np.ndarray] = OrderedDict()
+        self._time_rows: dict[float, np.ndarray] = {}
         self._conv1_table = None
 
     @classmethod
@@ -100,8 +105,13 @@ class PortableFlowNet:
             patterns = ((np.arange(512)[:, None] >> np.arange(9)[None]) & 1).astype(np.float64)  # (512, 9)
             self._conv1_table = nx.silu(self.conv1(patterns))  # (512, 16)
         b, h, w = maps.shape
-        p = np.pad(maps, ((0, 0), (1, 1), (1, 1))).astype(np.int64)
-        code = sum(p[:, dy:dy + h, dx:dx + w] << (3 * dy + dx) for dy in range(3) for dx in range(3))
+        p = np.zeros((b, h + 2, w + 2), dtype=np.int64)
+        p[:, 1:-1, 1:-1] = maps
+        code = p[:, :h, :w].copy()  # the neighbourhood's 9 bits, bit 3 dy + dx for neighbour (dy, dx)
+        for dy in range(3):
+            for dx in range(3):
+                if dy or dx:
+                    code |= p[:, dy:dy + h, dx:dx + w] << (3 * dy + dx)
         return self._conv1_table[code]
 
     def _encode_maps(self, maps: np.ndarray) -> np.ndarray:
@@ -138,7 +148,17 @@ class PortableFlowNet:
         return np.concatenate([c, self.map_features(maps)], axis=1)
 
     def time_embedding(self, t: np.ndarray) -> np.ndarray:
-        sin, cos = nx.sin_cos(100.0 * np.asarray(t, dtype=np.float64)[:, None] * self.freqs[None])
+        t = np.asarray(t, dtype=np.float64)
+        if len(t) and np.all(t == t[0]):
+            # One flow time for the whole batch (every Euler step of the sampler): a row is a pure
+            # function of it, computed once per value (the same few per plan) and repeated.
+            key = float(t[0])
+            row = self._time_rows.get(key)
+            if row is None:
+                sin, cos = nx.sin_cos(100.0 * t[:1, None] * self.freqs[None])
+                row = self._time_rows.setdefault(key, np.concatenate([sin, cos], axis=1))
+            return np.repeat(row, len(t), axis=0)
+        sin, cos = nx.sin_cos(100.0 * t[:, None] * self.freqs[None])
         return np.concatenate([sin, cos], axis=1)
 
     def denoise(self, u: np.ndarray, t: np.ndarray, context: np.ndarray) -> np.ndarray:
@@ -147,11 +167,17 @@ class PortableFlowNet:
         h = self.inp(u.reshape(len(u), -1))
         width = h.shape[1]
         films = self.films(e)
+        # In place where an operand is this function's own temporary: the same elementwise
+        # operations, in the same order, as ``layer_norm(h) * (1 + scale) + shift`` and ``h + fc2(...)``.
         for i, (fc1, fc2) in enumerate(self.blocks):
             scale, shift = films[:, 2 * i * width:(2 * i + 1) * width], films[:, (2 * i + 1) * width:(2 * i + 2) * width]
-            y = nx.layer_norm(h) * (1.0 + scale) + shift
-            h = h + fc2(nx.silu(fc1(nx.silu(y))))
-        h = nx.layer_norm(h) * self.out_scale + self.out_shift
+            y = nx.layer_norm(h)
+            y *= 1.0 + scale
+            y += shift
+            h += fc2(nx.silu(fc1(nx.silu(y))))
+        h = nx.layer_norm(h)
+        h *= self.out_scale
+        h += self.out_shift
         return self.out(h).reshape(len(u), self.chunk, self.action_dim)
 
     def velocity(self, u: np.ndarray, t: np.ndarray, context: np.ndarray) -> np.ndarray:

@@ -48,7 +48,7 @@ class FlowProposer:
         self.chunk = self.sampler.chunk
 
     def propose(self, query, rng: np.random.Generator) -> np.ndarray:
-        """(B, chunk, 8) torques for a :class:`~ditree_gym.planners.proposer.ProposalQuery`."""
+        """(B, chunk, 8) torques for a :class:`~ditree_gym.sampler.query.ProposalQuery`."""
         cond = condition_features(query.qpos, query.qvel, query.prev_action, query.target_xy, portable=self.portable)
         warm = None
         if self.rs < 1.0:

@@ -214,7 +214,6 @@ class FlowSampler:
         return self._portable
 
     # ----- sampling ----------------------------------------------------------------------------
-    @torch.no_grad()
     def sample(self, cond, maps, generator, warm_start=None, rs: float = 1.0, steps: int = EULER_STEPS) -> np.ndarray:
         """Action chunks for a batch of queries.
 
@@ -227,16 +226,18 @@ class FlowSampler:
         lam = check_refinement(rs)
         if int(steps) != steps or steps < 1:
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
-        c = torch.as_tensor(np.asarray(cond, dtype=np.float32))
-        m = torch.as_tensor(np.asarray(maps, dtype=np.float32))
-        b = len(c)
-        if c.shape != (b, self.net.config["cond_dim"]) or m.shape != (b, self.net.config["map_size"], self.net.config["map_size"]):
-            raise ValueError(f"cond must be (B, {self.net.config['cond_dim']}) and maps (B, {self.net.config['map_size']}, "
-                             f"{self.net.config['map_size']}), got {tuple(c.shape)} and {tuple(m.shape)}")
-        shape = (b, self.chunk, self.net.config["action_dim"])
+        # Checked as numpy arrays: the portable path (the planner's, once per round) never builds a tensor.
+        c = np.asarray(cond, dtype=np.float32)
+        m = np.asarray(maps, dtype=np.float32)
+        b, cfg = len(c), self.net.config
+        if c.shape != (b, cfg["cond_dim"]) or m.shape != (b, cfg["map_size"], cfg["map_size"]):
+            raise ValueError(f"cond must be (B, {cfg['cond_dim']}) and maps (B, {cfg['map_size']}, "
+                             f"{cfg['map_size']}), got {tuple(c.shape)} and {tuple(m.shape)}")
+        shape = (b, self.chunk, cfg["action_dim"])
         if warm_start is None:
             if lam != 1.0:
                 raise ValueError(f"RS = {lam} edits a warm start, but none was given (without one RS must be 1)")
+            warm = None
         else:
             warm = np.asarray(warm_start, dtype=np.float64)
             if warm.shape != shape:
@@ -244,10 +245,15 @@ class FlowSampler:
             if lam == 0.0:
                 return warm.copy()  # nothing to integrate: the warm start, exactly
         if self.numerics == "portable":
-            return self._sample_portable(np.asarray(cond, dtype=np.float32), np.asarray(maps, dtype=np.float32),
-                                         generator, None if warm_start is None else warm, lam, steps, shape)
+            return self._sample_portable(c, m, generator, warm, lam, steps, shape)
+        with torch.no_grad():
+            return self._sample_torch(torch.as_tensor(c), torch.as_tensor(m), generator, warm, lam, steps, shape)
+
+    def _sample_torch(self, c, m, generator, warm, lam, steps, shape) -> np.ndarray:
+        """:meth:`sample`'s loop in float32 torch (the network as trained; its kernels follow the CPU)."""
+        b = len(c)
         eps = _generator_normal(generator, shape)
-        if warm_start is None:
+        if warm is None:
             u = eps
         else:
             prior = self.normalizer.actions(torch.as_tensor(warm, dtype=torch.float32))

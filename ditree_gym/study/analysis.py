@@ -33,12 +33,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, check_out_folder, json_safe, read_json_object, sha256_file, write_csv, write_json
+from ditree_gym._io import (atomic_path, check_out_folder, json_safe, read_json_object, sha256_file, write_csv, write_json,
+                            write_text)
 from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
 from ditree_gym.hybrid.result import gain_pct
 from ditree_gym.metrics import frechet_spread, h_signature, homotopy_classes, obstacle_anchors
-from ditree_gym.planners.agents import Candidate, make_agent
-from ditree_gym.planners.results import PlanResult, ResultLoadError, result_exists, result_paths
+from ditree_gym.agents import RunSpec, make_agent
+from ditree_gym.planners.results import PlanResult, ResultLoadError, result_paths
+from ditree_gym.runner import identity_mismatch
 
 #: The paper's tables as CSV (printed in ``docs/paper.md``), shipped with the package.
 PAPER_DIR = Path(__file__).resolve().parent / "paper"
@@ -162,7 +164,7 @@ def pool_labels(preset: str) -> tuple[list[str], str | None]:
     return [c.label for c in agent.candidates()], agent.reference()
 
 
-def load_pool(root, pool: str, scenario: Scenario, *, replay: bool = False) -> PoolData:
+def load_study_pool(root, pool: str, scenario: Scenario, *, replay: bool = False) -> PoolData:
     """The candidates of ``pool`` (a key of :data:`POOLS`) on ``scenario`` that are saved under ``root``,
     each replayed (``replay`` is kept for callers: the states are always rebuilt, so every length is the
     replay's) and checked against ``study.json`` (budget, clock, proposer, edges, problem, label).
@@ -207,45 +209,36 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
     when the pool is incomplete or has no successful candidate. Reused from disk while its inputs are unchanged."""
     from ditree_gym.hybrid import HybridConfig, hybridize
     from ditree_gym.hybrid.core import made_with
-    from ditree_gym.hybrid.result import HybridResult
+    from ditree_gym.hybrid.result import saved_hybrid
 
-    data = data or load_pool(root, pool, scenario)
+    data = data or load_study_pool(root, pool, scenario)
     if not data.complete or not data.successes:
         return None
     stem = fused_path(root, pool, scenario)
     inputs, config = data.inputs(), HybridConfig()
     key = made_with(config)
-    # Both files: the committed study keeps a fused result's sidecar (its numbers) but not its
-    # arrays (git-ignored to keep results/ small), which this function makes again in minutes.
-    # Reused only when made from the same candidates by the same code, config and MuJoCo, and only
-    # when every number it shows is verified: the length by replaying its arrays (whose checksum must
-    # match), the rest (bridges, times, fallback) by the sidecar's content checksum; a sidecar written
-    # before it recorded one, or edited since, is named and fused again.
+    # Made from these candidates by the same code, config and MuJoCo: reused (verified; its candidates'
+    # labels and lengths must be the replayed pool's, so a saved result of more candidates is not).
+    identity = {"inputs": inputs, "made_with": key}
     side = result_paths(stem)[1]
+    if not force:
+        done = saved_hybrid(stem, identity, scenario=scenario,
+                            candidate_lengths={c.label: c.length for c in data.successes})
+        if done is not None:
+            return done
     previous = None
-    if not force and side.is_file():
+    if side.is_file():  # read for the warning below only: a sidecar that is not reused is never trusted
         try:
             previous = read_json_object(side, "fused result")
-            if previous.get("inputs") == inputs and previous.get("made_with") == key and result_exists(stem):
-                if not HybridResult.sidecar_verifiable(stem):
-                    raise ValueError(f"{side}: written before fused sidecars recorded their content checksum, so its "
-                                     f"bridge counts and times cannot be verified")
-                res = HybridResult.load(stem, scenario=scenario)
-                replayed = {c.label: c.length for c in data.successes}
-                if (len(res.labels) != len(res.candidate_lengths)
-                        or any(replayed.get(l) != x for l, x in zip(res.labels, res.candidate_lengths))):
-                    raise ValueError(f"{side}: its candidates' lengths are not the replayed ones of its pool")
-                return res
-        except ValueError as err:
-            warnings.warn(f"{err}; fusing again", stacklevel=2)
+        except ValueError:
+            pass
     # The candidates with their states, rebuilt by replay (and so re-verified) from the compact files.
     cands = [_load(data.folder / c.label, scenario, True) for c in data.successes]
     ref = data.results.get(data.reference)
     baseline = ref.length if ref is not None and ref.success else None
     result = hybridize(cands, scenario, config, baseline_length=baseline)
     result.save(stem, compact=True, extra={"inputs": inputs, "pool": pool, "made_with": key})
-    if (previous is not None and previous.get("inputs") == inputs and previous.get("made_with") == key
-            and previous.get("length") != result.length):
+    if previous is not None and not identity_mismatch(identity, previous) and previous.get("length") != result.length:
         # The same candidates, code, config and MuJoCo gave another result before: an edited sidecar,
         # or fusion's numerics differ on this machine (docs/reproduction.md). The new one is shown.
         warnings.warn(f"{side}: its saved length {previous.get('length')!r} is not what fusing its candidates gives "
@@ -264,7 +257,7 @@ def pool_row(root, pool: str, scenario: Scenario, *, fuse_now: bool = True, figu
     """One row of Table I / II / the ablation for ``scenario`` (see the module docstring); with
     ``figure_dir``, the pool's figure (candidates, fused path, bridges) is drawn there too."""
     study, _, _, min_successes = POOLS[pool]
-    data = load_pool(root, pool, scenario)
+    data = load_study_pool(root, pool, scenario)
     ok = data.successes
     lengths = np.array([c.length for c in ok], dtype=float)
     bound = scenario.geodesic_lower_bound()
@@ -334,7 +327,7 @@ def straightness_rows(root, scenarios: list[Scenario]) -> list[dict]:
     successful RS candidate, per scenario and RS; whether the highest successful RS is the straightest."""
     rows = []
     for sc in scenarios:
-        data = load_pool(root, "rs", sc)
+        data = load_study_pool(root, "rs", sc)
         by_rs = {c.params["rs"]: c.length / sc.straight_line_distance for c in data.successes}
         row = {"env_name": sc.name, "complete": data.complete}
         for label in data.labels:
@@ -350,7 +343,7 @@ def straightness_rows(root, scenarios: list[Scenario]) -> list[dict]:
 
 def homotopy_row(root, pool: str, scenario: Scenario, gain: float | None) -> dict | None:
     """Classes and within-class Fréchet spread of one pool (None without 2 successes)."""
-    data = load_pool(root, pool, scenario, replay=True)
+    data = load_study_pool(root, pool, scenario, replay=True)
     ok = data.successes
     if not data.complete or len(ok) < 2:
         return None
@@ -465,9 +458,9 @@ def baseline_success(root, scenarios: list[Scenario]) -> dict:
     RS 1): factorial candidates, since our planner is deterministic under a seed."""
     tried = solved = 0
     for sc in scenarios:
-        data = load_pool(root, "factorial", sc)
+        data = load_study_pool(root, "factorial", sc)
         for seed in (42, 142, 242):
-            c = data.results.get(Candidate(seed, 0.85, 1.0).label)
+            c = data.results.get(RunSpec(seed, 0.85, 1.0).label)
             if c is not None:
                 tried += 1
                 solved += bool(c.success)
@@ -511,12 +504,6 @@ def homotopy_markdown(rows: list[dict], corr: dict, paper_r: float) -> str:
                    f"(paper: {paper_r:.2f} over 17 pools).\n")
 
 
-def _write_text(path, text: str) -> Path:
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
-    return Path(path)
-
-
 def study_timing(root, study: str, scenarios: list[Scenario]) -> dict:
     """Compute spent on a study's candidates: summed wall and CPU seconds of the saved runs (their
     own records, so restarts and idle time do not count), and how many are planned."""
@@ -527,7 +514,7 @@ def study_timing(root, study: str, scenarios: list[Scenario]) -> dict:
     for sc in scenarios:
         with warnings.catch_warnings():  # the pool tables have named the candidates left out already
             warnings.simplefilter("ignore")
-            data = load_pool(root, study, sc)  # the pool of the whole study (POOLS' "factorial" and "rs")
+            data = load_study_pool(root, study, sc)  # the pool of the whole study (POOLS' "factorial" and "rs")
         for c in data.results.values():
             n += 1
             wall += c.wall_time
@@ -562,7 +549,7 @@ def write_tables(root, scenarios=None, out=None, studies=("factorial", "ablation
         report["ablation"] = {arm: pool_table(root, arm, scs, out)["summary"] for arm in ("seed-only", "dgb-only")}
         write_json(out / "ablation.json", report["ablation"])
         fact = report["factorial"]["summary"] if "factorial" in report else None
-        _write_text(out / "ablation.md", ablation_markdown(report["ablation"], fact))
+        write_text(out / "ablation.md", ablation_markdown(report["ablation"], fact))
     if "rs" in studies:
         report["rs"] = pool_table(root, "rs", scs, out)
         report["rs_timing"] = study_timing(root, "rs", scs)
@@ -572,7 +559,7 @@ def write_tables(root, scenarios=None, out=None, studies=("factorial", "ablation
         report["table3"] = {"rows": t3, "comparable": len(comparable),
                             "highest_rs_straightest": sum(r["highest_rs_straightest"] for r in comparable)}
         write_json(out / "table3_straightness.json", report["table3"])
-        _write_text(out / "table3_straightness.md", straightness_markdown(t3, report["table3"]))
+        write_text(out / "table3_straightness.md", straightness_markdown(t3, report["table3"]))
         figures.gain_overview(report["rs"]["rows"], paper_table("table2_rs"), "Table II: RS pools",
                               out / "overview_rs.png")
     if "homotopy" in studies:
@@ -587,7 +574,7 @@ def write_tables(root, scenarios=None, out=None, studies=("factorial", "ablation
         corr = correlation(hrows)
         report["homotopy"] = {"rows": hrows, "correlation": corr, "paper_r": float(paper_headline()["frechet_spread_vs_gain_pearson_r"])}
         write_csv(out / "homotopy.csv", hrows)
-        _write_text(out / "homotopy.md", homotopy_markdown(hrows, corr, report["homotopy"]["paper_r"]))
+        write_text(out / "homotopy.md", homotopy_markdown(hrows, corr, report["homotopy"]["paper_r"]))
         write_json(out / "homotopy.json", report["homotopy"])
         figures.spread_vs_gain(hrows, corr, report["homotopy"]["paper_r"], out / "frechet_spread_vs_gain.png")
     digest = {k: (v["summary"] if isinstance(v, dict) and "summary" in v else v) for k, v in report.items()
@@ -600,7 +587,7 @@ def write_tables(root, scenarios=None, out=None, studies=("factorial", "ablation
                 ("Table II: RS pools", "table2_rs.md"), ("Table III: straightness", "table3_straightness.md"),
                 ("Homotopy classes and within-class Fréchet spread", "homotopy.md")]
     parts = [f"## {title}\n\n{(out / name).read_text()}" for title, name in sections if (out / name).is_file()]
-    _write_text(out / "tables.md", "# Study tables (generated by `ditree-gym study`; ours beside the paper's)\n\n"
+    write_text(out / "tables.md", "# Study tables (generated by `ditree-gym study`; ours beside the paper's)\n\n"
                 + "\n".join(parts))
     report["digest"] = json_safe(digest)
     _LOADED.clear()  # the replayed states are large; the tables are written

@@ -4,11 +4,11 @@
     result = agent.plan("Shapes2", out="runs/hgraph")   # -> HybridResult; the pool is agent.pool_result
     agent.predict(obs)                                   # the fused actions, stable-baselines3 style
 
-The same agents come from the one entry point, ``ditree_gym.planners.make_agent("hgraph-rs", ...)``,
+The same agents come from the one entry point, ``ditree_gym.agents.make_agent("hgraph-rs", ...)``,
 and the command line, ``ditree-gym plan --agent hgraph-rs`` (which also writes the figure and the
 video of :mod:`ditree_gym.hybrid.plots`).
 
-:class:`HGraphAgent` wraps any pool agent of :mod:`ditree_gym.planners.agents` (factorial, seed-only,
+:class:`HGraphAgent` wraps any pool agent of :mod:`ditree_gym.agents.ditree` (factorial, seed-only,
 DGB-only, RS sweep): it plans the pool with it (same budgets, same files, resumable), then calls
 :func:`~ditree_gym.hybrid.hybridize` with the pool's single-run reference (the paper's baseline) as
 ``baseline_length``, and the pool agent's edge length as the per-edge budget the bridge local
@@ -25,10 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym.hybrid.core import HybridConfig, hybridize
+from ditree_gym._io import sha256_file
+from ditree_gym.agents.base import Agent, agent_from_preset, resolve_problem
+from ditree_gym.agents.ditree import POOL_AGENTS
+from ditree_gym.envs.dynamics import AntDynamics
+from ditree_gym.hybrid.core import HybridConfig, hybridize, made_with
 from ditree_gym.hybrid.pool import PoolError
-from ditree_gym.hybrid.result import HybridResult
-from ditree_gym.planners.agents import Agent, make_agent, resolve_problem
+from ditree_gym.hybrid.result import HybridResult, saved_hybrid
+from ditree_gym.planners.results import result_paths
 from ditree_gym.planners.presets import PresetError, load_preset
 
 
@@ -54,13 +58,13 @@ class HGraphAgent(Agent):
     def __init__(self, pool_agent: "str | Agent" = "factorial", hgraph: "HybridConfig | dict | None" = None, *,
                  tracker=None, name: str | None = None, **pool_overrides):
         if isinstance(pool_agent, str):
-            inner = make_agent(pool_agent, **pool_overrides)
+            inner = pool_agent_from_preset(pool_agent, **pool_overrides)
         elif pool_overrides:
             raise TypeError(f"pool agent given as an instance: pass its parameters to it, not {sorted(pool_overrides)}")
         else:
             inner = pool_agent
         if not isinstance(inner, Agent) or not inner.pool:
-            raise ValueError(f"H-Graph needs a pool agent (factorial, seed-only, dgb-only, rs-sweep); "
+            raise ValueError(f"H-Graph needs a pool agent ({', '.join(POOL_AGENTS)}); "
                              f"{getattr(inner, 'name', inner)!r} plans a single run")
         if isinstance(hgraph, HybridConfig):
             cfg = hgraph
@@ -73,13 +77,13 @@ class HGraphAgent(Agent):
             cfg = HybridConfig(**{"edge_steps": inner.edge_steps, **given})
         self.inner, self.hybrid_config, self.tracker = inner, cfg, tracker
         self.name = name or f"hgraph-{inner.name}"
-        # What Agent.__init__ sets, shared with the pool agent (planning is delegated to it).
-        self.proposer_name, self.make_proposer = inner.proposer_name, inner.make_proposer
-        self.budget, self.edge_steps, self.batch, self.progress = inner.budget, inner.edge_steps, inner.batch, inner.progress
-        self.result = None
+        # Proposer, budget, edge length, batch and progress are the pool agent's (planning is delegated to it).
+        super().__init__(proposer=inner.make_proposer, budget=inner.budget, edge_steps=inner.edge_steps, batch=inner.batch,
+                         revision=inner.revision, physics_threads=inner.physics_threads,
+                         progress=inner.progress)
+        self.proposer_name = inner.proposer_name
         self.pool_result = None
         self.pool_results: dict = {}
-        self._cursor = None
 
     def candidates(self):
         return self.inner.candidates()
@@ -100,25 +104,54 @@ class HGraphAgent(Agent):
         if pool.interrupted:
             raise KeyboardInterrupt
         baseline = pool.statistics()["reference_length"]
-        try:
-            result = hybridize(pool.candidates, scenario, self.hybrid_config, baseline_length=baseline, tracker=self.tracker)
-        except PoolError as err:
-            result = _no_pool(scenario, pool, self.hybrid_config, baseline, str(err))
-        if out is not None:
-            result.save(Path(out) / scenario.name / self.name)
+        stem = None if out is None else Path(out) / scenario.name / self.name
+        identity = self._made_from(pool, Path(out) / scenario.name) if out is not None else None
+        # A fused result saved by the same code from the same candidates is reused, as planning resumes.
+        result = None if identity is None else saved_hybrid(
+            stem, identity, scenario=scenario, candidate_lengths={c.label: c.length for c in pool.candidates if c.success})
+        if result is None:
+            try:
+                result = hybridize(pool.candidates, scenario, self.hybrid_config, baseline_length=baseline,
+                                   tracker=self.tracker)
+            except PoolError as err:
+                result = _no_pool(scenario, pool, self.hybrid_config, baseline, str(err))
+            if stem is not None:
+                result.save(stem, extra=identity)
         self.result = result
         self._cursor = None
         return result
 
 
-def _no_pool(scenario, pool, cfg: HybridConfig, baseline, reason: str) -> HybridResult:
-    from ditree_gym.envs.dynamics import AntDynamics
+    def _made_from(self, pool, folder: Path) -> dict | None:
+        """What a saved fused result must record to be reused: its candidates' array files' SHA-256, the
+        code and config that fused them (:func:`~ditree_gym.hybrid.result.saved_hybrid` also checks its
+        candidates' labels and lengths against the pool's); None (never reused) with a caller's own
+        tracker, which no record can name, without a successful candidate, or while one has no saved files."""
+        if self.tracker is not None:
+            return None
+        ok = [c for c in pool.candidates if c.success]
+        npz = [result_paths(folder / c.label)[0] for c in ok]
+        if not ok or not all(p.is_file() for p in npz):  # nothing fused (no_pool) costs nothing to make again
+            return None
+        inputs = {c.label: sha256_file(p) for c, p in zip(ok, npz)}
+        return {"inputs": inputs, "made_with": made_with(self.hybrid_config)}
 
+
+def _no_pool(scenario, pool, cfg: HybridConfig, baseline, reason: str) -> HybridResult:
     start = AntDynamics().initial_snapshot(scenario.start_xy)
     return HybridResult(actions=np.zeros((0, 8)), snapshots=start[None], length=math.nan, status="no_pool",
                         fallback=True, fallback_reason=reason, source="", scenario=scenario.name, strategy=cfg.strategy,
                         delta=cfg.delta_for(scenario), bridge_steps=cfg.bridge_steps, n_candidates=len(pool.candidates),
                         labels=[c.label for c in pool.candidates], baseline_length=baseline)
+
+
+def pool_agent_from_preset(name: str, preset_folder=None, **overrides) -> Agent:
+    """The pool agent ``name`` (one of :data:`~ditree_gym.agents.ditree.POOL_AGENTS`) with the parameters of
+    its preset, then ``overrides``; any other name is a ValueError (H-Graph fuses pools only)."""
+    if name not in POOL_AGENTS:
+        raise ValueError(f"H-Graph needs a pool agent ({', '.join(POOL_AGENTS)}); {name!r} is not one "
+                         f"(a single run, or no agent of that name)")
+    return agent_from_preset(POOL_AGENTS[name], name, preset_folder, **overrides)
 
 
 def make_hgraph_agent(name: str = "hgraph-factorial", *, preset_folder=None, hgraph: dict | None = None,
@@ -131,5 +164,5 @@ def make_hgraph_agent(name: str = "hgraph-factorial", *, preset_folder=None, hgr
     if not isinstance(pool_agent, str):
         raise PresetError(f"preset {name!r}: [params] must name the pool agent, e.g. pool_agent = \"factorial\"")
     merged = dict(params.pop("hgraph", {}) or {}, **(hgraph or {}))
-    inner = make_agent(pool_agent, preset_folder=preset_folder, **dict(params, **pool_overrides))
+    inner = pool_agent_from_preset(pool_agent, preset_folder, **dict(params, **pool_overrides))
     return HGraphAgent(inner, merged, tracker=tracker, name=name)

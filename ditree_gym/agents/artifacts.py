@@ -15,24 +15,17 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from ditree_gym._io import write_json
 from ditree_gym.envs.scenarios import Scenario
+from ditree_gym.hybrid.plots import write_hybrid_artifacts
+from ditree_gym.hybrid.result import HybridResult
+from ditree_gym.planners.plots import plot_pool, plot_tree
 from ditree_gym.planners.results import PlanResult, PoolResult, result_paths
-
-if TYPE_CHECKING:
-    from ditree_gym.hybrid.result import HybridResult
+from ditree_gym.render import write_rollout_video
 
 
-def _is_hybrid(result) -> bool:
-    # hybrid imports planners: not at module level
-    from ditree_gym.hybrid.result import HybridResult
-
-    return isinstance(result, HybridResult)
-
-
-def write_artifacts(scenario: Scenario, result: "PlanResult | PoolResult | HybridResult", out, video: bool = True,
+def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | HybridResult, out, video: bool = True,
                     video_every: int = 1, *, name: str | None = None, pool: PoolResult | None = None) -> list[Path]:
     """Figures (and a video unless ``video`` is False) for ``result`` into ``out/<scenario>/``; returns the paths.
 
@@ -46,17 +39,12 @@ def write_artifacts(scenario: Scenario, result: "PlanResult | PoolResult | Hybri
 
     A video already newer than its result's JSON (a resumed study) is not rendered again.
     """
-    if _is_hybrid(result):
-        from ditree_gym.hybrid.plots import write_hybrid_artifacts
-
+    if isinstance(result, HybridResult):
         pool = pool if pool is not None else PoolResult.load(Path(out) / scenario.name)
         pool_files = write_artifacts(scenario, pool, out, video=video, video_every=video_every)
         return pool_files + write_hybrid_artifacts(scenario, result, pool, out, name=name or "hgraph", video=video,
                                                    video_every=video_every)
-    import matplotlib.pyplot as plt
-
-    from ditree_gym.planners.plots import plot_pool, plot_tree
-    from ditree_gym.render import write_rollout_video
+    import matplotlib.pyplot as plt  # only here: figures are the one reason to load it
 
     folder = Path(out) / scenario.name
     written: list[Path] = []
@@ -92,13 +80,13 @@ def planning_times(runs) -> dict:
             "planning_cpu_s": None if any(c is None for c in cpu) else round(sum(float(c) for c in cpu), 1)}
 
 
-def result_row(scenario_name: str, result: "PlanResult | PoolResult | HybridResult",
+def result_row(scenario_name: str, result: PlanResult | PoolResult | HybridResult,
                pool: PoolResult | None = None) -> dict:
     """What ``ditree-gym plan`` reports for one scenario: solved runs, length(s), the planning's
     elapsed and CPU seconds (:func:`planning_times`), and for an H-Graph result (``pool``: the pool
     it fused) the best candidate's length, the H-Graph length, the gain over the best, the fallback
     and the fusion's own seconds."""
-    if _is_hybrid(result):
+    if isinstance(result, HybridResult):
         def rounded(x):
             return None if x is None or not math.isfinite(x) else round(float(x), 2)
 

@@ -1,22 +1,25 @@
-"""Planner agents: the paper's configurations of DiTree (and the classical RRT peer) behind one interface.
+"""The base of every agent: :class:`Agent`, the runs it is made of (:class:`RunSpec`), and planning one run.
 
-Every agent is a list of *candidates* (seed, DGB, RS) planned with the same proposer factory and
-budget; the shared work (resolving the problem, planning each candidate, saving and resuming,
-progress bars, Ctrl-C, acting) lives in :class:`Agent`, and each subclass only says which candidates
-it runs::
+An agent is a list of *runs* (:class:`RunSpec`: seed, DGB, RS) planned with the same proposer
+factory and budget; the shared work (resolving the problem, planning each run, saving and resuming,
+progress bars, Ctrl-C, acting) lives in :class:`Agent`, and each subclass only says which runs it
+makes (:mod:`ditree_gym.agents.ditree`, :mod:`ditree_gym.agents.ompl`, :mod:`ditree_gym.agents.hgraph`)::
 
     agent = make_agent("factorial", proposer="uniform")      # parameters from planners/factorial.toml
     pool = agent.plan("Shapes2", budget=120, out="runs/factorial")
     pool.best.length, pool.statistics()
 
-Single-run agents (:class:`Baseline`, :class:`ClassicalRRT`) return a
-:class:`~ditree_gym.planners.results.PlanResult`; pool agents (:class:`SeedOnly`, :class:`DGBOnly`,
-:class:`Factorial`, :class:`RSSweep`) a :class:`~ditree_gym.planners.results.PoolResult` with every
-candidate. After planning, an agent acts like a stable-baselines3 model: :meth:`Agent.predict` returns
-the planned actions in order (a pool's shortest successful candidate), so
-``stable_baselines3.common.evaluation.evaluate_policy(agent, env)`` replays the plan.
-"""
+Single-run agents return a :class:`~ditree_gym.planners.results.PlanResult`; pool agents a
+:class:`~ditree_gym.planners.results.PoolResult` with every run. After planning, an agent acts like a
+stable-baselines3 model: :meth:`Agent.predict` returns the planned actions in order (a pool's
+shortest successful candidate), so ``stable_baselines3.common.evaluation.evaluate_policy(agent, env)``
+replays the plan.
 
+The unit of work of agents and studies alike is :func:`plan_run` (one run, or its saved result:
+:func:`saved_result`, the one resume rule, and :func:`plan_or_resume`). :func:`agent_from_preset`
+builds an agent class with the parameters of its preset (the registry, :mod:`ditree_gym.agents.registry`,
+knows which class a name is).
+"""
 from __future__ import annotations
 
 import warnings
@@ -33,12 +36,14 @@ import numpy as np
 from ditree_gym._io import check_out_folder, read_json_object, remove_temp_files, write_json
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, SUCCESS_RADIUS
-from ditree_gym.planners.params import EDGE_BATCH, EDGE_STEPS
-from ditree_gym.planners.presets import PresetError, list_presets, load_preset
-from ditree_gym.planners.proposer import DEFAULT_PROPOSER, UNIFORM, ProposerFactory, check_proposer, proposer_factory
+from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, EDGE_STEPS
+from ditree_gym.planners.presets import PresetError, load_preset
+from ditree_gym.planners.proposer import DEFAULT_PROPOSER, ProposerFactory, check_proposer, proposer_factory
 from ditree_gym.planners.results import (PlanResult, PoolResult, ResultLoadError, candidate_label, describe_mismatch,
-                                         identity_mismatch, read_sidecar, result_exists, result_paths)
-from ditree_gym.planners.rrt import Budget, KinodynamicRRT, check_positive_int, check_seed, check_unit_interval
+                                         identity_mismatch, identity_of, read_sidecar, result_paths)
+from ditree_gym.planners.rrt import (Budget, KinodynamicRRT, check_batch, check_positive_int, check_revision, check_seed,
+                                      check_unit_interval)
+from ditree_gym.runner import ProductClash, saved
 
 #: The paper's values (Experimental Design).
 PAPER_SEEDS = (42, 142, 242, 342, 442)
@@ -46,14 +51,14 @@ PAPER_DGBS = (0.15, 0.5, 0.85)
 PAPER_RS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
-
-class ResultClash(ValueError):
+class ResultClash(ProductClash):
     """An output folder holding results of other runs under the names this run would write."""
 
 
 @dataclass(frozen=True)
-class Candidate:
-    """One planner run of an agent: ``seed``, ``dgb`` in [0, 1], ``rs`` in [0, 1] (None: no RS, the classical peer)."""
+class RunSpec:
+    """The configuration of one planner run of an agent: ``seed``, ``dgb`` in [0, 1], ``rs`` in [0, 1]
+    (None: no RS, the classical peer). Its :attr:`label` names the run's saved files."""
 
     seed: int
     dgb: float
@@ -67,6 +72,7 @@ class Candidate:
 
     @property
     def label(self) -> str:
+        """``seed<seed>-dgb<dgb>-rs<rs>``: the stem of the run's files (see :func:`~ditree_gym.planners.results.candidate_label`)."""
         return candidate_label({"seed": self.seed, "dgb": self.dgb, "rs": self.rs})
 
 
@@ -91,20 +97,23 @@ def resolve_problem(problem) -> Scenario:
     raise TypeError(f"expected a scenario, a scenario name or a DiTreeAntMaze environment, got {type(problem).__name__}")
 
 
-def check_distinct(cands: list[Candidate]) -> list[Candidate]:
-    """``cands`` unless two of them are the same run (equal labels, which are exact): a ValueError naming them."""
+def check_distinct(cands: list[RunSpec]) -> list[RunSpec]:
+    """``cands`` (runs) unless two of them are the same run (equal labels, which are exact): a ValueError naming them."""
     twice = [label for label, n in Counter(c.label for c in cands).items() if n > 1]
     if twice:
         raise ValueError(f"candidates given more than once: {twice} (each seed, DGB and RS combination is one run)")
     return cands
 
 
-def make_planner(scenario: Scenario, cand: Candidate, make_proposer: ProposerFactory, agent: str, proposer_name: str,
-                 edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH) -> KinodynamicRRT:
-    """The :class:`KinodynamicRRT` that plans ``cand`` (its proposer built at the candidate's RS)."""
+def make_planner(scenario: Scenario, cand: RunSpec, make_proposer: ProposerFactory, agent: str, proposer_name: str,
+                 edge_steps: int = EDGE_STEPS, batch: int | None = None, revision: int = DEFAULT_PLANNER_REVISION,
+                 physics_threads: int = 1) -> KinodynamicRRT:
+    """The :class:`KinodynamicRRT` that plans the run ``cand`` (its proposer built at the run's RS);
+    ``batch`` None: the planner ``revision``'s own (``planners/params.py``)."""
     proposer = make_proposer(1.0 if cand.rs is None else cand.rs)
     check_proposer(proposer)
     return KinodynamicRRT(scenario, proposer, dgb=cand.dgb, seed=cand.seed, edge_steps=edge_steps, batch=batch,
+                          revision=revision, physics_threads=physics_threads,
                           record={"agent": agent, "rs": cand.rs, "proposer": proposer_name})
 
 
@@ -113,38 +122,43 @@ def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay
     """The result saved at ``stem`` when it is the run ``wanted`` (a planner's ``params``) describes.
 
     ``None`` when nothing is saved there, or when the saved files are damaged (named in a warning:
-    the caller plans the candidate again). A saved result of another run raises :class:`ResultClash`
+    the caller plans the run again). A saved result of another run raises :class:`ResultClash`
     naming what differs. ``replay=False`` checks the sidecar, checksum and shapes only (enough to
     decide what to plan); otherwise the result is replayed as :meth:`PlanResult.load` does. The one
     resume rule of agents and studies. ``verify=False`` (with ``replay=False``): an older sidecar's
     numbers are not verified by a replay either (:meth:`PlanResult.load`), for a caller that only
     decides what to plan and shows none of them.
     """
-    if not result_exists(stem):
-        return None
+    # The runner's reuse rule first (files intact, the same identity), then the result's own checks
+    # (format, summary against arrays, and with ``replay`` the replay from the start).
     try:
-        done = PlanResult.load(stem, scenario=scenario, replay=replay, verify=verify)
+        if saved(stem, {"params": identity_of(wanted)}) is None:
+            return None
+    except ProductClash:
+        differ = identity_mismatch(read_json_object(result_paths(stem)[1], "result sidecar").get("params") or {},
+                                   wanted)
+        raise ResultClash(f"{stem}.json is another run ({describe_mismatch(differ)}); use another output folder or "
+                          f"remove it") from None
+    try:
+        return PlanResult.load(stem, scenario=scenario, replay=replay, verify=verify)
     except ResultLoadError as err:
         warnings.warn(f"{err}; it will be planned again", stacklevel=3)
         return None
-    differ = identity_mismatch(done.params, wanted)
-    if differ:
-        raise ResultClash(f"{stem}.json is another run ({describe_mismatch(differ)}); use another output folder or "
-                          f"remove it")
-    return done
 
 
-def plan_candidate(scenario: Scenario, cand: Candidate, budget: Budget, make_proposer: ProposerFactory, *,
-                   agent: str, proposer_name: str, edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH,
-                   stem=None, compact: bool = False) -> PlanResult:
-    """Plan one candidate, or load it from ``stem`` when a result of the same run is saved there.
+def plan_run(scenario: Scenario, cand: RunSpec, budget: Budget, make_proposer: ProposerFactory, *,
+             agent: str, proposer_name: str, edge_steps: int = EDGE_STEPS, batch: int | None = None,
+             revision: int = DEFAULT_PLANNER_REVISION, physics_threads: int = 1, stem=None,
+             compact: bool = False) -> PlanResult:
+    """Plan one run, or load it from ``stem`` when a result of the same run is saved there.
 
     A saved result is reused only when its identity matches (a mismatch raises :class:`ResultClash`);
     a damaged one is named in a warning and planned again. With ``stem`` the new result is saved
     there (``compact``: actions and xy only, see :meth:`PlanResult.save`). The unit of work of
     agents and studies alike.
     """
-    planner = make_planner(scenario, cand, make_proposer, agent, proposer_name, edge_steps, batch)
+    planner = make_planner(scenario, cand, make_proposer, agent, proposer_name, edge_steps, batch, revision,
+                           physics_threads)
     return plan_or_resume(planner, budget, stem, scenario, compact=compact)
 
 
@@ -162,23 +176,17 @@ def plan_or_resume(planner, budget: Budget, stem, scenario: Scenario, *, compact
     return result
 
 
-def _as_tuple(label: str, values) -> tuple:
-    if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
-        raise ValueError(f"{label} must be a list of values, got {values!r}")
-    values = tuple(values)
-    if not values:
-        raise ValueError(f"{label} must not be empty")
-    return values
-
-
 class Agent(ABC):
     """Base of all planner agents (see the module docstring).
 
     Common arguments: ``proposer`` (``"flow"``: the learned sampler, ``"uniform"``: uniform controls,
     or a factory ``make_proposer(rs) -> ActionProposer``); ``budget`` (seconds per candidate) and/or
-    ``iterations`` (edges per candidate), the default budget of :meth:`plan`; ``edge_steps`` and
-    ``batch`` (see :class:`~ditree_gym.planners.rrt.KinodynamicRRT`); ``progress`` (tqdm bars: True,
-    False, or None for "when stderr is a terminal").
+    ``iterations`` (edges per candidate), the default budget of :meth:`plan`; ``edge_steps``,
+    ``batch`` (None: the revision's own), ``revision`` (the planner revision: 1, the paper's and the
+    committed study's, by default; 2 grows the tree one edge at a time and retires nodes whose edges
+    keep failing, ``planners/params.py``; part of every run's identity) and ``physics_threads``
+    (threads stepping a round's edges; same result) (see :class:`~ditree_gym.planners.rrt.KinodynamicRRT`);
+    ``progress`` (tqdm bars: True, False, or None for "when stderr is a terminal").
     """
 
     #: Registry name, as the command line and the preset file spell it.
@@ -187,12 +195,15 @@ class Agent(ABC):
     pool: ClassVar[bool] = False
     default_proposer: ClassVar[str] = DEFAULT_PROPOSER
 
-    def __init__(self, *, proposer: "str | ProposerFactory | None" = None, budget: float | None = None,
-                 iterations: int | None = None, edge_steps: int = EDGE_STEPS, batch: int = EDGE_BATCH,
-                 progress: bool | None = None):
+    def __init__(self, *, proposer: "str | ProposerFactory | None" = None, budget: "Budget | float | None" = None,
+                 iterations: int | None = None, edge_steps: int = EDGE_STEPS, batch: int | None = None,
+                 revision: int = DEFAULT_PLANNER_REVISION, physics_threads: int = 1, progress: bool | None = None):
         self.proposer_name, self.make_proposer = proposer_factory(self.default_proposer if proposer is None else proposer)
         self.budget = None if budget is None and iterations is None else Budget.of(budget, iterations)
-        self.edge_steps, self.batch = check_positive_int("edge_steps", edge_steps), check_positive_int("batch", batch)
+        self.revision = check_revision(revision)
+        self.edge_steps = check_positive_int("edge_steps", edge_steps)
+        self.batch = check_batch(self.revision, batch)
+        self.physics_threads = check_positive_int("physics_threads", physics_threads)
         self.progress = progress
         self.result: PlanResult | PoolResult | None = None
         self._cursor: np.ndarray | None = None
@@ -200,13 +211,13 @@ class Agent(ABC):
 
     # ----- what a subclass says ------------------------------------------------------------------
     @abstractmethod
-    def candidates(self) -> list[Candidate]:
-        """The runs of this agent, in order."""
+    def candidates(self) -> list[RunSpec]:
+        """The runs of this agent (:class:`RunSpec`), in order."""
 
     def reference(self) -> str | None:
-        """Label of the candidate that is the study's single-run reference (the paper's baseline), if any."""
+        """Label of the run that is the study's single-run reference (the paper's baseline), if any."""
         labels = [c.label for c in self.candidates()]
-        ref = Candidate(42, 0.85, 1.0).label
+        ref = RunSpec(42, 0.85, 1.0).label
         return ref if ref in labels else None
 
     def config(self) -> dict:
@@ -214,7 +225,8 @@ class Agent(ABC):
         return {"agent": self.name, "proposer": self.proposer_name,
                 "candidates": [c.label for c in self.candidates()],
                 "budget": None if self.budget is None else self.budget.as_dict(),
-                "edge_steps": self.edge_steps, "batch": self.batch}
+                "edge_steps": self.edge_steps, "batch": self.batch,
+                **({"planner_revision": self.revision} if self.revision != 1 else {})}
 
     # ----- planning --------------------------------------------------------------------------------
     def plan(self, problem, budget: "Budget | float | None" = None, *, iterations: int | None = None,
@@ -244,7 +256,7 @@ class Agent(ABC):
         try:
             for cand in bar:
                 bar.set_postfix_str(cand.label)
-                results.append(self._plan_candidate(scenario, cand, budget, folder))
+                results.append(self._plan_run(scenario, cand, budget, folder))
         except KeyboardInterrupt:
             if not self.pool:
                 raise
@@ -260,12 +272,29 @@ class Agent(ABC):
         self._cursor = None
         return self.result
 
-    def run_params(self, scenario: Scenario, cand: Candidate, budget: Budget) -> dict:
+    @classmethod
+    def job_planner(cls, scenario: Scenario, cand: RunSpec, *, agent: str, proposer: str,
+                    edge_steps: int = EDGE_STEPS, batch: int | None = None, revision: int = DEFAULT_PLANNER_REVISION,
+                    physics_threads: int = 1):
+        """The planner of run ``cand`` from plain values (a runner job's kwargs, :meth:`job_kwargs`):
+        a :class:`KinodynamicRRT` with the registered proposer ``proposer``; OMPL peers override it."""
+        return make_planner(scenario, cand, proposer_factory(proposer)[1], agent, proposer, edge_steps, batch,
+                            revision, physics_threads)
+
+    def job_kwargs(self, scenario: str, cand: RunSpec, budget: Budget, *, compact: bool = True) -> dict:
+        """The kwargs of the plan job (:func:`~ditree_gym.agents.registry.plan_job`) of run ``cand`` on
+        ``scenario`` under ``budget``: plain values, the budget as :meth:`Budget.as_dict` (its clock with it)."""
+        return {"scenario": scenario, "seed": cand.seed, "dgb": cand.dgb, "rs": cand.rs, "budget": budget.as_dict(),
+                "agent": self.name, "proposer": self.proposer_name, "edge_steps": self.edge_steps,
+                "batch": self.batch, "revision": self.revision, "physics_threads": self.physics_threads,
+                "compact": compact}
+
+    def run_params(self, scenario: Scenario, cand: RunSpec, budget: Budget) -> dict:
         """The ``params`` a run of ``cand`` on ``scenario`` will record (its identity included), without planning."""
         return make_planner(scenario, cand, self.make_proposer, self.name, self.proposer_name, self.edge_steps,
-                            self.batch).params(budget)
+                            self.batch, self.revision, self.physics_threads).params(budget)
 
-    def _prepare_folder(self, scenario: Scenario, cands: list[Candidate], budget: Budget, out) -> Path:
+    def _prepare_folder(self, scenario: Scenario, cands: list[RunSpec], budget: Budget, out) -> Path:
         """Check everything about ``out/<scenario>`` that can be checked before planning (see :meth:`plan`)."""
         folder = check_out_folder(out) / scenario.name
         check_out_folder(folder)
@@ -329,10 +358,10 @@ class Agent(ABC):
             return self.budget
         return Budget.of(budget, iterations)
 
-    def _plan_candidate(self, scenario: Scenario, cand: Candidate, budget: Budget, folder: Path | None) -> PlanResult:
-        return plan_candidate(scenario, cand, budget, self.make_proposer, agent=self.name, proposer_name=self.proposer_name,
-                              edge_steps=self.edge_steps, batch=self.batch,
-                              stem=None if folder is None else folder / cand.label)
+    def _plan_run(self, scenario: Scenario, cand: RunSpec, budget: Budget, folder: Path | None) -> PlanResult:
+        return plan_run(scenario, cand, budget, self.make_proposer, agent=self.name, proposer_name=self.proposer_name,
+                        edge_steps=self.edge_steps, batch=self.batch, revision=self.revision,
+                        physics_threads=self.physics_threads, stem=None if folder is None else folder / cand.label)
 
     # ----- acting (stable-baselines3 style) ----------------------------------------------------------
     @property
@@ -381,146 +410,14 @@ class Agent(ABC):
         return f"{type(self).__name__}(proposer={self.proposer_name!r}, candidates={[c.label for c in self.candidates()]})"
 
 
-class Baseline(Agent):
-    """One DiTree run at the paper's default: seed 42, DGB 0.85, RS 1 (generation from noise, no warm start)."""
+def agent_from_preset(cls: type[Agent], name: str, preset_folder=None, **overrides) -> Agent:
+    """An agent of class ``cls`` with the parameters of preset ``planners/<name>.toml``, then ``overrides``.
 
-    name = "baseline"
-
-    def __init__(self, seed: int = 42, dgb: float = 0.85, rs: float = 1.0, **kwargs):
-        self.seed, self.dgb, self.rs = seed, dgb, rs
-        super().__init__(**kwargs)
-
-    def candidates(self) -> list[Candidate]:
-        return [Candidate(self.seed, self.dgb, self.rs)]
-
-    def reference(self) -> str | None:
-        return self.candidates()[0].label
-
-
-class ClassicalRRT(Agent):
-    """The classical peer: kinodynamic RRT with uniformly sampled piecewise-constant controls (no RS)."""
-
-    name = "rrt"
-    default_proposer = UNIFORM
-
-    def __init__(self, seed: int = 42, dgb: float = 0.05, **kwargs):
-        self.seed, self.dgb = seed, dgb
-        super().__init__(**kwargs)
-
-    def candidates(self) -> list[Candidate]:
-        return [Candidate(self.seed, self.dgb, None)]
-
-    def reference(self) -> str | None:
-        return self.candidates()[0].label
-
-
-class SeedOnly(Agent):
-    """Pool: the paper's five seeds at DGB 0.85 (RS 1)."""
-
-    name = "seed-only"
-    pool = True
-
-    def __init__(self, seeds=PAPER_SEEDS, dgb: float = 0.85, rs: float = 1.0, **kwargs):
-        self.seeds, self.dgb, self.rs = _as_tuple("seeds", seeds), dgb, rs
-        super().__init__(**kwargs)
-
-    def candidates(self) -> list[Candidate]:
-        return [Candidate(s, self.dgb, self.rs) for s in self.seeds]
-
-
-class DGBOnly(Agent):
-    """Pool: the paper's three DGB values at seed 42 (RS 1)."""
-
-    name = "dgb-only"
-    pool = True
-
-    def __init__(self, seed: int = 42, dgbs=PAPER_DGBS, rs: float = 1.0, **kwargs):
-        self.seed, self.dgbs, self.rs = seed, _as_tuple("dgbs", dgbs), rs
-        super().__init__(**kwargs)
-
-    def candidates(self) -> list[Candidate]:
-        return [Candidate(self.seed, d, self.rs) for d in self.dgbs]
-
-
-class Factorial(Agent):
-    """Pool: every seed x DGB combination (the paper's 15), seed-major order, RS 1."""
-
-    name = "factorial"
-    pool = True
-
-    def __init__(self, seeds=PAPER_SEEDS, dgbs=PAPER_DGBS, rs: float = 1.0, **kwargs):
-        self.seeds, self.dgbs, self.rs = _as_tuple("seeds", seeds), _as_tuple("dgbs", dgbs), rs
-        super().__init__(**kwargs)
-
-    def candidates(self) -> list[Candidate]:
-        return [Candidate(s, d, self.rs) for s in self.seeds for d in self.dgbs]
-
-
-class RSSweep(Agent):
-    """Pool: seed 42, DGB 0.85, RS in {0, 0.25, 0.5, 0.75, 1}; the study's reference is RS ``baseline_rs`` (0.5)."""
-
-    name = "rs-sweep"
-    pool = True
-
-    def __init__(self, seed: int = 42, dgb: float = 0.85, rs_values=PAPER_RS, baseline_rs: float = 0.5, **kwargs):
-        self.seed, self.dgb, self.rs_values = seed, dgb, _as_tuple("rs_values", rs_values)
-        self.baseline_rs = check_unit_interval("baseline_rs", baseline_rs)
-        super().__init__(**kwargs)
-        if self.baseline_rs not in [c.rs for c in self.candidates()]:
-            raise ValueError(f"baseline_rs {baseline_rs!r} is not one of rs_values {list(self.rs_values)}")
-
-    def candidates(self) -> list[Candidate]:
-        return [Candidate(self.seed, self.dgb, r) for r in self.rs_values]
-
-    def reference(self) -> str | None:
-        return Candidate(self.seed, self.dgb, self.baseline_rs).label
-
-
-AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (Baseline, SeedOnly, DGBOnly, Factorial, RSSweep, ClassicalRRT)}
-
-
-#: Presets ``planners/hgraph-<name>.toml`` are H-Graph agents (:mod:`ditree_gym.hybrid.agent`).
-HGRAPH_PREFIX = "hgraph-"
-
-
-def hgraph_names(preset_folder=None) -> list[str]:
-    """The H-Graph agents: every ``hgraph-*`` preset (a pool agent followed by H-Graph hybridization)."""
-    return [n for n in list_presets(preset_folder) if n.startswith(HGRAPH_PREFIX)]
-
-
-def agent_names(preset_folder=None) -> list[str]:
-    """Every name :func:`make_agent` accepts: the agent classes of :data:`AGENTS`, then the H-Graph presets."""
-    return list(AGENTS) + [n for n in hgraph_names(preset_folder) if n not in AGENTS]
-
-
-def make_agent(name: str, *, preset_folder=None, **overrides) -> Agent:
-    """The agent ``name`` with the parameters of its preset ``planners/<name>.toml``, then ``overrides``.
-
-    Overrides are constructor arguments (``proposer``, ``seed``, ``budget``, ``iterations``, ...).
-    ``hgraph-*`` names (``hgraph-factorial``, ``hgraph-rs``) build an
-    :class:`~ditree_gym.hybrid.agent.HGraphAgent` with
-    :func:`~ditree_gym.hybrid.agent.make_hgraph_agent`: overrides then go to its pool agent, except
-    ``hgraph`` (a dict of :class:`~ditree_gym.hybrid.HybridConfig` fields) and ``tracker``.
+    A parameter the class does not take raises :class:`~ditree_gym.planners.presets.PresetError` naming them all.
     """
-    if not isinstance(name, str):
-        raise TypeError(f"agent name must be a string, one of {', '.join(agent_names(preset_folder))}; got {name!r}")
-    if name not in AGENTS:
-        if name.startswith(HGRAPH_PREFIX) and name in hgraph_names(preset_folder):
-            # hybrid imports this module: imported here, not at the top
-            from ditree_gym.hybrid.agent import make_hgraph_agent
-
-            return make_hgraph_agent(name, preset_folder=preset_folder, **overrides)
-        raise KeyError(f"unknown agent {name!r}; known: {', '.join(agent_names(preset_folder))}")
     preset = load_preset(name, preset_folder)
     params = dict(preset["params"], **overrides)
     try:
-        return AGENTS[name](**params)
+        return cls(**params)
     except TypeError as err:
         raise PresetError(f"agent {name!r}: bad parameters {sorted(params)} ({err})") from None
-
-
-# OMPL's control planners (ompl-rrt, ompl-kpiece, ompl-est): ditree_gym/planners/ompl_peers.py, which imports this
-# module; `ompl` itself is imported only when one of them plans.
-from ditree_gym.planners.ompl_peers import OMPL_AGENTS  # noqa: E402
-
-AGENTS.update(OMPL_AGENTS)

@@ -4,7 +4,9 @@ Agents ``ompl-rrt``, ``ompl-kpiece`` and ``ompl-est`` run ``ompl.control.RRT``, 
 ``EST`` from OMPL's Python bindings (``pip install 'ditree-gym[ompl]'``, the ``ompl==2.0.1`` wheel)
 on the same problem as every other agent: the same true dynamics, the same collision disk and flip
 test at every physics sub-step, the same goal disk, and the same replay check from the start in a
-fresh full-maze environment. They return a :class:`~ditree_gym.planners.results.PlanResult`, so
+fresh full-maze environment. This module holds the planner (:class:`OMPLPlanner`, one run on one
+scenario) and how it poses the problem to OMPL; the agents over it are in
+:mod:`ditree_gym.agents.ompl`. They return a :class:`~ditree_gym.planners.results.PlanResult`, so
 saving, resuming, ``predict`` and ``evaluate_policy`` work as for the other agents::
 
     agent = make_agent("ompl-kpiece")                 # planners/ompl-kpiece.toml
@@ -95,22 +97,18 @@ import math
 import time
 import warnings
 import weakref
-from pathlib import Path
-from typing import ClassVar
 
 import mujoco
 import numpy as np
 
 from ditree_gym.envs.dynamics import ACTION_DIM, AntDynamics
 from ditree_gym.envs.planning import replay
-from ditree_gym.envs.registration import ENV_REVISION
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.envs.validity import COLLISION, FLIP, VALID, StateValidity
 from ditree_gym.metrics import path_length
-from ditree_gym.params import CONTROL_DT
-from ditree_gym.planners.agents import Agent, Candidate, plan_or_resume
+from ditree_gym.params import CONTROL_DT, ENV_REVISION
 from ditree_gym.planners.params import REPLAY_ATOL, UNIFORM_HOLD_STEPS
-from ditree_gym.planners.proposer import UNIFORM, ProposerUnavailable
+from ditree_gym.planners.proposer import ProposerUnavailable
 from ditree_gym.planners.results import PlanResult
 from ditree_gym.planners.rrt import _CLOCK_FUNCS, Budget, check_seed, check_unit_interval
 
@@ -626,71 +624,6 @@ def check_goal_bias(planner_cls: str, goal_bias) -> float:
     return value
 
 
-class OMPLPeer(Agent):
-    """Base of the OMPL agents: one run of an ``ompl.control`` planner (``planner``), a :class:`PlanResult`.
-
-    Arguments: ``seed`` (1 to 2**32 - 1), ``dgb`` (the goal bias; RRT only, see :func:`check_goal_bias`),
-    ``budget`` (seconds) and/or ``iterations`` (planner iterations), ``progress``. ``proposer`` may
-    only be ``"uniform"`` (or None): OMPL samples its controls itself, uniformly in [-1, 1]^8.
-    """
-
-    planner: ClassVar[str]
-    default_proposer = UNIFORM
-
-    def __init__(self, seed: int = 42, dgb: float = OMPL_GOAL_BIAS, *, proposer=None, budget: float | None = None,
-                 iterations: int | None = None, progress: bool | None = None):
-        if proposer not in (None, UNIFORM):
-            raise ValueError(f"agent {self.name!r}: OMPL samples its own controls (uniform in [-1, 1]^8); proposer "
-                             f"must be {UNIFORM!r} or left out, got {proposer!r}")
-        self.ompl_planner = planner_class_name(self.planner)
-        self.seed, self.dgb = check_ompl_seed(seed), check_goal_bias(self.ompl_planner, dgb)
-        super().__init__(proposer=UNIFORM, budget=budget, iterations=iterations, edge_steps=MAX_DURATION_STEPS, batch=1,
-                         progress=progress)
-        self.proposer_name = f"ompl-{self.ompl_planner}"
-
-    def candidates(self) -> list[Candidate]:
-        return [Candidate(self.seed, self.dgb, None)]
-
-    def reference(self) -> str | None:
-        return self.candidates()[0].label
-
-    def make_planner(self, scenario: Scenario, cand: Candidate) -> OMPLPlanner:
-        return OMPLPlanner(scenario, self.ompl_planner, seed=cand.seed, goal_bias=cand.dgb,
-                           record={"agent": self.name})
-
-    def run_params(self, scenario: Scenario, cand: Candidate, budget: Budget) -> dict:
-        return self.make_planner(scenario, cand).params(budget)
-
-    def _plan_candidate(self, scenario: Scenario, cand: Candidate, budget: Budget, folder: Path | None) -> PlanResult:
-        stem = None if folder is None else folder / cand.label
-        return plan_or_resume(self.make_planner(scenario, cand), budget, stem, scenario)
-
-
-class OMPLRRT(OMPLPeer):
-    """OMPL's control RRT (``ompl.control.RRT``): one random control from the state nearest (in xy) to a random sample."""
-
-    name = "ompl-rrt"
-    planner = "rrt"
-
-
-class OMPLKPIECE(OMPLPeer):
-    """OMPL's KPIECE1 (``ompl.control.KPIECE1``): grows from the exterior cells of a coverage grid over the xy projection."""
-
-    name = "ompl-kpiece"
-    planner = "kpiece"
-
-
-class OMPLEST(OMPLPeer):
-    """OMPL's control EST (``ompl.control.EST``): expands states from sparsely covered cells of the xy projection grid."""
-
-    name = "ompl-est"
-    planner = "est"
-
-
-#: The OMPL agents, by registry name (``agents.AGENTS`` takes them in).
-OMPL_AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (OMPLRRT, OMPLKPIECE, OMPLEST)}
-
-__all__ = ["GOAL_BIAS_SETTABLE", "INTEGRATION_BOUND", "LOOKAHEAD_STEPS", "MAX_DURATION_STEPS", "MIN_DURATION_STEPS", "OMPL_AGENTS",
-           "OMPL_GOAL_BIAS", "OMPL_VERSION", "OMPLEST", "OMPLKPIECE", "OMPLPeer", "OMPLPlanner", "OMPLRRT",
-           "OMPLUnavailable", "PLANNERS", "PROJECTION_CELL", "UNREACHABLE", "check_goal_bias", "check_ompl_seed",
-           "import_ompl", "ompl_budget", "ompl_version", "planner_class_name", "probe_planners"]
+__all__ = ["GOAL_BIAS_SETTABLE", "INTEGRATION_BOUND", "LOOKAHEAD_STEPS", "MAX_DURATION_STEPS", "MIN_DURATION_STEPS",
+           "OMPL_GOAL_BIAS", "OMPL_VERSION", "OMPLPlanner", "OMPLUnavailable", "PLANNERS", "PROJECTION_CELL", "UNREACHABLE",
+           "check_goal_bias", "check_ompl_seed", "import_ompl", "ompl_budget", "ompl_version", "planner_class_name", "probe_planners"]

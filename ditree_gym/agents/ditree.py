@@ -1,0 +1,127 @@
+"""The paper's configurations of DiTree, and the classical RRT peer, as agents (:class:`~ditree_gym.agents.base.Agent`).
+
+Single runs: :class:`Baseline` (seed 42, DGB 0.85, RS 1) and :class:`ClassicalRRT` (uniform
+controls, no RS), each a :class:`~ditree_gym.planners.results.PlanResult`. Pools, each a
+:class:`~ditree_gym.planners.results.PoolResult` of every run: :class:`SeedOnly`, :class:`DGBOnly`,
+:class:`Factorial` and :class:`RSSweep`. :data:`DITREE_AGENTS` holds them by registry name (the
+registry, :mod:`ditree_gym.agents.registry`, takes them in); :data:`POOL_AGENTS` the pools, which
+H-Graph agents fuse.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from ditree_gym.agents.base import PAPER_DGBS, PAPER_RS, PAPER_SEEDS, Agent, RunSpec
+from ditree_gym.planners.proposer import UNIFORM
+from ditree_gym.planners.rrt import check_unit_interval
+
+
+def _as_tuple(label: str, values) -> tuple:
+    if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+        raise ValueError(f"{label} must be a list of values, got {values!r}")
+    values = tuple(values)
+    if not values:
+        raise ValueError(f"{label} must not be empty")
+    return values
+
+
+class Baseline(Agent):
+    """One DiTree run at the paper's default: seed 42, DGB 0.85, RS 1 (generation from noise, no warm start)."""
+
+    name = "baseline"
+
+    def __init__(self, seed: int = 42, dgb: float = 0.85, rs: float = 1.0, **kwargs):
+        self.seed, self.dgb, self.rs = seed, dgb, rs
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[RunSpec]:
+        return [RunSpec(self.seed, self.dgb, self.rs)]
+
+    def reference(self) -> str | None:
+        return self.candidates()[0].label
+
+
+class ClassicalRRT(Agent):
+    """The classical peer: kinodynamic RRT with uniformly sampled piecewise-constant controls (no RS)."""
+
+    name = "rrt"
+    default_proposer = UNIFORM
+
+    def __init__(self, seed: int = 42, dgb: float = 0.05, **kwargs):
+        self.seed, self.dgb = seed, dgb
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[RunSpec]:
+        return [RunSpec(self.seed, self.dgb, None)]
+
+    def reference(self) -> str | None:
+        return self.candidates()[0].label
+
+
+class SeedOnly(Agent):
+    """Pool: the paper's five seeds at DGB 0.85 (RS 1)."""
+
+    name = "seed-only"
+    pool = True
+
+    def __init__(self, seeds=PAPER_SEEDS, dgb: float = 0.85, rs: float = 1.0, **kwargs):
+        self.seeds, self.dgb, self.rs = _as_tuple("seeds", seeds), dgb, rs
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[RunSpec]:
+        return [RunSpec(s, self.dgb, self.rs) for s in self.seeds]
+
+
+class DGBOnly(Agent):
+    """Pool: the paper's three DGB values at seed 42 (RS 1)."""
+
+    name = "dgb-only"
+    pool = True
+
+    def __init__(self, seed: int = 42, dgbs=PAPER_DGBS, rs: float = 1.0, **kwargs):
+        self.seed, self.dgbs, self.rs = seed, _as_tuple("dgbs", dgbs), rs
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[RunSpec]:
+        return [RunSpec(self.seed, d, self.rs) for d in self.dgbs]
+
+
+class Factorial(Agent):
+    """Pool: every seed x DGB combination (the paper's 15), seed-major order, RS 1."""
+
+    name = "factorial"
+    pool = True
+
+    def __init__(self, seeds=PAPER_SEEDS, dgbs=PAPER_DGBS, rs: float = 1.0, **kwargs):
+        self.seeds, self.dgbs, self.rs = _as_tuple("seeds", seeds), _as_tuple("dgbs", dgbs), rs
+        super().__init__(**kwargs)
+
+    def candidates(self) -> list[RunSpec]:
+        return [RunSpec(s, d, self.rs) for s in self.seeds for d in self.dgbs]
+
+
+class RSSweep(Agent):
+    """Pool: seed 42, DGB 0.85, RS in {0, 0.25, 0.5, 0.75, 1}; the study's reference is RS ``baseline_rs`` (0.5)."""
+
+    name = "rs-sweep"
+    pool = True
+
+    def __init__(self, seed: int = 42, dgb: float = 0.85, rs_values=PAPER_RS, baseline_rs: float = 0.5, **kwargs):
+        self.seed, self.dgb, self.rs_values = seed, dgb, _as_tuple("rs_values", rs_values)
+        self.baseline_rs = check_unit_interval("baseline_rs", baseline_rs)
+        super().__init__(**kwargs)
+        if self.baseline_rs not in [c.rs for c in self.candidates()]:
+            raise ValueError(f"baseline_rs {baseline_rs!r} is not one of rs_values {list(self.rs_values)}")
+
+    def candidates(self) -> list[RunSpec]:
+        return [RunSpec(self.seed, self.dgb, r) for r in self.rs_values]
+
+    def reference(self) -> str | None:
+        return RunSpec(self.seed, self.dgb, self.baseline_rs).label
+
+
+#: The agents of this module, by registry name.
+DITREE_AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (Baseline, SeedOnly, DGBOnly, Factorial, RSSweep, ClassicalRRT)}
+#: The pool agents among them (what an H-Graph agent can fuse), by registry name.
+POOL_AGENTS: dict[str, type[Agent]] = {name: cls for name, cls in DITREE_AGENTS.items() if cls.pool}

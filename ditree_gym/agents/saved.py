@@ -1,0 +1,60 @@
+"""Saved results read back by name: what ``ditree-gym video`` shows, without planning.
+
+:func:`saved_results` finds the results that paths name (stems, files or folders), :func:`load_saved`
+reads one (a :class:`~ditree_gym.planners.results.PlanResult` or an H-Graph
+:class:`~ditree_gym.hybrid.HybridResult`, by its sidecar), :func:`scenario_of` names the scenario it
+was planned in.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ditree_gym._io import read_json_object
+from ditree_gym.envs.scenarios import get_scenario
+from ditree_gym.hybrid.result import FORMAT as HYBRID_FORMAT
+from ditree_gym.hybrid.result import HybridResult
+from ditree_gym.planners.results import PlanResult, result_paths
+
+#: Sidecars in a result folder that are not results.
+_NOT_RESULTS = {"summary.json", "study.json"}
+
+
+def load_saved(path, replay: bool = True):
+    """A saved result by its stem or either file: a PlanResult or, for a H-Graph sidecar, a
+    HybridResult. Compact files rebuild their states (and xy) by replay; ``replay=False`` gives
+    PlanResults without snapshots, and without xy unless the file holds it."""
+    npz, js = result_paths(path)
+    meta = read_json_object(js, "result sidecar") if js.is_file() else {}
+    if meta.get("format") == HYBRID_FORMAT:
+        return HybridResult.load(js)
+    return PlanResult.load(js.with_suffix(""), replay=replay)
+
+
+def saved_results(paths) -> list[tuple[str, Path]]:
+    """(label, stem) of every saved result named by ``paths``: result stems or files, or folders
+    (every ``<label>.json`` with its ``.npz`` beside it), in order, each once."""
+    out: list[tuple[str, Path]] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            stems = sorted(j.with_suffix("") for j in p.glob("*.json")
+                           if j.name not in _NOT_RESULTS and j.with_suffix(".npz").is_file())
+            if not stems:
+                raise ValueError(f"{p}: no saved results (<label>.json with <label>.npz) in this folder")
+        else:
+            stem = p.with_suffix("") if p.suffix in (".json", ".npz") else p
+            if not (stem.with_name(stem.name + ".json").is_file() and stem.with_name(stem.name + ".npz").is_file()):
+                raise ValueError(f"{p}: no saved result there (need {stem.name}.json and {stem.name}.npz)")
+            stems = [stem]
+        for s in stems:
+            if s not in [t for _, t in out]:
+                out.append((s.name, s))
+    return out
+
+
+def scenario_of(result):
+    """The Scenario a loaded PlanResult or HybridResult was planned in (a registered one)."""
+    name = getattr(result, "scenario", None) if not hasattr(result, "params") else result.params.get("scenario")
+    if not name:
+        raise ValueError("the result does not name its scenario")
+    return get_scenario(name)

@@ -1,0 +1,408 @@
+"""Classical peers benchmark: DiTree, our uniform-control RRT and OMPL's control planners (a benchmark, not a test).
+
+    python benchmarks/peers.py [--planners ditree rrt ompl-rrt ompl-kpiece ompl-est] [--scenarios Narrow ...]
+                               [--seeds 42 142 242] [--planner-seeds ompl-rrt=42 ...] [--budget 120]
+                               [--clock cpu|wall] [--workers 2] [--out runs/benchmarks/peers]
+
+Planners: ``ditree`` (the baseline agent, ``planners/baseline.toml``: the learned flow sampler, DGB
+0.85, RS 1), ``rrt`` (``planners/rrt.toml``: uniform controls, DGB 0.05) and the OMPL agents
+(``ompl-rrt``, ``ompl-kpiece``, ``ompl-est``; ``ditree_gym/planners/ompl.py``; SST is not
+reachable with ompl 2.0.1, see there). Every planner runs each scenario x seed once with
+``--budget`` seconds on ``--clock`` and stops at its first solution; every success is a trajectory
+replayed from the start in a fresh environment. ``--planner-seeds`` gives a planner fewer (or
+other) seeds than ``--seeds``, for planners too slow for every seed (stated in the summary). Runs
+are planned planner by planner in the order given, so an interrupted benchmark has whole planners'
+rows first. ``--workers`` runs side by side, one process each.
+
+Resumable: each run is saved compact as it finishes (atomically) to
+``<out>/runs/<planner>/<scenario>/<label>.{npz,json}`` (actions only; a failure keeps only its
+summary), small enough to commit, so a benchmark can be split across sessions and machines; a
+rerun loads every run already there that is the same run (problem, planner, seed, budget: the
+agents' resume rule) and plans only the others. Ctrl-C keeps the finished runs.
+
+Outputs in ``<out>`` (rewritten atomically after each run):
+
+* ``peers.csv`` / ``peers.json``: one row per run (success, status, time to first solution, wall
+  time, iterations, tree size, length, the goal-region geodesic bound and length / bound, env
+  steps and env steps per second of search: for DiTree and the RRT the steps simulated, for the
+  OMPL planners the steps their propagator served to OMPL, which is less than it simulated
+  (``benchmarks/ompl_steps.py`` measures both);
+* ``summary.json`` / ``summary.md``: per planner: runs, solved, success rate, time to first
+  solution (quartiles over all runs, an unsolved run counting as never solved, and the median over
+  solved runs), median length / bound, median env steps per second; and DiTree against each peer
+  (success-rate difference in percentage points, the peer's median time to solution over DiTree's
+  on the runs both solved), the measured answer to "3x faster, ~30% higher success";
+* ``profile.png``: fraction of runs solved by time t, one curve per planner;
+* ``ompl/<scenario>.log``: one experiment per scenario in OMPL's benchmark log format, which
+  ``ompl_benchmark_statistics.py <out>/ompl/*.log -d peers.db`` (the ``ompl`` wheel ships it, as
+  ``ompl.tools.readBenchmarkLog``) reads into the database Planner Arena plots.
+
+Times (time to solution, search time, env steps per second) are on the budget's clock,
+``--clock``: ``cpu`` counts each run's process CPU seconds, the same on a loaded machine as on an
+idle one, so runs made beside other work compare with each other; ``wall`` counts elapsed seconds.
+``wall_time`` and ``wall_time_to_solution`` are always elapsed seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import math
+import os
+import platform
+import socket
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+#: Benchmark planner name -> (agent preset, OMPL log planner name).
+PLANNERS = {"ditree": ("baseline", "ditree_flow"), "rrt": ("rrt", "ditree_RRT_uniform"),
+            "ompl-rrt": ("ompl-rrt", "control_RRT"), "ompl-kpiece": ("ompl-kpiece", "control_KPIECE1"),
+            "ompl-est": ("ompl-est", "control_EST")}
+COLUMNS = ["planner", "scenario", "seed", "success", "status", "time_to_solution", "wall_time_to_solution", "wall_time",
+           "budget_s", "clock",
+           "iterations", "tree_size", "length", "geodesic_to_goal_region", "length_over_bound", "steps", "env_steps",
+           "search_s", "env_steps_per_s", "replay_identical"]
+
+
+def _agent(planner: str, seed: int, proposer: str = "flow"):
+    """The agent of ``planner`` at ``seed``; ``proposer``: DiTree's sampler (``flow``, or ``flow-torch``, the
+    float32 torch sampler the committed ``results/peers`` runs were planned with)."""
+    from ditree_gym.agents import make_agent
+
+    extra = {"proposer": proposer} if planner == "ditree" else {}
+    return make_agent(PLANNERS[planner][0], seed=seed, progress=False, **extra)
+
+
+def row_of(planner: str, scenario: str, seed: int, res: dict, budget) -> dict:
+    """The table row of one run, from its sidecar (:meth:`~ditree_gym.planners.PlanResult.summary`)."""
+    from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.params import SUCCESS_RADIUS
+    from ditree_gym.planners.results import clock_times
+
+    bound = get_scenario(scenario).geodesic_lower_bound()
+    bound = max(0.0, bound - SUCCESS_RADIUS) if math.isfinite(bound) else None  # no success is shorter
+    tts, search = clock_times(res, budget.clock)
+    steps_sim = int(res["stats"].get("env_steps", 0))
+    return {
+        "planner": planner, "scenario": scenario, "seed": seed, "success": bool(res["success"]), "status": res["status"],
+        "time_to_solution": None if tts is None else round(tts, 3),
+        "wall_time_to_solution": None if res["time_to_solution"] is None else round(res["time_to_solution"], 3),
+        "wall_time": round(res["wall_time"], 3), "budget_s": budget.seconds, "clock": budget.clock,
+        "iterations": res["iterations"], "tree_size": res["tree_size"],
+        "length": round(res["length"], 3) if res["success"] else None,
+        "geodesic_to_goal_region": None if bound is None else round(bound, 3),
+        "length_over_bound": round(res["length"] / bound, 3) if res["success"] and bound else None,
+        "steps": res["steps"], "env_steps": steps_sim, "search_s": round(search, 3),
+        "env_steps_per_s": round(steps_sim / search, 1), "replay_identical": res["replay_identical"],
+    }
+
+
+def reuse_timed(clock: str):
+    """The runner's ``reuse=`` of this benchmark: the agents' rule, and a run saved before its CPU time to
+    solution was recorded is planned again (its row needs it)."""
+    from ditree_gym.agents.registry import reuse_plan
+    from ditree_gym.planners.results import clock_times
+
+    def reuse(stem, job):
+        done = reuse_plan(stem, job)
+        if done is None:
+            return None
+        try:
+            clock_times(done, clock)
+        except ValueError:
+            return None
+        return done
+
+    return reuse
+
+
+# ----- tables, figure, OMPL log ------------------------------------------------------------------------
+
+def _quantiles(values: list[float], q=(0.25, 0.5, 0.75)) -> list[float]:
+    """Quantiles with unsolved runs as +inf (a quantile that falls on them is inf: not reached)."""
+    if not values:
+        return [math.nan] * len(q)
+    v = np.sort(np.asarray(values, dtype=float))
+    return [float(v[min(len(v) - 1, int(math.ceil(p * len(v))) - 1)]) for p in q]  # lower empirical quantile
+
+
+def summarise(rows: list[dict], planners: list[str]) -> dict:
+    per = {}
+    for p in planners:
+        rs = [r for r in rows if r["planner"] == p]
+        solved = [r for r in rs if r["success"]]
+        tts_all = [r["time_to_solution"] if r["success"] else math.inf for r in rs]
+        q1, med, q3 = _quantiles(tts_all)
+        per[p] = {
+            "runs": len(rs), "solved": len(solved), "success_rate": len(solved) / len(rs) if rs else None,
+            "tts_q1": q1, "tts_median": med, "tts_q3": q3,
+            "tts_median_solved": float(np.median([r["time_to_solution"] for r in solved])) if solved else None,
+            "length_over_bound_median": (float(np.median([r["length_over_bound"] for r in solved if r["length_over_bound"]]))
+                                         if any(r["length_over_bound"] for r in solved) else None),
+            "env_steps_per_s_median": float(np.median([r["env_steps_per_s"] for r in rs])) if rs else None,
+        }
+    versus = {}
+    if "ditree" in planners:
+        key = {(r["scenario"], r["seed"]): r for r in rows if r["planner"] == "ditree"}
+        for p in planners:
+            if p == "ditree" or not per[p]["runs"] or not per["ditree"]["runs"]:
+                continue
+            both = [(key[(r["scenario"], r["seed"])], r) for r in rows
+                    if r["planner"] == p and (r["scenario"], r["seed"]) in key]
+            solved_both = [(d, r) for d, r in both if d["success"] and r["success"]]
+            ratio = (float(np.median([r["time_to_solution"] / max(d["time_to_solution"], 1e-9) for d, r in solved_both]))
+                     if solved_both else None)
+            versus[p] = {"paired_runs": len(both), "both_solved": len(solved_both),
+                         "success_pp_ditree_minus_peer": (100.0 * (sum(d["success"] for d, _ in both)
+                                                                  - sum(r["success"] for _, r in both)) / len(both)
+                                                          if both else None),
+                         "median_tts_ratio_peer_over_ditree": ratio}
+    return {"planners": per, "ditree_vs": versus}
+
+
+def _fmt(x, digits=1, budget=None) -> str:
+    from ditree_gym.bench import fmt
+
+    return fmt(x, digits, infinite=f">{budget:g}" if budget else "inf")
+
+
+def summary_markdown(summary: dict, config: dict) -> str:
+    b = config["budget"]
+    fewer = config.get("planner_seeds") or {}
+    lines = [f"Budget {b:g} s ({config['clock']} clock) per run, stop at the first solution; "
+             f"{len(config['scenarios'])} scenarios x {len(config['seeds'])} seeds (seeds {config['seeds']}"
+             + "".join(f"; {p}: seeds {v} only" for p, v in fewer.items()) + f"); {config['workers']} worker(s).", "",
+             "| planner | runs | solved | success | TTS q1 | TTS median | TTS q3 | TTS median (solved) | length / bound | env steps/s |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for p, s in summary["planners"].items():
+        rate = "-" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f}%"
+        lines.append(f"| {p} | {s['runs']} | {s['solved']} | {rate} | {_fmt(s['tts_q1'], budget=b)} | "
+                     f"{_fmt(s['tts_median'], budget=b)} | {_fmt(s['tts_q3'], budget=b)} | {_fmt(s['tts_median_solved'])} | "
+                     f"{_fmt(s['length_over_bound_median'], 2)} | {_fmt(s['env_steps_per_s_median'], 0)} |")
+    if summary["ditree_vs"]:
+        lines += ["", "| DiTree vs | paired runs | both solved | success, DiTree minus peer (pp) | median TTS, peer / DiTree |",
+                  "| --- | ---: | ---: | ---: | ---: |"]
+        for p, v in summary["ditree_vs"].items():
+            lines.append(f"| {p} | {v['paired_runs']} | {v['both_solved']} | {_fmt(v['success_pp_ditree_minus_peer'], 0)} | "
+                         f"{_fmt(v['median_tts_ratio_peer_over_ditree'], 2)} |")
+    clock = "CPU" if config["clock"] == "cpu" else "wall-clock"
+    lines += ["", f"TTS: {clock} seconds to the first solution; quartiles over all runs, an unsolved run counting as "
+                  f"never solved (>{b:g}). Length / bound: the replayed length over the geodesic lower bound to the goal "
+                  "region (no success can be shorter). Env steps/s: env steps simulated per second of search; for the "
+                  "OMPL planners the steps their propagator served to OMPL, fewer than it simulated "
+                  "(benchmarks/ompl_steps.py measures both)."]
+    return "\n".join(lines) + "\n"
+
+
+def write_profile(rows: list[dict], planners: list[str], budget: float, path: Path, clock: str = "wall") -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ditree_gym.render import save_figure
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    t = np.linspace(0.0, budget, 400)
+    for p in planners:
+        rs = [r for r in rows if r["planner"] == p]
+        if not rs:
+            continue
+        tts = np.array([r["time_to_solution"] for r in rs if r["success"]], dtype=float)
+        frac = np.array([(tts <= x).sum() for x in t]) / len(rs)
+        ax.step(t, frac, where="post", label=f"{p} ({int(frac[-1] * len(rs))}/{len(rs)})")
+    ax.set_xlabel("CPU time (s)" if clock == "cpu" else "wall-clock time (s)")
+    ax.set_ylabel("fraction of runs solved")
+    ax.set_xlim(0, budget)
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    # Upper right, just below a curve near 1: clear of the fast risers (left) and the slow curves (low).
+    ax.legend(fontsize=8, loc="upper right", bbox_to_anchor=(1.0, 0.88))
+    # Planners may run different seeds (--planner-seeds): each legend entry says its own solved / runs.
+    ax.set_title(f"Success vs time, {len({r['scenario'] for r in rows})} scenarios (solved / runs per planner)",
+                 fontsize=9)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+#: Run properties of the OMPL log: name, SQL type, row key (OMPL's Benchmark names "solved", "time", ...).
+_LOG_PROPERTIES = [("solved", "BOOLEAN", "success"), ("time", "REAL", None), ("approximate solution", "BOOLEAN", None),
+                   ("solution length", "REAL", "length"), ("length over bound", "REAL", "length_over_bound"),
+                   ("iterations", "INTEGER", "iterations"), ("graph states", "INTEGER", "tree_size"),
+                   ("env steps", "INTEGER", "env_steps"), ("env steps per second", "REAL", "env_steps_per_s"),
+                   ("seed", "INTEGER", "seed"), ("status", "VARCHAR(64)", "status")]
+
+
+def ompl_log(scenario: str, rows: list[dict], planners: list[str], config: dict) -> str:
+    """One experiment (one scenario, every planner's runs) in OMPL's benchmark log format."""
+    from ditree_gym.planners.ompl import OMPL_VERSION, ompl_version
+
+    rs = [r for r in rows if r["scenario"] == scenario]
+    seeds = sorted({r["seed"] for r in rs})
+    present = [p for p in planners if any(r["planner"] == p for r in rs)]
+    out = io.StringIO()
+    out.write(f"ditree-gym version OMPL-{ompl_version() or OMPL_VERSION}\n")
+    out.write(f"Experiment {scenario}\n")
+    out.write("2 experiment properties\n")
+    out.write(f"budget clock VARCHAR(8) = {config['clock']}\n")
+    out.write(f"workers INTEGER = {config['workers']}\n")
+    out.write(f"Running on {socket.gethostname()}\n")
+    out.write(f"Starting at {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M:%S')}\n")
+    out.write(f"<<<|\nditree-gym AntMaze scenario {scenario}; seeds {seeds}; runs stop at their first solution; every "
+              f"success replayed from the start in a fresh environment\n|>>>\n")
+    out.write(f"<<<|\n{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs\n|>>>\n")
+    out.write(f"{seeds[0] if seeds else 0} is the random seed\n")
+    out.write(f"{config['budget']:g} seconds per run\n")
+    out.write("0 MB per run\n")
+    out.write(f"{len(seeds)} runs per planner\n")
+    out.write(f"{sum(r['wall_time'] for r in rs):.3f} seconds spent to collect the data\n")
+    out.write(f"{len(present)} planners\n")
+    for p in present:
+        out.write(f"{PLANNERS[p][1]}\n")
+        out.write(f"1 common properties\nagent = {PLANNERS[p][0]}\n")
+        out.write(f"{len(_LOG_PROPERTIES)} properties for each run\n")
+        for name, kind, _ in _LOG_PROPERTIES:
+            out.write(f"{name} {kind}\n")
+        prs = sorted((r for r in rs if r["planner"] == p), key=lambda r: r["seed"])
+        out.write(f"{len(prs)} runs\n")
+        for r in prs:
+            values = []
+            for name, kind, key in _LOG_PROPERTIES:
+                if name == "time":  # OMPL's "time": seconds the planner took (to the solution, else the whole run)
+                    v = r["time_to_solution"] if r["success"] else r["search_s"]
+                elif name == "approximate solution":
+                    v = not r["success"]
+                else:
+                    v = r[key]
+                if isinstance(v, bool):
+                    v = int(v)
+                values.append("nan" if v is None else str(v))
+            out.write("".join(f"{v}; " for v in values) + "\n")
+        out.write(".\n")
+    return out.getvalue()
+
+
+def write_outputs(rows: list[dict], folder: Path, config: dict) -> None:
+    from ditree_gym._io import json_safe, write_csv, write_json, write_text
+
+    order = {s: i for i, s in enumerate(config["scenarios"])}
+    rows = sorted(rows, key=lambda r: (config["planners"].index(r["planner"]), order.get(r["scenario"], 0), r["seed"]))
+    write_csv(folder / "peers.csv", rows, COLUMNS)
+    write_json(folder / "peers.json", {"config": config, "runs": rows})
+    summary = summarise(rows, config["planners"])
+    write_json(folder / "summary.json", json_safe({"config": config, **summary}))
+    write_text(folder / "summary.md", summary_markdown(summary, config))
+    if rows:
+        write_profile(rows, config["planners"], config["budget"], folder / "profile.png", config["clock"])
+    for sc in sorted({r["scenario"] for r in rows}):
+        write_text(folder / "ompl" / f"{sc}.log", ompl_log(sc, rows, config["planners"], config))
+
+
+def parse_planner_seeds(specs: list[str], planners: list[str]) -> dict[str, list[int]]:
+    """``["ompl-rrt=42", "ompl-est=42,142"]`` -> ``{"ompl-rrt": [42], "ompl-est": [42, 142]}``; a ValueError naming a bad one."""
+    out: dict[str, list[int]] = {}
+    for spec in specs:
+        name, sep, values = spec.partition("=")
+        if not sep or name not in planners:
+            raise ValueError(f"--planner-seeds {spec!r}: expected PLANNER=SEED[,SEED...] with PLANNER one of {planners}")
+        if name in out:
+            raise ValueError(f"--planner-seeds gives {name!r} twice")
+        try:
+            seeds = [int(v) for v in values.split(",")]
+        except ValueError:
+            raise ValueError(f"--planner-seeds {spec!r}: seeds must be integers") from None
+        if not seeds or len(set(seeds)) < len(seeds):
+            raise ValueError(f"--planner-seeds {spec!r}: give distinct seeds")
+        out[name] = seeds
+    return out
+
+
+def main(argv=None) -> int:
+    from ditree_gym.bench import table_scenarios
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=list(PLANNERS))
+    parser.add_argument("--scenarios", nargs="+", default=table_scenarios())
+    parser.add_argument("--seeds", nargs="+", type=int, default=[42, 142, 242])
+    parser.add_argument("--planner-seeds", nargs="+", default=[], metavar="PLANNER=SEED[,SEED...]",
+                        help="seeds for one planner instead of --seeds, e.g. ompl-rrt=42 for a planner too slow for all")
+    parser.add_argument("--budget", type=float, default=120.0, help="seconds per run (default 120)")
+    parser.add_argument("--clock", choices=["wall", "cpu"], default="cpu",
+                        help="what --budget counts: cpu (default, as the study: load-independent) or wall")
+    parser.add_argument("--proposer", choices=["flow", "flow-torch"], default="flow",
+                        help="DiTree's sampler: flow (portable numerics, default) or flow-torch (float32 torch, as "
+                             "the committed results/peers runs)")
+    parser.add_argument("--workers", type=int, default=2, help="runs side by side, one process each (default 2)")
+    parser.add_argument("--out", default="runs/benchmarks/peers")
+    args = parser.parse_args(argv)
+    if not (args.budget > 0 and math.isfinite(args.budget)) or args.workers < 1:
+        parser.error("--budget must be a positive number of seconds and --workers at least 1")
+    if len(set(args.planners)) < len(args.planners) or len(set(args.scenarios)) < len(args.scenarios) \
+            or len(set(args.seeds)) < len(args.seeds):
+        parser.error("--planners, --scenarios and --seeds must not repeat a value")
+    try:
+        planner_seeds = parse_planner_seeds(args.planner_seeds, args.planners)
+    except ValueError as err:
+        parser.error(str(err))
+    seeds_of = {p: planner_seeds.get(p, args.seeds) for p in args.planners}
+
+    from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.planners.proposer import ProposerUnavailable
+
+    try:
+        for name in args.scenarios:
+            get_scenario(name)  # an unknown name fails before anything runs
+        for p in args.planners:
+            for seed in seeds_of[p]:
+                _agent(p, seed, args.proposer)  # bad seeds (OMPL refuses 0) fail now too
+        if any(p.startswith("ompl-") for p in args.planners):
+            from ditree_gym.planners.ompl import import_ompl
+
+            import_ompl()
+        if "ditree" in args.planners:
+            from ditree_gym.planners import load_preset, proposer_factory
+
+            proposer_factory(args.proposer)[1](load_preset("baseline")["params"].get("rs", 1.0))
+    except (KeyError, ValueError, ProposerUnavailable) as err:
+        print(f"peers benchmark: {err.args[0] if err.args else err}", file=sys.stderr)
+        return 2
+
+    from ditree_gym import runner
+    from ditree_gym.agents.registry import plan_job_of
+    from ditree_gym.planners import Budget
+
+    folder = Path(args.out)
+    config = {"planners": args.planners, "scenarios": args.scenarios, "seeds": args.seeds, "budget": args.budget,
+              "planner_seeds": planner_seeds, "clock": args.clock, "proposer": args.proposer, "workers": args.workers, "torch_threads": 1}
+    budget = Budget(args.budget, None, args.clock)
+    jobs, what = [], {}
+    for p in args.planners:  # planner by planner: an interrupted benchmark has whole planners' rows first
+        for seed in seeds_of[p]:
+            agent = _agent(p, seed, args.proposer)
+            cand = agent.candidates()[0]
+            for s in args.scenarios:
+                job = plan_job_of(agent, get_scenario(s), cand, budget, f"runs/{p}/{s}/{cand.label}")
+                jobs.append(job)
+                what[job.key] = (p, s, seed)
+    rows: list[dict] = []
+
+    def add(done):
+        rows.append(row_of(*what[done.job.key], done.sidecar, budget))
+        if not done.reused:
+            write_outputs(rows, folder, config)
+
+    t0 = time.perf_counter()
+    res = runner.run_all(jobs, folder, workers=args.workers, reuse=reuse_timed(args.clock), on_done=add,
+                         desc="peers benchmark")
+    print(f"peers benchmark: {res['reused']} runs already in {folder}, {res['made']} planned", file=sys.stderr)
+    if res["interrupted"]:
+        print(f"\ninterrupted; {len(rows)} finished runs kept in {folder} (rerun to resume)", file=sys.stderr)
+    write_outputs(rows, folder, config)
+    print(summary_markdown(summarise(rows, args.planners), config))
+    print(f"wrote {folder / 'peers.csv'}, summary.md, profile.png and ompl/*.log in {time.perf_counter() - t0:.0f} s",
+          file=sys.stderr)
+    return 0

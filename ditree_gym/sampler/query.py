@@ -1,0 +1,33 @@
+"""What a planner asks an action proposer: :class:`ProposalQuery`, one row per edge being grown.
+
+It lives on the sampler's floor, below the planners that send it (:mod:`ditree_gym.planners.proposer`
+holds the protocol, :class:`~ditree_gym.planners.proposer.ActionProposer`) and beside the learned
+sampler and its closed-loop evaluation that answer it. numpy only: importing it loads no torch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class ProposalQuery:
+    """One row per edge being grown. Maze units, world frame, unless stated otherwise.
+
+    ``qpos``: (B, H, 15) the last H states' qpos, oldest first (the earliest state repeated when
+    fewer than H exist, i.e. near the root); ``qvel``: (B, H, 14); ``prev_action``: (B, 8) the
+    action that led to the newest state (zeros at the root); ``target_xy``: (B, 2) the steering
+    target; ``local_map``: (B, 20, 20) float32 occupancy around the newest state in its heading
+    frame (``MazeMap.local_map(xy, yaw)``).
+    """
+
+    qpos: np.ndarray
+    qvel: np.ndarray
+    prev_action: np.ndarray
+    target_xy: np.ndarray
+    local_map: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.qpos)
