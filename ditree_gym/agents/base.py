@@ -107,13 +107,13 @@ def check_distinct(cands: list[RunSpec]) -> list[RunSpec]:
 
 def make_planner(scenario: Scenario, cand: RunSpec, make_proposer: ProposerFactory, agent: str, proposer_name: str,
                  edge_steps: int = EDGE_STEPS, batch: int | None = None, revision: int = DEFAULT_PLANNER_REVISION,
-                 physics_threads: int = 1) -> KinodynamicRRT:
+                 physics_threads: int = 1, guided: bool = False) -> KinodynamicRRT:
     """The :class:`KinodynamicRRT` that plans the run ``cand`` (its proposer built at the run's RS);
-    ``batch`` None: the planner ``revision``'s own (``planners/params.py``)."""
+    ``batch`` None: the planner ``revision``'s own (``planners/params.py``); ``guided``: workspace guidance."""
     proposer = make_proposer(1.0 if cand.rs is None else cand.rs)
     check_proposer(proposer)
     return KinodynamicRRT(scenario, proposer, dgb=cand.dgb, seed=cand.seed, edge_steps=edge_steps, batch=batch,
-                          revision=revision, physics_threads=physics_threads,
+                          revision=revision, physics_threads=physics_threads, guided=guided,
                           record={"agent": agent, "rs": cand.rs, "proposer": proposer_name})
 
 
@@ -149,7 +149,7 @@ def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay
 def plan_run(scenario: Scenario, cand: RunSpec, budget: Budget, make_proposer: ProposerFactory, *,
              agent: str, proposer_name: str, edge_steps: int = EDGE_STEPS, batch: int | None = None,
              revision: int = DEFAULT_PLANNER_REVISION, physics_threads: int = 1, stem=None,
-             compact: bool = False) -> PlanResult:
+             compact: bool = False, guided: bool = False) -> PlanResult:
     """Plan one run, or load it from ``stem`` when a result of the same run is saved there.
 
     A saved result is reused only when its identity matches (a mismatch raises :class:`ResultClash`);
@@ -158,7 +158,7 @@ def plan_run(scenario: Scenario, cand: RunSpec, budget: Budget, make_proposer: P
     agents and studies alike.
     """
     planner = make_planner(scenario, cand, make_proposer, agent, proposer_name, edge_steps, batch, revision,
-                           physics_threads)
+                           physics_threads, guided)
     return plan_or_resume(planner, budget, stem, scenario, compact=compact)
 
 
@@ -194,6 +194,8 @@ class Agent(ABC):
     #: Whether :meth:`plan` returns a :class:`PoolResult` (every candidate) instead of one :class:`PlanResult`.
     pool: ClassVar[bool] = False
     default_proposer: ClassVar[str] = DEFAULT_PROPOSER
+    #: Whether the agent's runs are workspace-guided (``KinodynamicRRT(guided=True)``; beyond the paper).
+    guided: ClassVar[bool] = False
 
     def __init__(self, *, proposer: "str | ProposerFactory | None" = None, budget: "Budget | float | None" = None,
                  iterations: int | None = None, edge_steps: int = EDGE_STEPS, batch: int | None = None,
@@ -226,7 +228,8 @@ class Agent(ABC):
                 "candidates": [c.label for c in self.candidates()],
                 "budget": None if self.budget is None else self.budget.as_dict(),
                 "edge_steps": self.edge_steps, "batch": self.batch,
-                **({"planner_revision": self.revision} if self.revision != 1 else {})}
+                **({"planner_revision": self.revision} if self.revision != 1 else {}),
+                **({"guided": True} if self.guided else {})}
 
     # ----- planning --------------------------------------------------------------------------------
     def plan(self, problem, budget: "Budget | float | None" = None, *, iterations: int | None = None,
@@ -279,7 +282,7 @@ class Agent(ABC):
         """The planner of run ``cand`` from plain values (a runner job's kwargs, :meth:`job_kwargs`):
         a :class:`KinodynamicRRT` with the registered proposer ``proposer``; OMPL peers override it."""
         return make_planner(scenario, cand, proposer_factory(proposer)[1], agent, proposer, edge_steps, batch,
-                            revision, physics_threads)
+                            revision, physics_threads, cls.guided)
 
     def job_kwargs(self, scenario: str, cand: RunSpec, budget: Budget, *, compact: bool = True) -> dict:
         """The kwargs of the plan job (:func:`~ditree_gym.agents.registry.plan_job`) of run ``cand`` on
@@ -292,7 +295,7 @@ class Agent(ABC):
     def run_params(self, scenario: Scenario, cand: RunSpec, budget: Budget) -> dict:
         """The ``params`` a run of ``cand`` on ``scenario`` will record (its identity included), without planning."""
         return make_planner(scenario, cand, self.make_proposer, self.name, self.proposer_name, self.edge_steps,
-                            self.batch, self.revision, self.physics_threads).params(budget)
+                            self.batch, self.revision, self.physics_threads, self.guided).params(budget)
 
     def _prepare_folder(self, scenario: Scenario, cands: list[RunSpec], budget: Budget, out) -> Path:
         """Check everything about ``out/<scenario>`` that can be checked before planning (see :meth:`plan`)."""
@@ -361,7 +364,8 @@ class Agent(ABC):
     def _plan_run(self, scenario: Scenario, cand: RunSpec, budget: Budget, folder: Path | None) -> PlanResult:
         return plan_run(scenario, cand, budget, self.make_proposer, agent=self.name, proposer_name=self.proposer_name,
                         edge_steps=self.edge_steps, batch=self.batch, revision=self.revision,
-                        physics_threads=self.physics_threads, stem=None if folder is None else folder / cand.label)
+                        physics_threads=self.physics_threads, stem=None if folder is None else folder / cand.label,
+                        guided=self.guided)
 
     # ----- acting (stable-baselines3 style) ----------------------------------------------------------
     @property

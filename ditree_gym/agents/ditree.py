@@ -1,7 +1,8 @@
 """The paper's configurations of DiTree, and the classical RRT peer, as agents (:class:`~ditree_gym.agents.base.Agent`).
 
-Single runs: :class:`Baseline` (seed 42, DGB 0.85, RS 1) and :class:`ClassicalRRT` (uniform
-controls, no RS), each a :class:`~ditree_gym.planners.results.PlanResult`. Pools, each a
+Single runs: :class:`Baseline` (seed 42, DGB 0.85, RS 1), :class:`Guided` (the baseline with
+workspace guidance, beyond the paper) and :class:`ClassicalRRT` (uniform controls, no RS), each a
+:class:`~ditree_gym.planners.results.PlanResult`. Pools, each a
 :class:`~ditree_gym.planners.results.PoolResult` of every run: :class:`SeedOnly`, :class:`DGBOnly`,
 :class:`Factorial` and :class:`RSSweep`. :data:`DITREE_AGENTS` holds them by registry name (the
 registry, :mod:`ditree_gym.agents.registry`, takes them in); :data:`POOL_AGENTS` the pools, which
@@ -40,6 +41,20 @@ class Baseline(Agent):
 
     def reference(self) -> str | None:
         return self.candidates()[0].label
+
+
+class Guided(Baseline):
+    """One guided DiTree run (beyond the paper): the same sampler and RRT, revision 2, with targets
+    along a workspace lead and the greedy node of least cost-to-go (``KinodynamicRRT(guided=True)``,
+    :mod:`~ditree_gym.planners.guidance`); seed 42, DGB 0.85, RS 1 as the baseline."""
+
+    name = "guided"
+    guided = True
+
+    def __init__(self, seed: int = 42, dgb: float = 0.85, rs: float = 1.0, *, revision: int = 2, **kwargs):
+        if revision != 2:
+            raise ValueError(f"the guided agent grows one edge at a time: planner revision 2, got {revision!r}")
+        super().__init__(seed, dgb, rs, revision=revision, **kwargs)
 
 
 class ClassicalRRT(Agent):
@@ -122,6 +137,7 @@ class RSSweep(Agent):
 
 
 #: The agents of this module, by registry name.
-DITREE_AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (Baseline, SeedOnly, DGBOnly, Factorial, RSSweep, ClassicalRRT)}
+DITREE_AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (Baseline, SeedOnly, DGBOnly, Factorial, RSSweep, ClassicalRRT,
+                                                                    Guided)}
 #: The pool agents among them (what an H-Graph agent can fuse), by registry name.
 POOL_AGENTS: dict[str, type[Agent]] = {name: cls for name, cls in DITREE_AGENTS.items() if cls.pool}

@@ -36,8 +36,6 @@ import sys
 import time
 from pathlib import Path
 
-SCENARIOS = ["RandXLargeEasy", "Boxes", "Boxes2", "Boxes3", "Narrow", "Shapes", "Shapes2", "RandLarge2", "RandLarge3",
-             "RandXLarge2", "RandXLarge3", "RandHugeEasy", "RandHugeMedium", "RandHugeMedium2", "RaceTrack"]
 METHODS = ["best", "shortcut", "hgraph", "hgraph+shortcut"]
 #: The unseen mazes' generator seed stream: the dataset draws its mazes from SeedSequence([seed, chunk])
 #: with seed 0 (ditree_gym.datasets.record); these come from SeedSequence([UNSEEN_SEED, k]).
@@ -216,7 +214,7 @@ def write_tables(rows: list[dict], out: Path, config: dict) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--study", default="results/study", help="study folder with the factorial pools")
-    ap.add_argument("--scenarios", nargs="*", default=SCENARIOS, help="benchmark scenarios (default: all 15)")
+    ap.add_argument("--scenarios", nargs="*", default=None, help="benchmark scenarios (default: all 15, table order)")
     ap.add_argument("--unseen", type=int, default=5, help="generated mazes outside the training set (default 5)")
     ap.add_argument("--pool-budget", type=float, default=60.0, help="CPU seconds per candidate of an unseen maze's pool")
     ap.add_argument("--rounds", type=int, default=None, help="shortcut attempts (default SHORTCUT_ROUNDS)")
@@ -239,8 +237,10 @@ def main(argv=None) -> int:
     out = Path(args.out)
     from ditree_gym import runner
     from ditree_gym.agents.registry import reuse_plan
+    from ditree_gym.bench import table_scenarios
 
-    problems = list(args.scenarios) + [f"Unseen{k}" for k in range(args.unseen)]
+    scenarios = table_scenarios() if args.scenarios is None else list(args.scenarios)
+    problems = scenarios + [f"Unseen{k}" for k in range(args.unseen)]
     identity = {"config": config}
     todo = [p for p in problems if runner.saved(out / "rows" / p, identity, stale="redo") is None]
     print(f"{len(problems) - len(todo)} problems done, {len(todo)} to run", file=sys.stderr, flush=True)

@@ -76,21 +76,35 @@ def speed_job(*, scenario: str, seed: int, arm: str, budget: float, dgb: float, 
     as a JSON-only product ``{"config": the kwargs, "row": ...}``."""
     from ditree_gym.runner import Product
 
+    import ditree_gym
+
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    if arm == "old":
-        env["PYTHONPATH"] = old_tree
-    else:
-        env.pop("PYTHONPATH", None)
+    # The old arm runs the old tree's package; the others the package this process runs (a frozen
+    # copy of the code stays the code measured even while the working tree is edited).
+    env["PYTHONPATH"] = old_tree if arm == "old" else str(Path(ditree_gym.__file__).resolve().parents[1])
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", scenario, str(seed), arm, "--budget", str(budget),
            "--dgb", str(dgb), "--physics-threads", str(physics_threads)]
     # The old arm runs from "/" so that this checkout (the current folder) is not on its path.
-    out = subprocess.run(cmd, env=env, cwd="/" if arm == "old" else None, capture_output=True, text=True)
+    out = subprocess.run(cmd, env=env, cwd="/" if arm == "old" else None, capture_output=True, text=True,
+                         preexec_fn=_die_with_parent)
     if out.returncode != 0:
         raise RuntimeError(f"{arm} {scenario} seed {seed} failed:\n{out.stderr[-3000:]}")
     row = json.loads(out.stdout.strip().splitlines()[-1])
     config = {"scenario": scenario, "seed": seed, "arm": arm, "budget": budget, "dgb": dgb,
               "physics_threads": physics_threads, "old_tree": old_tree}
     return Product(None, {"config": config, "row": row})
+
+
+def _die_with_parent() -> None:
+    """In the plan's process, before it starts (Linux): killed when the runner's worker that waits
+    for it is stopped (Ctrl-C terminates the workers), instead of planning on unseen."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the plan may outlive an interrupted run
+        pass
 
 
 def quartiles(values: list[float]) -> tuple[float, float, float]:

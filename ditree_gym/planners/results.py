@@ -52,9 +52,11 @@ _SIDECAR_FIELDS = ("success", "status", "length", "steps", "wall_time", "time_to
 #: ``mujoco`` is the MuJoCo version: releases change the integrator's arithmetic, so a run planned
 #: under another version is another run (and need not replay here); ``anytime`` is set only for
 #: runs that went on past their first solution; ``planner_revision`` only from revision 2 on
-#: (``planners/params.py``: a run without it, every committed one, is revision 1).
+#: (``planners/params.py``: a run without it, every committed one, is revision 1); ``guidance``
+#: (the lead's parameters) only for guided runs (``KinodynamicRRT(guided=True)``).
 IDENTITY_KEYS = ("problem", "proposer_identity", "seed", "dgb", "rs", "budget_seconds", "budget_iterations",
-                 "budget_clock", "edge_steps", "batch", "env_revision", "mujoco", "anytime", "planner_revision")
+                 "budget_clock", "edge_steps", "batch", "env_revision", "mujoco", "anytime", "planner_revision",
+                 "guidance")
 
 
 class ResultLoadError(ValueError):

@@ -28,6 +28,14 @@ with 16 edges in flight. Revision 2 grows one edge at a time, so each iteration'
 chosen from a tree holding every earlier outcome, and retires from the nearest-node search a node
 whose edges failed ``RETIRE_AFTER_FAILURES`` times; it is recorded as ``planner_revision``.
 
+Guided planning (``guided=True``, revision 2 only, beyond the paper; recorded as ``guidance``): a
+workspace lead (:mod:`~ditree_gym.planners.guidance`), the cost-to-go to the goal through the
+free space of the collision disk, computed before planning (an unreachable goal is refused then).
+With probability DGB an edge grows from the node of least cost-to-go toward its lead target, a
+few cells ahead along the route and in sight, instead of from the node nearest the goal toward the
+goal itself (behind a wall, most such edges walk into it); otherwise it is the paper's exploration
+step (a uniform target, the node nearest to it). See :class:`~ditree_gym.planners.guidance.GuidedChoice`.
+
 Randomness. ``SeedSequence(seed)`` is split into two streams, one for steering targets and one
 handed to the proposer, so a proposer drawing more or fewer numbers never shifts the targets.
 
@@ -55,9 +63,10 @@ from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.envs.validity import VALID, StateValidity
 from ditree_gym.metrics import path_length
 from ditree_gym.params import ENV_REVISION
+from ditree_gym.planners.guidance import GuidedChoice, lead_for
 from ditree_gym.planners.nearest import GridNearest
-from ditree_gym.planners.params import (DEFAULT_PLANNER_REVISION, EDGE_BATCH, EDGE_STEPS, PLANNER_REVISIONS, REPLAY_ATOL,
-                                       RETIRE_AFTER_FAILURES)
+from ditree_gym.planners.params import (DEFAULT_PLANNER_REVISION, EDGE_BATCH, EDGE_STEPS, GUIDED_TRIES, LEAD_LOOKAHEAD,
+                                       LEAD_RESOLUTION, PLANNER_REVISIONS, REPLAY_ATOL, RETIRE_AFTER_FAILURES)
 from ditree_gym.planners.proposer import ActionProposer, check_proposer, proposer_identity, proposer_name
 from ditree_gym.planners.results import PlanResult
 from ditree_gym.sampler.query import ProposalQuery
@@ -202,12 +211,14 @@ class KinodynamicRRT:
     ``revision`` (the planner revision, ``planners/params.py``: 1, the committed study's, by
     default; 2 grows the tree one edge at a time), ``physics_threads`` (threads stepping the edges
     of a round, results unchanged; only with ``batch`` > 1). ``batch`` defaults to the revision's
-    own (16, resp. 1; revision 2 takes no other).
+    own (16, resp. 1; revision 2 takes no other). ``guided``: workspace-guided targets and node
+    choice (module docstring; revision 2 only; default off, the paper's planner).
     """
 
     def __init__(self, scenario: "Scenario | str", proposer: ActionProposer, *, dgb: float = 0.85, seed: int = 42,
                  edge_steps: int = EDGE_STEPS, batch: int | None = None, record: dict | None = None,
-                 anytime: bool = False, revision: int = DEFAULT_PLANNER_REVISION, physics_threads: int = 1):
+                 anytime: bool = False, revision: int = DEFAULT_PLANNER_REVISION, physics_threads: int = 1,
+                 guided: bool = False):
         self.scenario = get_scenario(scenario)
         if not isinstance(anytime, (bool, np.bool_)):
             raise ValueError(f"anytime must be True or False, got {anytime!r}")
@@ -222,6 +233,13 @@ class KinodynamicRRT:
         self.validity = StateValidity(self.scenario.maze, self.scenario.goal_xy)
         self.dynamics = AntDynamics()
         self.record = dict(record or {})
+        if not isinstance(guided, (bool, np.bool_)):
+            raise ValueError(f"guided must be True or False, got {guided!r}")
+        self.guided = bool(guided)
+        if self.guided and self.revision != 2:
+            raise ValueError(f"guided planning grows one edge at a time: it needs planner revision 2, got {self.revision}")
+        # Built (and the goal's reachability checked) now, before any planning.
+        self.lead = lead_for(self.scenario, resolution=LEAD_RESOLUTION, lookahead=LEAD_LOOKAHEAD) if self.guided else None
 
     def params(self, budget: Budget) -> dict:
         p = self.proposer
@@ -230,6 +248,9 @@ class KinodynamicRRT:
         # Likewise the revision, from 2 on: a run without it (every committed result) is revision 1.
         if self.revision != 1:
             extra["planner_revision"] = self.revision
+        if self.guided:  # recorded only when on: an unguided run keeps the identity it always had
+            extra["guidance"] = {"lead": "grid-dijkstra", "resolution": LEAD_RESOLUTION, "lookahead": LEAD_LOOKAHEAD,
+                                 "tries": GUIDED_TRIES}
         return dict(
             self.record, **extra, scenario=self.scenario.name, seed=self.seed, dgb=self.dgb, proposer=self.record.get("proposer", proposer_name(p)),
             budget_seconds=budget.seconds, budget_iterations=budget.iterations, budget_clock=budget.clock,
@@ -298,6 +319,9 @@ class KinodynamicRRT:
         best = None  # anytime mode: the shortest goal edge so far (parent, actions, xy, end snapshot, path cost)
         cost = [0.0]  # anytime mode: xy length of the path from the root to each node
         improvements: list[list[float]] = []
+        guide = GuidedChoice(self.lead, self.dgb, (lo, hi), GUIDED_TRIES) if self.guided else None
+        if guide is not None:
+            guide.add(0, tree.nn.points[0])
 
         while True:
             if clock() >= deadline:
@@ -307,8 +331,11 @@ class KinodynamicRRT:
                 if n_iter >= max_iter:
                     break
                 n_iter += 1
-                target = goal_xy if target_rng.random() < self.dgb else target_rng.uniform(lo, hi)
-                node = tree.nn.nearest(target)
+                if guide is None:
+                    target = goal_xy if target_rng.random() < self.dgb else target_rng.uniform(lo, hi)
+                    node = tree.nn.nearest(target)
+                else:
+                    node, target = guide.choose(tree.nn, target_rng)
                 mujoco.mj_setState(model, datas[i], tree.snapshot[node], SNAPSHOT_SPEC)
                 slot_target[i] = target
                 slot_node[i], slot_steps[i] = node, 0
@@ -378,6 +405,8 @@ class KinodynamicRRT:
                         if n_fail == retire_after and len(tree) - len(tree.nn.retired) > 1:
                             tree.nn.retire(int(slot_node[i]))
                             retired += 1
+                            if guide is not None:
+                                guide.retire(int(slot_node[i]))
                     continue
                 reached = event == "goal"
                 s0 = int(slot_steps[i])
@@ -407,6 +436,8 @@ class KinodynamicRRT:
                         cost.append(edge_cost)
                     node = tree.add(states[s1 - 1, x0 : x0 + 2], states[s1 - 1].copy(), slot_hq[i].copy(), slot_hv[i].copy(),
                                     slot_prev[i].copy(), parent, slot_actions[i, :s1].copy(), edge_xy)
+                    if guide is not None:
+                        guide.add(node, states[s1 - 1, x0 : x0 + 2])
                     if reached:
                         goal_node = node
                         t_solution, cpu_solution = time.perf_counter() - t_start, time.process_time() - cpu_start
