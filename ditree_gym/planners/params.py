@@ -69,8 +69,11 @@ REPLAY_ATOL: float = 1e-9
 #: revision 1 at seed 142 (Narrow, Shapes2, Boxes2, RandLarge2, RandHugeEasy; 60 CPU-s): 5 of 5
 #: solved against 4, median time to the first solution 6.9 against 24.9 CPU-s, 1,301 env steps
 #: per solution against 17,880; its paths are 3% shorter to 17% longer (one candidate edge per iteration
-#: instead of the best of about 13 near-duplicates). Tried and dropped: 4
-#: edges in flight (0.6-0.8x the CPU time of 16, above one edge at a time on all four), and keeping
+#: instead of the best of about 13 near-duplicates).
+#: On the whole benchmark (15 scenarios x seeds 42/142/242, 120 CPU-s, ``results/speed/speed.md``) it
+#: solves fewer: 27/45 against revision 1's 41/45 (median TTS 11.7 against 29.3 CPU-s); it stalls
+#: where the node nearest the goal sits in a large maze's dead end. Hence opt-in, not the default.
+#: Tried and dropped: 4 edges in flight (0.6-0.8x the CPU time of 16, above one edge at a time on all four), and keeping
 #: the valid prefix of a colliding edge as a node, as OMPL's control planners do (Boxes2: 2.5x the
 #: CPU time: the prefixes end near walls, where the goal-biased queries keep starting edges that
 #: collide).
