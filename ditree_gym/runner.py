@@ -186,17 +186,19 @@ def _plain(value):
     return json.loads(json.dumps(json_safe(value)))
 
 
-def identity_mismatch(identity: dict, sidecar: dict, prefix: str = "") -> dict:
+def identity_mismatch(identity: dict, sidecar: dict, prefix: str = "", *, exact: bool = False) -> dict:
     """``{dotted key: (saved, wanted)}`` wherever ``sidecar`` does not hold what ``identity`` names.
 
     A nested subset match, on values as JSON stores them: a dict in ``identity`` is matched key by
-    key, a ``None`` also matches a key the sidecar lacks, any other value must be equal."""
+    key, a ``None`` also matches a key the sidecar lacks, any other value must be equal. With
+    ``exact``, a value under one of the identity's keys must be equal whole, a dict included (a row
+    made from the checksums of more inputs than asked is then another row)."""
     wanted, saved = _plain(identity), sidecar if isinstance(sidecar, dict) else {}
     differ = {}
     for k, v in wanted.items():
         name = f"{prefix}{k}"
         have = saved.get(k)
-        if isinstance(v, dict) and isinstance(have, dict):
+        if isinstance(v, dict) and isinstance(have, dict) and not exact:
             differ.update(identity_mismatch(v, have, name + "."))
         elif v != have:
             differ[name] = (have, v)
@@ -211,7 +213,7 @@ def _describe(differ: dict) -> str:
     return "; ".join(f"{k}: saved {short(a)}, now {short(b)}" for k, (a, b) in differ.items())
 
 
-def saved(stem, job: "Job | dict", *, stale: str = "refuse") -> dict | None:
+def saved(stem, job: "Job | dict", *, stale: str = "refuse", exact: bool = False) -> dict | None:
     """The sidecar saved at ``stem`` when it is ``job``'s product (or has the ``identity`` dict given
     instead of a job), intact; else None (make it).
 
@@ -219,7 +221,8 @@ def saved(stem, job: "Job | dict", *, stale: str = "refuse") -> dict | None:
     before sidecars had one), the npz its ``arrays`` entry records is there with that SHA-256. A
     damaged product is named in a warning (None: it is made again). Of another identity
     (:func:`identity_mismatch`): a :class:`ProductClash` with ``stale="refuse"``, None with
-    ``stale="redo"``. The one reuse rule of the runner; reading only the sidecar and hashing the npz.
+    ``stale="redo"``; ``exact``: see :func:`identity_mismatch`. The one reuse rule of the runner;
+    reading only the sidecar and hashing the npz.
     """
     stem = Path(stem)
     npz, js = with_extension(stem, ".npz"), with_extension(stem, ".json")
@@ -246,7 +249,7 @@ def saved(stem, job: "Job | dict", *, stale: str = "refuse") -> dict | None:
             warnings.warn(f"{npz} is not the array file {js.name} was saved with (checksum differs); it will be "
                           f"made again", stacklevel=2)
             return None
-    differ = identity_mismatch(job.identity if isinstance(job, Job) else job, meta)
+    differ = identity_mismatch(job.identity if isinstance(job, Job) else job, meta, exact=exact)
     if differ:
         if stale == "redo":
             return None

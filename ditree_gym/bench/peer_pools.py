@@ -58,18 +58,11 @@ def pool_job(peers: Path, planner: str, scenario: str) -> Job | None:
 
 
 def reuse_current(stem, job) -> dict | None:
-    """The runner's ``reuse=`` of the rows: the one reuse rule, and the saved identity exactly the job's
-    (a pool that lost a run is fused again, although its other runs' checksums still match)."""
-    import json
+    """The runner's ``reuse=`` of the rows: the one reuse rule with the saved identity exactly the
+    job's (a pool that lost a run is fused again, although its other runs' checksums still match)."""
+    from ditree_gym.runner import saved
 
-    from ditree_gym._io import json_safe
-    from ditree_gym.runner import identity_mismatch, saved
-
-    meta = saved(stem, job, stale="redo")
-    wanted = json.loads(json.dumps(json_safe(job.identity)))  # as JSON stores it
-    if meta is None or identity_mismatch({k: meta.get(k) for k in wanted}, wanted):
-        return None
-    return meta
+    return saved(stem, job, stale="redo", exact=True)
 
 
 def row_job(*, runs: list[str], planner: str, scenario: str, identity: dict):
