@@ -441,7 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", choices=CLOCK_CHOICES, type=_one_of("clock", CLOCK_CHOICES), default="cpu",
                    help="what --budget counts: cpu (the planning process's CPU seconds, load-independent, as "
                         "study does) or wall (elapsed seconds)")
-    p.add_argument("--iterations", type=int, default=None, help="edges per path; with it a seed fixes the run bit for bit")
+    p.add_argument("--iterations", type=int, default=None, help="edges per path (policy-mpc: sampler queries); with it a seed fixes the run bit for bit")
     p.add_argument("--seed", type=int, default=None, help="seed of a single-run agent (pools take theirs from the preset)")
     p.add_argument("--proposer", default=None, choices=["flow", "flow-torch", "uniform"],
                    help="flow: the learned sampler in portable numerics (a seed gives the same run on any machine); "

@@ -101,6 +101,8 @@ def test_peer_pools_fuse_committed_runs_and_reuse_a_row_only_while_it_is_current
     row = json.loads(saved.read_text())["row"]
     assert row["candidates"] == 3 and row["hgraph_over_bound"] <= row["best_over_bound"]
     assert row["fallback"] == bool(row["fallback_reason"])
+    # Shortcutting never lengthens what it is given (it keeps the input when no shortcut verifies).
+    assert row["shortcut_over_bound"] <= row["best_over_bound"] and row["hgraph_shortcut_over_bound"] <= row["hgraph_over_bound"]
     csv_header = (tmp_path / "pools" / "peer_pools.csv").read_text().splitlines()[0]
     assert csv_header.split(",") == peer_pools.COLUMNS
 
@@ -145,3 +147,59 @@ def _read_csv(path):
 
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
+
+
+def _peer_row(planner, scenario, seed, tts):
+    return {"planner": planner, "scenario": scenario, "seed": seed, "success": tts is not None, "time_to_solution": tts,
+            "length_over_bound": 1.2 if tts is not None else None, "env_steps_per_s": 1000.0}
+
+
+def test_the_peers_summary_compares_with_each_reference_and_keeps_unseen_mazes_apart():
+    rows = [_peer_row("ditree", "Narrow", 1, 10.0), _peer_row("guided", "Narrow", 1, 2.0),
+            _peer_row("ompl-est", "Narrow", 1, 40.0), _peer_row("ompl-est", "Narrow", 2, None),
+            _peer_row("guided", "Unseen0-corridors", 1, 3.0), _peer_row("ditree", "Unseen0-corridors", 1, None)]
+    planners = ["ditree", "guided", "ompl-est"]
+    s = peers.summaries(rows, planners)
+    assert s["planners"]["ditree"]["runs"] == 1 and s["planners"]["ompl-est"]["runs"] == 2  # unseen rows left out
+    assert s["ditree_vs"]["guided"]["median_tts_ratio_peer_over_ditree"] == pytest.approx(0.2)
+    assert s["guided_vs"]["ompl-est"]["median_tts_ratio_peer_over_guided"] == pytest.approx(20.0)
+    assert s["guided_vs"]["ompl-est"]["success_pp_guided_minus_peer"] == pytest.approx(0.0)  # 1 of 1 paired run each
+    assert s["unseen"]["planners"]["guided"]["solved"] == 1 and s["unseen"]["planners"]["ditree"]["solved"] == 0
+    config = {"budget": 120.0, "scenarios": ["Narrow"], "seeds": [1, 2], "clock": "cpu", "workers": 1, "unseen": 1,
+              "planners": planners, "unseen_planners": ["ditree", "guided"]}
+    md = peers.summary_markdown(s, config)
+    assert "| guided vs |" in md and "| DiTree vs |" in md and "**Unseen generated mazes** (1 mazes" in md
+    assert "planners ditree, guided)" in md
+
+
+def test_problem_names_resolve_to_registered_and_generated_mazes():
+    from ditree_gym.bench import postprocess, speed
+
+    assert peers.problem_scenario("Narrow").name == "Narrow"
+    unseen = peers.problem_scenario("Unseen1")
+    assert unseen.name == postprocess.unseen_scenario(1).name and unseen.name.startswith("Unseen1-")
+    assert speed.problem_scenario("Unseen1").identity() == unseen.identity() and speed.problem_scenario("Narrow") == "Narrow"
+    with pytest.raises(KeyError):
+        peers.problem_scenario("UnseenX")
+
+
+def test_the_speed_table_summarises_unseen_mazes_apart():
+    from ditree_gym.bench import speed
+
+    def row(arm, sc, tts):
+        return {"arm": arm, "scenario": sc, "seed": 1, "success": tts is not None, "tts_cpu": tts, "tts_wall": tts,
+                "search_cpu": 5.0, "env_steps": 100, "rounds": 10, "length": 40.0}
+
+    text = speed.table([row("rev1", "Narrow", 4.0), row("guided", "Narrow", 1.0), row("guided", "Unseen0", None)], 120)
+    head, unseen = text.split("**unseen generated mazes**")
+    assert "| guided | 1 | 1 | 1.0 | 1.0 | 1.0 |" in head
+    assert "| guided | 1 | 0 | >120 | >120 | >120 |" in unseen and "| rev1 |" not in unseen.split("| scenario |")[0]
+
+
+def test_bad_unseen_settings_are_named_before_anything_runs(tmp_path, capsys):
+    for args, message in ((["--unseen", "1", "--unseen-planners", "ditree"], "--unseen-planners must be among --planners"),
+                          (["--unseen", "99"], "--unseen must be between 0 and")):
+        with pytest.raises(SystemExit):
+            peers.main(["--planners", "rrt", "--out", str(tmp_path / "p"), *args])
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()

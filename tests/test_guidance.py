@@ -93,3 +93,19 @@ def test_the_guided_agent_plans_to_the_goal_and_records_its_identity(tmp_path):
     assert set(identity_mismatch(res.params, unguided)) == {"guidance"}
     with pytest.raises(ValueError, match="planner revision 2"):
         make_agent("guided", revision=1)
+
+
+def test_a_guided_pool_fuses_with_h_graph(tmp_path):
+    """``hgraph-guided``: the guided planner's seeds as a pool (``guided-seeds``), every candidate
+    guided and revision 2, fused by H-Graph into a result that replays and is never longer than the
+    pool's best."""
+    sc = make_scenario(SMALL_MAP, (1, 1), (3, 1), name="SmallL")
+    pool_agent = make_agent("guided-seeds", seeds=[42, 142])
+    assert pool_agent.pool and all(pool_agent.run_params(sc, c, Budget(iterations=40))["guidance"]
+                                   for c in pool_agent.candidates())
+    with pytest.raises(ValueError, match="planner revision 2"):
+        make_agent("guided-seeds", revision=1)
+    fused = make_agent("hgraph-guided", seeds=[42, 142]).plan(sc, iterations=40, out=tmp_path)
+    pool = PlanResult.load(tmp_path / "SmallL" / pool_agent.candidates()[0].label, scenario=sc)
+    assert pool.params["guidance"] and pool.params["planner_revision"] == 2
+    assert fused.success and fused.n_successful == 2 and fused.length <= fused.best_individual + 1e-9

@@ -313,14 +313,14 @@ def test_ompl_runs_end_without_nanobind_leak_reports(tmp_path):
                              (1, 1), (1, 2), name="Tiny")
         solved = OMPLPlanner(tiny, "rrt", seed=1).plan(iterations=400)  # reaches the goal (tests/test_ompl.py)
         print("solved", solved.success)
-        for name in ("ompl-rrt", "ompl-kpiece", "ompl-est"):
+        for name in ("ompl-rrt", "ompl-kpiece", "ompl-est", "ompl-syclop-rrt", "ompl-syclop-est"):
             res = make_agent(name, progress=False).plan("Narrow", iterations=20)
             print(name, res.status)
     """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
                           env=dict(os.environ, MUJOCO_GL="egl"))
     assert proc.returncode == 0, proc.stderr
-    assert "solved True" in proc.stdout and proc.stdout.count("iterations") == 3, proc.stdout
+    assert "solved True" in proc.stdout and proc.stdout.count("iterations") == 5, proc.stdout
     assert "leaked" not in proc.stderr, proc.stderr[:2000]
     # The CLI too (its plan writes results and a figure).
     proc = subprocess.run([sys.executable, "-m", "ditree_gym", "plan", "--agent", "ompl-kpiece", "--scenario", "Narrow",

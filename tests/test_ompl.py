@@ -35,7 +35,7 @@ needs_ompl = pytest.mark.skipif(not HAVE_OMPL, reason="OMPL's Python bindings ar
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
 #: Seed and iteration budget with which each planner reaches TINY's goal (measured; the runs are
 #: deterministic under an iteration budget, so a change of the peers shows up as a failure here).
-SOLVING = {"rrt": (1, 400), "kpiece": (1, 1300), "est": (1, 600)}
+SOLVING = {"rrt": (1, 400), "kpiece": (1, 1300), "est": (1, 600), "syclop-rrt": (1, 1000), "syclop-est": (4, 1500)}
 
 
 def _digest(res: PlanResult) -> str:
@@ -64,7 +64,8 @@ def _check_honest(res: PlanResult):
 @needs_ompl
 def test_which_control_planners_construct():
     probe = probe_planners()
-    assert {k: probe[k] for k in ("RRT", "KPIECE1", "EST")} == {"RRT": "ok", "KPIECE1": "ok", "EST": "ok"}
+    classes = ("RRT", "KPIECE1", "EST", "SyclopRRT", "SyclopEST")
+    assert {k: probe[k] for k in classes} == dict.fromkeys(classes, "ok")
     # The module docstring says SST and PDST are unreachable with ompl 2.0.1; a wheel that binds them fails here.
     for cls in ("SST", "PDST"):
         assert "no constructor defined" in probe[cls]
@@ -72,7 +73,8 @@ def test_which_control_planners_construct():
 
 
 def test_every_ompl_agent_constructs_from_its_preset():
-    assert set(OMPL_AGENTS) == {"ompl-rrt", "ompl-kpiece", "ompl-est"} and set(OMPL_AGENTS) <= set(AGENTS)
+    assert set(OMPL_AGENTS) == {"ompl-rrt", "ompl-kpiece", "ompl-est", "ompl-syclop-rrt", "ompl-syclop-est"}
+    assert set(OMPL_AGENTS) <= set(AGENTS)
     for name in OMPL_AGENTS:
         agent = make_agent(name)  # needs no ompl: it is imported when planning
         assert [c.label for c in agent.candidates()] == ["seed42-dgb0.05"] and agent.reference() == "seed42-dgb0.05"
@@ -90,7 +92,11 @@ def test_every_ompl_agent_constructs_from_its_preset():
     (lambda: planner_class_name(3), TypeError, "named by a string"),
     (lambda: OMPLPlanner(TINY, "sst"), ValueError, "SST cannot be constructed from ompl 2.0.1"),
     (lambda: OMPLPlanner(TINY, "PDST"), ValueError, "PDST cannot be constructed"),
-    (lambda: make_agent("ompl-sst"), KeyError, "unknown agent 'ompl-sst'; known: .*ompl-rrt, ompl-kpiece, ompl-est"),
+    (lambda: make_agent("ompl-sst"), KeyError,
+     "unknown agent 'ompl-sst'; known: .*ompl-rrt, ompl-kpiece, ompl-est, ompl-syclop-rrt, ompl-syclop-est"),
+    (lambda: make_agent("ompl-syclop-rrt", decomposition="voronoi"), ValueError, "decomposition must be one of auto"),
+    (lambda: OMPLPlanner(TINY, "rrt", decomposition="single"), ValueError, "RRT takes no decomposition"),
+    (lambda: make_agent("ompl-syclop-est", dgb=0.5), ValueError, "SyclopEST's goal bias cannot be set"),
     (lambda: make_agent("ompl-rrt", seed=0), ValueError, "OMPL's RNG takes seeds from 1"),
     (lambda: make_agent("ompl-kpiece", dgb=0.5), ValueError, "KPIECE1's goal bias cannot be set"),
     (lambda: make_agent("ompl-est", dgb=0.5), ValueError, "EST's goal bias cannot be set"),
@@ -164,7 +170,7 @@ def test_ompl_propagation_is_ant_dynamics_propagate():
 # ----- planning: honest results, determinism, files -------------------------------------------------
 
 @needs_ompl
-@pytest.mark.parametrize("planner", ["rrt", "kpiece", "est"])
+@pytest.mark.parametrize("planner", ["rrt", "kpiece", "est", "syclop-rrt", "syclop-est"])
 def test_each_planner_solves_tiny_and_its_success_replays(planner):
     seed, iterations = SOLVING[planner]
     res = OMPLPlanner(TINY, planner, seed=seed).plan(120, iterations=iterations)
@@ -263,3 +269,80 @@ def test_the_plan_command_runs_an_ompl_agent(tmp_path, capfd):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _ = replay("Narrow", res.actions)  # the saved path replays
+
+
+# ----- Syclop: the decomposition, what ompl 2.0.1 does with it ---------------------------------------------
+
+@needs_ompl
+def test_ompl_2_0_1_drops_a_python_decompositions_projection():
+    # The module docstring says Syclop's maze-cell decomposition cannot reach C++ with ompl 2.0.1 (C++ locates
+    # every state at coordinate 0); a wheel that fixes the trampoline fails here, and "auto" then gives "cells".
+    assert ompl_planners.syclop_projection_reaches_cpp() is False
+    assert ompl_planners.resolve_decomposition("auto") == "single"
+    with pytest.raises(ValueError, match="never copies it back"):
+        ompl_planners.resolve_decomposition("cells")
+    with pytest.raises(ValueError, match="never copies it back"):
+        OMPLPlanner(TINY, "syclop-rrt", decomposition="cells").plan(iterations=5)
+    ident = OMPLPlanner("Narrow", "syclop-est").identity()["decomposition"]
+    assert ident["kind"] == "single" and ident["regions_per_side"] == 1
+    lo, hi = np.array(ident["low"]), np.array(ident["high"])
+    assert np.all(lo < 0) and np.all(hi > 0)  # coordinate (0, 0), where 2.0.1 locates every state, is inside
+    box = make_scenario(SMALL_MAP, (1, 1), (1, 2)).maze.bounds
+    assert np.all(lo <= box[0]) and np.all(hi >= box[1])
+
+
+@needs_ompl
+@pytest.mark.parametrize("scenario", ["Narrow", "Shapes2"])
+def test_the_cell_decomposition_maps_xy_to_its_maze_cell_and_keeps_walls_out(scenario):
+    """The "cells" grid (the decomposition a wheel passing projections would run): regions are the maze's cells,
+    wall and padding regions are marked, and the validity test Syclop's free-volume estimate uses gives them
+    no valid sample, so every A* lead (an edge costs ~ 1/free volume^4 of each end) stays in free cells."""
+    ob, oc, ou = import_ompl()
+    ou.RNG.setSeed(11)
+    prob = ompl_planners._AntProblem(ompl_planners.get_scenario(scenario), ob, oc, "cells")
+    grid, maze = prob.grid, prob.scenario.maze
+    assert grid.cell == maze.scale / ompl_planners.SYCLOP_CELL_SPLIT and grid.regions == grid.length ** 2
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(grid.lo, grid.hi, size=(4000, 2))
+    for (x, y), cell in zip(xy, maze.xy_to_cell(xy)):
+        rid = grid.region_of(x, y)
+        ix, iy = rid % grid.length, rid // grid.length  # OMPL's GridDecomposition order: x fastest
+        assert grid.lo[0] + ix * grid.cell <= x < grid.lo[0] + (ix + 1) * grid.cell
+        assert grid.lo[1] + iy * grid.cell <= y < grid.lo[1] + (iy + 1) * grid.cell
+        assert grid.blocked[rid] == maze.is_wall_cell(cell)
+    assert 0 < sum(grid.blocked) < grid.regions
+    assert prob.decomposition.getNumRegions() == grid.regions
+    assert prob.decomposition.getRegionVolume(0) == pytest.approx(grid.cell ** 2)
+    # Syclop's free-volume estimate: OMPL's uniform samples of the whole space, tested by the checker.
+    sampler, state = prob.si.allocStateSampler(), prob.space.allocState()
+    valid, total = np.zeros(grid.regions), np.zeros(grid.regions)
+    for _ in range(3000):
+        sampler.sampleUniform(state)
+        rid = grid.region_of(state[0][0], state[0][1])
+        total[rid] += 1
+        valid[rid] += prob.si.isValid(state)
+    blocked = np.array(grid.blocked)
+    assert valid[blocked].sum() == 0 and total[blocked].sum() > 0
+    assert np.array_equal(valid[~blocked], total[~blocked])
+    # The start and goal regions are free, and a full target drawn in a free region lies in it and is valid.
+    start, goal = grid.region_of(*prob.scenario.start_xy), grid.region_of(*prob.scenario.goal_xy)
+    assert not grid.blocked[start] and not grid.blocked[goal]
+    coord = [grid.lo[0] + (start % grid.length + 0.3) * grid.cell, grid.lo[1] + (start // grid.length + 0.6) * grid.cell]
+    prob.decomposition.sampleFullState(sampler, coord, state)
+    assert grid.region_of(state[0][0], state[0][1]) == start and prob.si.isValid(state)
+    prob.goal_region.sampleGoal(state)
+    assert prob.si.isValid(state) and prob.goal_region.isSatisfied(state)
+
+
+@needs_ompl
+@pytest.mark.parametrize("planner", ["syclop-rrt", "syclop-est"])
+def test_a_syclop_run_is_fixed_by_its_seed_and_its_tree_stays_in_free_cells(planner):
+    runs = [OMPLPlanner(TINY, planner, seed=seed).plan(120, iterations=150) for seed in (2, 2, 9)]
+    assert _digest(runs[0]) == _digest(runs[1]) != _digest(runs[2])
+    for res in runs:
+        _check_honest(res)
+        assert res.stats["syclop_decomposition"] == "single" and res.stats["syclop_regions"] == 1
+        assert not TINY.maze.disk_collides(res.tree_xy, 1.2).any()
+        # SyclopRRT draws one target per extension (sampleFullState); SyclopEST none.
+        assert (res.stats["syclop_targets"] > 0) == (planner == "syclop-rrt")
+    assert runs[0].params["proposer_identity"]["decomposition"]["kind"] == "single"

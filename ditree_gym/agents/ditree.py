@@ -4,7 +4,7 @@ Single runs: :class:`Baseline` (seed 42, DGB 0.85, RS 1), :class:`Guided` (the b
 workspace guidance, beyond the paper) and :class:`ClassicalRRT` (uniform controls, no RS), each a
 :class:`~ditree_gym.planners.results.PlanResult`. Pools, each a
 :class:`~ditree_gym.planners.results.PoolResult` of every run: :class:`SeedOnly`, :class:`DGBOnly`,
-:class:`Factorial` and :class:`RSSweep`. :data:`DITREE_AGENTS` holds them by registry name (the
+:class:`Factorial` and :class:`RSSweep`, and :class:`GuidedSeeds` (the guided planner's five seeds). :data:`DITREE_AGENTS` holds them by registry name (the
 registry, :mod:`ditree_gym.agents.registry`, takes them in); :data:`POOL_AGENTS` the pools, which
 H-Graph agents fuse.
 """
@@ -43,6 +43,13 @@ class Baseline(Agent):
         return self.candidates()[0].label
 
 
+def _guided_revision(name: str, revision) -> int:
+    """Guidance grows one edge at a time: planner revision 2, the only one a guided agent takes."""
+    if revision != 2:
+        raise ValueError(f"the {name} agent grows one edge at a time: planner revision 2, got {revision!r}")
+    return revision
+
+
 class Guided(Baseline):
     """One guided DiTree run (beyond the paper): the same sampler and RRT, revision 2, with targets
     along a workspace lead and the greedy node of least cost-to-go (``KinodynamicRRT(guided=True)``,
@@ -52,9 +59,7 @@ class Guided(Baseline):
     guided = True
 
     def __init__(self, seed: int = 42, dgb: float = 0.85, rs: float = 1.0, *, revision: int = 2, **kwargs):
-        if revision != 2:
-            raise ValueError(f"the guided agent grows one edge at a time: planner revision 2, got {revision!r}")
-        super().__init__(seed, dgb, rs, revision=revision, **kwargs)
+        super().__init__(seed, dgb, rs, revision=_guided_revision(self.name, revision), **kwargs)
 
 
 class ClassicalRRT(Agent):
@@ -86,6 +91,18 @@ class SeedOnly(Agent):
 
     def candidates(self) -> list[RunSpec]:
         return [RunSpec(s, self.dgb, self.rs) for s in self.seeds]
+
+
+class GuidedSeeds(SeedOnly):
+    """Pool (beyond the paper): the guided agent's planner at the paper's five seeds, DGB 0.85, RS 1
+    (revision 2); ``hgraph-guided`` fuses it, to ask whether guided candidates still leave H-Graph
+    anything to gain."""
+
+    name = "guided-seeds"
+    guided = True
+
+    def __init__(self, seeds=PAPER_SEEDS, dgb: float = 0.85, rs: float = 1.0, *, revision: int = 2, **kwargs):
+        super().__init__(seeds, dgb, rs, revision=_guided_revision(self.name, revision), **kwargs)
 
 
 class DGBOnly(Agent):
@@ -138,6 +155,6 @@ class RSSweep(Agent):
 
 #: The agents of this module, by registry name.
 DITREE_AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (Baseline, SeedOnly, DGBOnly, Factorial, RSSweep, ClassicalRRT,
-                                                                    Guided)}
+                                                                    Guided, GuidedSeeds)}
 #: The pool agents among them (what an H-Graph agent can fuse), by registry name.
 POOL_AGENTS: dict[str, type[Agent]] = {name: cls for name, cls in DITREE_AGENTS.items() if cls.pool}

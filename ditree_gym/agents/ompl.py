@@ -1,9 +1,9 @@
-"""OMPL's control planners as agents: ``ompl-rrt``, ``ompl-kpiece`` and ``ompl-est``.
+"""OMPL's control planners as agents: ``ompl-rrt``, ``ompl-kpiece``, ``ompl-est``, ``ompl-syclop-rrt`` and ``ompl-syclop-est``.
 
 Each agent makes one run of an ``ompl.control`` planner through
 :class:`~ditree_gym.planners.ompl.OMPLPlanner`; how the Ant's problem is posed to OMPL (state
-space, controls, propagation, goal, replay check, budgets and seeds, and why SST and PDST are not
-reachable) is written in :mod:`ditree_gym.planners.ompl`. ``ompl`` itself is imported only when one
+space, controls, propagation, goal, replay check, budgets and seeds, why SST and PDST are not
+reachable, and what of Syclop ompl 2.0.1 can run) is written in :mod:`ditree_gym.planners.ompl`. ``ompl`` itself is imported only when one
 of them plans::
 
     agent = make_agent("ompl-kpiece")                 # planners/ompl-kpiece.toml
@@ -18,8 +18,8 @@ from typing import ClassVar
 
 from ditree_gym.agents.base import Agent, RunSpec, plan_or_resume
 from ditree_gym.envs.scenarios import Scenario
-from ditree_gym.planners.ompl import (MAX_DURATION_STEPS, OMPL_GOAL_BIAS, OMPLPlanner, check_goal_bias, check_ompl_seed,
-                                      planner_class_name)
+from ditree_gym.planners.ompl import (DECOMPOSITIONS, MAX_DURATION_STEPS, OMPL_GOAL_BIAS, OMPLPlanner, check_goal_bias,
+                                      check_ompl_seed, planner_class_name)
 from ditree_gym.planners.proposer import UNIFORM
 from ditree_gym.planners.results import PlanResult
 from ditree_gym.planners.rrt import Budget
@@ -95,5 +95,40 @@ class OMPLEST(OMPLPeer):
     planner = "est"
 
 
+class OMPLSyclopPeer(OMPLPeer):
+    """Base of the Syclop agents: ``decomposition`` (``"auto"``, ``"cells"`` or ``"single"``, see
+    :func:`~ditree_gym.planners.ompl.resolve_decomposition`; ompl 2.0.1 runs ``"single"`` only) besides
+    :class:`OMPLPeer`'s arguments. ``dgb`` is recorded as OMPL's 0.05 and used by no Syclop planner."""
+
+    def __init__(self, seed: int = 42, dgb: float = OMPL_GOAL_BIAS, *, decomposition: str = "auto", proposer=None,
+                 budget: float | None = None, iterations: int | None = None, progress: bool | None = None):
+        if decomposition not in DECOMPOSITIONS:
+            raise ValueError(f"agent {self.name!r}: decomposition must be one of {', '.join(DECOMPOSITIONS)}, "
+                             f"got {decomposition!r}")
+        self.decomposition = decomposition
+        super().__init__(seed, dgb, proposer=proposer, budget=budget, iterations=iterations, progress=progress)
+
+    def make_planner(self, scenario: Scenario, cand: RunSpec) -> OMPLPlanner:
+        planner = super().make_planner(scenario, cand)
+        planner.decomposition = self.decomposition
+        return planner
+
+
+class OMPLSyclopRRT(OMPLSyclopPeer):
+    """OMPL's SyclopRRT (``ompl.control.SyclopRRT``): RRT extensions toward targets in the regions of a lead
+    through the workspace decomposition."""
+
+    name = "ompl-syclop-rrt"
+    planner = "syclop-rrt"
+
+
+class OMPLSyclopEST(OMPLSyclopPeer):
+    """OMPL's SyclopEST (``ompl.control.SyclopEST``): EST extensions of tree states in the regions of a lead."""
+
+    name = "ompl-syclop-est"
+    planner = "syclop-est"
+
+
 #: The OMPL agents, by registry name (:data:`ditree_gym.agents.registry.AGENTS` takes them in).
-OMPL_AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (OMPLRRT, OMPLKPIECE, OMPLEST)}
+OMPL_AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (OMPLRRT, OMPLKPIECE, OMPLEST, OMPLSyclopRRT,
+                                                                  OMPLSyclopEST)}

@@ -14,6 +14,7 @@ from __future__ import annotations
 from ditree_gym.agents.base import Agent, RunSpec, agent_from_preset, saved_result
 from ditree_gym.agents.ditree import DITREE_AGENTS
 from ditree_gym.agents.hgraph import make_hgraph_agent
+from ditree_gym.agents.mpc import MPC_AGENTS
 from ditree_gym.agents.ompl import OMPL_AGENTS
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, EDGE_STEPS
@@ -23,7 +24,7 @@ from ditree_gym.planners.rrt import Budget
 from ditree_gym.runner import Job
 
 #: Agent classes by registry name (the name of their preset, ``planners/<name>.toml``).
-AGENTS: dict[str, type[Agent]] = {**DITREE_AGENTS, **OMPL_AGENTS}
+AGENTS: dict[str, type[Agent]] = {**DITREE_AGENTS, **OMPL_AGENTS, **MPC_AGENTS}
 
 #: Presets ``planners/hgraph-<name>.toml`` are H-Graph agents (:mod:`ditree_gym.agents.hgraph`).
 HGRAPH_PREFIX = "hgraph-"

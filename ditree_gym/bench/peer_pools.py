@@ -1,6 +1,6 @@
 """H-Graph on pools of other planners' runs: how much it gains where the candidates leave slack (a benchmark).
 
-    python benchmarks/peer_pools.py [--peers results/peers] [--planners ditree rrt ompl-est] [--out results/peer_pools]
+    python benchmarks/peer_pools.py [--peers results/peers] [--planners ditree rrt ompl-est guided] [--out results/peer_pools]
 
 The pools are the peers benchmark's runs (``benchmarks/peers.py``, saved compact under
 ``<peers>/runs/<planner>/<scenario>/``): for each planner and scenario, its successful runs over the
@@ -12,7 +12,9 @@ loaded, and every fused result is replayed too.
 
 Per pool: candidates, best / bound, pool mean / bound, H-Graph / bound (and its raw fused length
 before the never-worse rule), gain vs best and vs pool mean (%), bridges verified, fusion CPU
-seconds. Rows are saved to ``<out>/rows/<planner>-<scenario>.json`` and reused while their inputs
+seconds; then kinodynamic shortcutting (:func:`ditree_gym.hybrid.shortcut`, its default
+configuration) of the best candidate and of the H-Graph result, over the bound: whether a pool
+still leaves H-Graph something that shortcutting one path would not find. Rows are saved to ``<out>/rows/<planner>-<scenario>.json`` and reused while their inputs
 (the runs' array checksums) and the fusion code (:func:`ditree_gym.hybrid.core.made_with`) are
 unchanged; ``peer_pools.csv``/``.md`` are rewritten at the end.
 """
@@ -28,9 +30,10 @@ from ditree_gym.runner import Job
 
 COLUMNS = ["planner", "scenario", "candidates", "best_over_bound", "pool_mean_over_bound", "hgraph_over_bound",
            "hgraph_raw_over_bound", "gain_vs_best_pct", "gain_vs_pool_mean_pct", "fallback", "bridges_verified",
-           "fusion_cpu_s", "fallback_reason"]
-#: Bumped when a saved row gains or changes a field, so older rows are made again instead of read short.
-ROW_FORMAT = 2
+           "fusion_cpu_s", "shortcut_over_bound", "hgraph_shortcut_over_bound", "shortcut_cpu_s", "fallback_reason"]
+#: Bumped when a saved row gains or changes a field, so older rows are made again instead of read short
+#: (3: the shortcut columns).
+ROW_FORMAT = 3
 
 
 def pool_job(peers: Path, planner: str, scenario: str) -> Job | None:
@@ -71,7 +74,7 @@ def row_job(*, runs: list[str], planner: str, scenario: str, identity: dict):
     import numpy as np
 
     from ditree_gym.envs.scenarios import get_scenario
-    from ditree_gym.hybrid import HybridConfig, hybridize
+    from ditree_gym.hybrid import HybridConfig, hybridize, shortcut
     from ditree_gym.hybrid.result import gain_pct
     from ditree_gym.planners.results import PlanResult
     from ditree_gym.runner import Product
@@ -83,6 +86,10 @@ def row_job(*, runs: list[str], planner: str, scenario: str, identity: dict):
     t = time.process_time()
     hg = hybridize(cands, scen, HybridConfig(), baseline_length=None)
     fusion_cpu = time.process_time() - t
+    t = time.process_time()
+    best = cands[int(np.argmin(lengths))]
+    sc_best, sc_hg = shortcut(best, scen), shortcut(hg, scen)
+    shortcut_cpu = time.process_time() - t
     row = {"planner": planner, "scenario": scenario, "candidates": len(cands),
            "best_over_bound": float(lengths.min() / bound), "pool_mean_over_bound": float(lengths.mean() / bound),
            "hgraph_over_bound": hg.length / bound,
@@ -90,7 +97,8 @@ def row_job(*, runs: list[str], planner: str, scenario: str, identity: dict):
            "gain_vs_best_pct": gain_pct(float(lengths.min()), hg.length),
            "gain_vs_pool_mean_pct": gain_pct(float(lengths.mean()), hg.length),
            "fallback": bool(hg.fallback), "bridges_verified": hg.bridges_verified, "fusion_cpu_s": fusion_cpu,
-           "fallback_reason": hg.fallback_reason}
+           "shortcut_over_bound": sc_best.length / bound, "hgraph_shortcut_over_bound": sc_hg.length / bound,
+           "shortcut_cpu_s": shortcut_cpu, "fallback_reason": hg.fallback_reason}
     return Product(None, {**identity, "row": row})
 
 
@@ -100,27 +108,32 @@ def markdown(rows: list[dict], planners: list[str]) -> str:
 
     lines = ["H-Graph over each planner's successful peers-benchmark runs (seeds 42/142/242; pools of 2-3), lengths "
              "over the geodesic lower bound.", "",
-             "| planner | scenario | N | best | pool mean | H-Graph (raw) | gain vs best % | gain vs mean % | bridges verified |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| planner | scenario | N | best | pool mean | H-Graph (raw) | gain vs best % | gain vs mean % | bridges verified "
+             "| shortcut(best) | shortcut(H-Graph) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['planner']} | {r['scenario']} | {r['candidates']} | {f(r['best_over_bound'])} | "
                      f"{f(r['pool_mean_over_bound'])} | {f(r['hgraph_over_bound'])} ({f(r['hgraph_raw_over_bound'])}) | "
-                     f"{f(r['gain_vs_best_pct'], 1)} | {f(r['gain_vs_pool_mean_pct'], 1)} | {r['bridges_verified']} |")
+                     f"{f(r['gain_vs_best_pct'], 1)} | {f(r['gain_vs_pool_mean_pct'], 1)} | {r['bridges_verified']} | "
+                     f"{f(r['shortcut_over_bound'])} | {f(r['hgraph_shortcut_over_bound'])} |")
     fallbacks = [r for r in rows if r["fallback"]]
     if fallbacks:  # H-Graph returned the pool's best candidate: say why, it is the reader's first question
         lines += ["", "Where H-Graph returned the best candidate:"]
         lines += [f"- {r['planner']} {r['scenario']}: {r['fallback_reason']}" for r in fallbacks]
-    lines += ["", "| planner | pools | mean best / bound | mean H-Graph / bound | mean gain vs best % | mean gain vs pool mean % |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", "| planner | pools | mean best / bound | mean H-Graph / bound | mean gain vs best % | mean gain vs pool mean % "
+                  "| mean shortcut(best) / bound | mean shortcut(H-Graph) / bound |",
+              "|---|---|---|---|---|---|---|---|"]
     for p in planners:
         rs = [r for r in rows if r["planner"] == p]
         if not rs:
-            lines.append(f"| {p} | 0 | - | - | - | - |")
+            lines.append(f"| {p} | 0 | - | - | - | - | - | - |")
             continue
         m = {k: sum(r[k] for r in rs) / len(rs) for k in ("best_over_bound", "hgraph_over_bound", "gain_vs_best_pct",
-                                                          "gain_vs_pool_mean_pct")}
+                                                          "gain_vs_pool_mean_pct", "shortcut_over_bound",
+                                                          "hgraph_shortcut_over_bound")}
         lines.append(f"| {p} | {len(rs)} | {f(m['best_over_bound'])} | {f(m['hgraph_over_bound'])} | "
-                     f"{f(m['gain_vs_best_pct'], 1)} | {f(m['gain_vs_pool_mean_pct'], 1)} |")
+                     f"{f(m['gain_vs_best_pct'], 1)} | {f(m['gain_vs_pool_mean_pct'], 1)} | "
+                     f"{f(m['shortcut_over_bound'])} | {f(m['hgraph_shortcut_over_bound'])} |")
     return "\n".join(lines) + "\n"
 
 

@@ -1,13 +1,21 @@
-"""Classical peers benchmark: DiTree, our uniform-control RRT and OMPL's control planners (a benchmark, not a test).
+"""Peers benchmark: DiTree, guided DiTree, the policy alone, our uniform-control RRT and OMPL's control
+planners, Syclop's included (a benchmark, not a test).
 
-    python benchmarks/peers.py [--planners ditree rrt ompl-rrt ompl-kpiece ompl-est] [--scenarios Narrow ...]
-                               [--seeds 42 142 242] [--planner-seeds ompl-rrt=42 ...] [--budget 120]
-                               [--clock cpu|wall] [--workers 2] [--out runs/benchmarks/peers]
+    python benchmarks/peers.py [--planners ditree guided policy-mpc rrt ompl-rrt ...] [--scenarios Narrow ...]
+                               [--seeds 42 142 242] [--planner-seeds ompl-rrt=42 ...] [--unseen 5]
+                               [--budget 120] [--clock cpu|wall] [--proposer flow|flow-torch] [--workers 2]
+                               [--out runs/benchmarks/peers]
 
 Planners: ``ditree`` (the baseline agent, ``planners/baseline.toml``: the learned flow sampler, DGB
-0.85, RS 1), ``rrt`` (``planners/rrt.toml``: uniform controls, DGB 0.05) and the OMPL agents
-(``ompl-rrt``, ``ompl-kpiece``, ``ompl-est``; ``ditree_gym/planners/ompl.py``; SST is not
-reachable with ompl 2.0.1, see there). Every planner runs each scenario x seed once with
+0.85, RS 1), ``guided`` (``planners/guided.toml``: the same sampler and RRT with workspace
+guidance, beyond the paper), ``policy-mpc`` (``planners/policy-mpc.toml``: the sampler alone in
+closed loop toward the goal, restarted on failure), ``rrt`` (``planners/rrt.toml``: uniform
+controls, DGB 0.05) and the OMPL agents (``ompl-rrt``, ``ompl-kpiece``, ``ompl-est`` and the
+workspace-guided ``ompl-syclop-rrt``, ``ompl-syclop-est``; ``ditree_gym/planners/ompl.py``; SST is
+not reachable with ompl 2.0.1, see there). ``--proposer`` is the learned agents' sampler (the
+committed ``results/peers`` runs used ``flow-torch``). ``--unseen K`` adds the first K generated
+mazes of ``benchmarks/postprocess.py`` (mazes no model saw), summarised apart from the 15
+scenarios. Every planner runs each scenario x seed once with
 ``--budget`` seconds on ``--clock`` and stops at its first solution; every success is a trajectory
 replayed from the start in a fresh environment. ``--planner-seeds`` gives a planner fewer (or
 other) seeds than ``--seeds``, for planners too slow for every seed (stated in the summary). Runs
@@ -61,7 +69,15 @@ import numpy as np
 #: Benchmark planner name -> (agent preset, OMPL log planner name).
 PLANNERS = {"ditree": ("baseline", "ditree_flow"), "rrt": ("rrt", "ditree_RRT_uniform"),
             "ompl-rrt": ("ompl-rrt", "control_RRT"), "ompl-kpiece": ("ompl-kpiece", "control_KPIECE1"),
-            "ompl-est": ("ompl-est", "control_EST")}
+            "ompl-est": ("ompl-est", "control_EST"), "guided": ("guided", "ditree_guided"),
+            "policy-mpc": ("policy-mpc", "ditree_policy_mpc"), "ompl-syclop-rrt": ("ompl-syclop-rrt", "control_SyclopRRT"),
+            "ompl-syclop-est": ("ompl-syclop-est", "control_SyclopEST")}
+#: The planners that run the learned sampler (``--proposer`` is theirs).
+LEARNED = ("ditree", "guided", "policy-mpc")
+#: The planners others are compared with, run for run, in the summary ("<reference> vs" tables).
+REFERENCES = ("ditree", "guided")
+#: Problem names of the generated mazes (``Unseen<k>``), as in ``benchmarks/speed.py``.
+UNSEEN_PREFIX = "Unseen"
 COLUMNS = ["planner", "scenario", "seed", "success", "status", "time_to_solution", "wall_time_to_solution", "wall_time",
            "budget_s", "clock",
            "iterations", "tree_size", "length", "geodesic_to_goal_region", "length_over_bound", "steps", "env_steps",
@@ -73,22 +89,41 @@ def _agent(planner: str, seed: int, proposer: str = "flow"):
     float32 torch sampler the committed ``results/peers`` runs were planned with)."""
     from ditree_gym.agents import make_agent
 
-    extra = {"proposer": proposer} if planner == "ditree" else {}
+    extra = {"proposer": proposer} if planner in LEARNED else {}
     return make_agent(PLANNERS[planner][0], seed=seed, progress=False, **extra)
 
 
-def row_of(planner: str, scenario: str, seed: int, res: dict, budget) -> dict:
-    """The table row of one run, from its sidecar (:meth:`~ditree_gym.planners.PlanResult.summary`)."""
+def problem_scenario(name: str):
+    """The scenario of a problem name: a registered scenario, or ``Unseen<k>``, the k-th generated maze
+    (:func:`ditree_gym.bench.postprocess.unseen_scenario`)."""
+    from ditree_gym.envs.scenarios import get_scenario
+
+    if name.startswith(UNSEEN_PREFIX) and name[len(UNSEEN_PREFIX):].isdigit():
+        from ditree_gym.bench.postprocess import unseen_scenario
+
+        return unseen_scenario(int(name[len(UNSEEN_PREFIX):]))
+    return get_scenario(name)
+
+
+def is_unseen(row: dict) -> bool:
+    """Whether a row is a generated maze's (their scenarios are named ``Unseen<k>-<style>``)."""
+    return row["scenario"].startswith(UNSEEN_PREFIX)
+
+
+def row_of(planner: str, scenario, seed: int, res: dict, budget) -> dict:
+    """The table row of one run, from its sidecar (:meth:`~ditree_gym.planners.PlanResult.summary`);
+    ``scenario``: a :class:`~ditree_gym.envs.scenarios.Scenario` or a registered scenario's name."""
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.params import SUCCESS_RADIUS
     from ditree_gym.planners.results import clock_times
 
-    bound = get_scenario(scenario).geodesic_lower_bound()
+    scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    bound = scenario.geodesic_lower_bound()
     bound = max(0.0, bound - SUCCESS_RADIUS) if math.isfinite(bound) else None  # no success is shorter
     tts, search = clock_times(res, budget.clock)
     steps_sim = int(res["stats"].get("env_steps", 0))
     return {
-        "planner": planner, "scenario": scenario, "seed": seed, "success": bool(res["success"]), "status": res["status"],
+        "planner": planner, "scenario": scenario.name, "seed": seed, "success": bool(res["success"]), "status": res["status"],
         "time_to_solution": None if tts is None else round(tts, 3),
         "wall_time_to_solution": None if res["time_to_solution"] is None else round(res["time_to_solution"], 3),
         "wall_time": round(res["wall_time"], 3), "budget_s": budget.seconds, "clock": budget.clock,
@@ -145,23 +180,36 @@ def summarise(rows: list[dict], planners: list[str]) -> dict:
                                          if any(r["length_over_bound"] for r in solved) else None),
             "env_steps_per_s_median": float(np.median([r["env_steps_per_s"] for r in rs])) if rs else None,
         }
+    versus = {ref: _versus(rows, planners, per, ref) for ref in REFERENCES if ref in planners}
+    return {"planners": per, **{f"{ref}_vs": v for ref, v in versus.items()}}
+
+
+def summaries(rows: list[dict], planners: list[str]) -> dict:
+    """:func:`summarise` of the benchmark scenarios' rows, with the unseen mazes' under ``"unseen"`` (when any)."""
+    out = summarise([r for r in rows if not is_unseen(r)], planners)
+    unseen = [r for r in rows if is_unseen(r)]
+    if unseen:
+        out["unseen"] = summarise(unseen, planners)
+    return out
+
+
+def _versus(rows: list[dict], planners: list[str], per: dict, ref: str) -> dict:
+    """``ref`` against every other planner, on the runs both made (same scenario and seed)."""
+    key = {(r["scenario"], r["seed"]): r for r in rows if r["planner"] == ref}
     versus = {}
-    if "ditree" in planners:
-        key = {(r["scenario"], r["seed"]): r for r in rows if r["planner"] == "ditree"}
-        for p in planners:
-            if p == "ditree" or not per[p]["runs"] or not per["ditree"]["runs"]:
-                continue
-            both = [(key[(r["scenario"], r["seed"])], r) for r in rows
-                    if r["planner"] == p and (r["scenario"], r["seed"]) in key]
-            solved_both = [(d, r) for d, r in both if d["success"] and r["success"]]
-            ratio = (float(np.median([r["time_to_solution"] / max(d["time_to_solution"], 1e-9) for d, r in solved_both]))
-                     if solved_both else None)
-            versus[p] = {"paired_runs": len(both), "both_solved": len(solved_both),
-                         "success_pp_ditree_minus_peer": (100.0 * (sum(d["success"] for d, _ in both)
-                                                                  - sum(r["success"] for _, r in both)) / len(both)
-                                                          if both else None),
-                         "median_tts_ratio_peer_over_ditree": ratio}
-    return {"planners": per, "ditree_vs": versus}
+    for p in planners:
+        if p == ref or not per[p]["runs"] or not per[ref]["runs"]:
+            continue
+        both = [(key[(r["scenario"], r["seed"])], r) for r in rows if r["planner"] == p and (r["scenario"], r["seed"]) in key]
+        solved_both = [(d, r) for d, r in both if d["success"] and r["success"]]
+        ratio = (float(np.median([r["time_to_solution"] / max(d["time_to_solution"], 1e-9) for d, r in solved_both]))
+                 if solved_both else None)
+        versus[p] = {"paired_runs": len(both), "both_solved": len(solved_both),
+                     f"success_pp_{ref}_minus_peer": (100.0 * (sum(d["success"] for d, _ in both)
+                                                             - sum(r["success"] for _, r in both)) / len(both)
+                                                     if both else None),
+                     f"median_tts_ratio_peer_over_{ref}": ratio}
+    return versus
 
 
 def _fmt(x, digits=1, budget=None) -> str:
@@ -175,20 +223,13 @@ def summary_markdown(summary: dict, config: dict) -> str:
     fewer = config.get("planner_seeds") or {}
     lines = [f"Budget {b:g} s ({config['clock']} clock) per run, stop at the first solution; "
              f"{len(config['scenarios'])} scenarios x {len(config['seeds'])} seeds (seeds {config['seeds']}"
-             + "".join(f"; {p}: seeds {v} only" for p, v in fewer.items()) + f"); {config['workers']} worker(s).", "",
-             "| planner | runs | solved | success | TTS q1 | TTS median | TTS q3 | TTS median (solved) | length / bound | env steps/s |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    for p, s in summary["planners"].items():
-        rate = "-" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f}%"
-        lines.append(f"| {p} | {s['runs']} | {s['solved']} | {rate} | {_fmt(s['tts_q1'], budget=b)} | "
-                     f"{_fmt(s['tts_median'], budget=b)} | {_fmt(s['tts_q3'], budget=b)} | {_fmt(s['tts_median_solved'])} | "
-                     f"{_fmt(s['length_over_bound_median'], 2)} | {_fmt(s['env_steps_per_s_median'], 0)} |")
-    if summary["ditree_vs"]:
-        lines += ["", "| DiTree vs | paired runs | both solved | success, DiTree minus peer (pp) | median TTS, peer / DiTree |",
-                  "| --- | ---: | ---: | ---: | ---: |"]
-        for p, v in summary["ditree_vs"].items():
-            lines.append(f"| {p} | {v['paired_runs']} | {v['both_solved']} | {_fmt(v['success_pp_ditree_minus_peer'], 0)} | "
-                         f"{_fmt(v['median_tts_ratio_peer_over_ditree'], 2)} |")
+             + "".join(f"; {p}: seeds {v} only" for p, v in fewer.items()) + f"); {config['workers']} worker(s)"
+             + (f"; learned sampler {config['proposer']!r}" if config.get("proposer") else "") + ".", ""]
+    lines += _group_markdown(summary, b)
+    if summary.get("unseen"):
+        lines += ["", f"**Unseen generated mazes** ({config.get('unseen', 0)} mazes of benchmarks/postprocess.py, no model "
+                      f"saw them; same seeds; planners {', '.join(config.get('unseen_planners') or config['planners'])}):", ""]
+        lines += _group_markdown(summary["unseen"], b)
     clock = "CPU" if config["clock"] == "cpu" else "wall-clock"
     lines += ["", f"TTS: {clock} seconds to the first solution; quartiles over all runs, an unsolved run counting as "
                   f"never solved (>{b:g}). Length / bound: the replayed length over the geodesic lower bound to the goal "
@@ -196,6 +237,30 @@ def summary_markdown(summary: dict, config: dict) -> str:
                   "OMPL planners the steps their propagator served to OMPL, fewer than it simulated "
                   "(benchmarks/ompl_steps.py measures both)."]
     return "\n".join(lines) + "\n"
+
+
+def _group_markdown(summary: dict, b: float) -> list[str]:
+    """The planners' table and the "<reference> vs" tables of one group of problems."""
+    lines = ["| planner | runs | solved | success | TTS q1 | TTS median | TTS q3 | TTS median (solved) | length / bound | env steps/s |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for p, s in summary["planners"].items():
+        if not s["runs"]:
+            continue
+        rate = "-" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f}%"
+        lines.append(f"| {p} | {s['runs']} | {s['solved']} | {rate} | {_fmt(s['tts_q1'], budget=b)} | "
+                     f"{_fmt(s['tts_median'], budget=b)} | {_fmt(s['tts_q3'], budget=b)} | {_fmt(s['tts_median_solved'])} | "
+                     f"{_fmt(s['length_over_bound_median'], 2)} | {_fmt(s['env_steps_per_s_median'], 0)} |")
+    for ref in REFERENCES:
+        versus = summary.get(f"{ref}_vs")
+        if not versus:
+            continue
+        name = "DiTree" if ref == "ditree" else ref
+        lines += ["", f"| {name} vs | paired runs | both solved | success, {name} minus peer (pp) | median TTS, peer / {name} |",
+                  "| --- | ---: | ---: | ---: | ---: |"]
+        for p, v in versus.items():
+            lines.append(f"| {p} | {v['paired_runs']} | {v['both_solved']} | {_fmt(v[f'success_pp_{ref}_minus_peer'], 0)} | "
+                         f"{_fmt(v[f'median_tts_ratio_peer_over_{ref}'], 2)} |")
+    return lines
 
 
 def write_profile(rows: list[dict], planners: list[str], budget: float, path: Path, clock: str = "wall") -> None:
@@ -290,10 +355,11 @@ def write_outputs(rows: list[dict], folder: Path, config: dict) -> None:
     from ditree_gym._io import json_safe, write_csv, write_json, write_text
 
     order = {s: i for i, s in enumerate(config["scenarios"])}
-    rows = sorted(rows, key=lambda r: (config["planners"].index(r["planner"]), order.get(r["scenario"], 0), r["seed"]))
+    rows = sorted(rows, key=lambda r: (config["planners"].index(r["planner"]), order.get(r["scenario"], len(order)),
+                                       r["scenario"], r["seed"]))  # the 15 in table order, then the unseen mazes
     write_csv(folder / "peers.csv", rows, COLUMNS)
     write_json(folder / "peers.json", {"config": config, "runs": rows})
-    summary = summarise(rows, config["planners"])
+    summary = summaries(rows, config["planners"])
     write_json(folder / "summary.json", json_safe({"config": config, **summary}))
     write_text(folder / "summary.md", summary_markdown(summary, config))
     if rows:
@@ -330,6 +396,10 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=[42, 142, 242])
     parser.add_argument("--planner-seeds", nargs="+", default=[], metavar="PLANNER=SEED[,SEED...]",
                         help="seeds for one planner instead of --seeds, e.g. ompl-rrt=42 for a planner too slow for all")
+    parser.add_argument("--unseen", type=int, default=0, metavar="K",
+                        help="also the first K generated mazes of benchmarks/postprocess.py (summarised apart)")
+    parser.add_argument("--unseen-planners", nargs="+", default=None, metavar="PLANNER",
+                        help="the planners that plan the unseen mazes (default: all of --planners)")
     parser.add_argument("--budget", type=float, default=120.0, help="seconds per run (default 120)")
     parser.add_argument("--clock", choices=["wall", "cpu"], default="cpu",
                         help="what --budget counts: cpu (default, as the study: load-independent) or wall")
@@ -341,6 +411,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if not (args.budget > 0 and math.isfinite(args.budget)) or args.workers < 1:
         parser.error("--budget must be a positive number of seconds and --workers at least 1")
+    from ditree_gym.bench.postprocess import UNSEEN_SPECS
+
+    if not 0 <= args.unseen <= len(UNSEEN_SPECS):
+        parser.error(f"--unseen must be between 0 and {len(UNSEEN_SPECS)}, got {args.unseen}")
     if len(set(args.planners)) < len(args.planners) or len(set(args.scenarios)) < len(args.scenarios) \
             or len(set(args.seeds)) < len(args.seeds):
         parser.error("--planners, --scenarios and --seeds must not repeat a value")
@@ -349,6 +423,9 @@ def main(argv=None) -> int:
     except ValueError as err:
         parser.error(str(err))
     seeds_of = {p: planner_seeds.get(p, args.seeds) for p in args.planners}
+    unseen_planners = args.planners if args.unseen_planners is None else args.unseen_planners
+    if not set(unseen_planners) <= set(args.planners):
+        parser.error(f"--unseen-planners must be among --planners, got {sorted(set(unseen_planners) - set(args.planners))}")
 
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.planners.proposer import ProposerUnavailable
@@ -363,7 +440,7 @@ def main(argv=None) -> int:
             from ditree_gym.planners.ompl import import_ompl
 
             import_ompl()
-        if "ditree" in args.planners:
+        if any(p in LEARNED for p in args.planners):
             from ditree_gym.planners import load_preset, proposer_factory
 
             proposer_factory(args.proposer)[1](load_preset("baseline")["params"].get("rs", 1.0))
@@ -378,16 +455,22 @@ def main(argv=None) -> int:
     folder = Path(args.out)
     config = {"planners": args.planners, "scenarios": args.scenarios, "seeds": args.seeds, "budget": args.budget,
               "planner_seeds": planner_seeds, "clock": args.clock, "proposer": args.proposer, "workers": args.workers, "torch_threads": 1}
+    if args.unseen:  # recorded only when used: the config of a run without them stays as it was
+        config["unseen"], config["unseen_planners"] = args.unseen, unseen_planners
+    registered = [get_scenario(s) for s in args.scenarios]
+    unseen = [problem_scenario(f"{UNSEEN_PREFIX}{k}") for k in range(args.unseen)]
     budget = Budget(args.budget, None, args.clock)
     jobs, what = [], {}
     for p in args.planners:  # planner by planner: an interrupted benchmark has whole planners' rows first
         for seed in seeds_of[p]:
             agent = _agent(p, seed, args.proposer)
             cand = agent.candidates()[0]
-            for s in args.scenarios:
-                job = plan_job_of(agent, get_scenario(s), cand, budget, f"runs/{p}/{s}/{cand.label}")
+            for scen in registered + (unseen if p in unseen_planners else []):
+                job = plan_job_of(agent, scen, cand, budget, f"runs/{p}/{scen.name}/{cand.label}")
+                if scen.name not in args.scenarios:  # a generated maze is not registered: the job carries it
+                    job = runner.Job(job.key, job.fn, {**job.kwargs, "scenario": scen}, job.identity)
                 jobs.append(job)
-                what[job.key] = (p, s, seed)
+                what[job.key] = (p, scen, seed)
     rows: list[dict] = []
 
     def add(done):
@@ -402,7 +485,7 @@ def main(argv=None) -> int:
     if res["interrupted"]:
         print(f"\ninterrupted; {len(rows)} finished runs kept in {folder} (rerun to resume)", file=sys.stderr)
     write_outputs(rows, folder, config)
-    print(summary_markdown(summarise(rows, args.planners), config))
+    print(summary_markdown(summaries(rows, args.planners), config))
     print(f"wrote {folder / 'peers.csv'}, summary.md, profile.png and ompl/*.log in {time.perf_counter() - t0:.0f} s",
           file=sys.stderr)
     return 0

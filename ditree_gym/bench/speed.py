@@ -13,8 +13,15 @@ seconds. The arms:
 * ``rev2``: planner revision 2 (one edge at a time; a node whose edges keep failing is retired,
   ``planners/params.py``);
 * ``rev1-batch1``: revision 1 with one edge in flight (what revision 2 adds beyond that);
+* ``guided``: the guided agent's planner (revision 2 with workspace guidance,
+  :mod:`ditree_gym.planners.guidance`; beyond the paper);
 * ``old`` (with ``--old-tree DIR``): revision 1 run by the code in ``DIR`` (e.g. ``git archive
   b78259b ditree_gym envs planners | tar -x -C DIR``), to measure code changes that keep trajectories.
+
+``--unseen K`` adds the first K generated mazes of ``benchmarks/postprocess.py``
+(:func:`ditree_gym.bench.postprocess.unseen_scenario`, mazes no model saw) as problems ``Unseen<k>``,
+for every arm but ``old`` (another checkout need not generate the same maze); the table gives them
+their own summary.
 
 Every run is a job of the one runner (:mod:`ditree_gym.runner`): a JSON-only product
 ``<out>/runs/<arm>/<scenario>/seed<seed>.json`` holding its config and row, so a rerun with the same
@@ -42,7 +49,18 @@ from pathlib import Path
 
 SEEDS = [42, 142, 242]
 ARMS = {"old": {"revision": 1}, "rev1": {"revision": 1}, "rev1-batch1": {"revision": 1, "batch": 1},
-        "rev2": {"revision": 2}}
+        "rev2": {"revision": 2}, "guided": {"revision": 2, "guided": True}}
+#: Problem names of the generated mazes (``Unseen<k>``, :func:`ditree_gym.bench.postprocess.unseen_scenario`).
+UNSEEN_PREFIX = "Unseen"
+
+
+def problem_scenario(name: str):
+    """The scenario of a problem name: a registered scenario's name, or ``Unseen<k>`` for the k-th generated maze."""
+    if name.startswith(UNSEEN_PREFIX) and name[len(UNSEEN_PREFIX):].isdigit():
+        from ditree_gym.bench.postprocess import unseen_scenario
+
+        return unseen_scenario(int(name[len(UNSEEN_PREFIX):]))
+    return name
 
 
 def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physics_threads: int) -> dict:
@@ -56,7 +74,9 @@ def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physi
     kwargs = {} if arm == "old" else dict(ARMS[arm])
     if physics_threads > 1 and arm != "old":  # the old code may not know it (it changes no result)
         kwargs["physics_threads"] = physics_threads
-    planner = KinodynamicRRT(scenario, proposer, dgb=dgb, seed=seed, **kwargs)
+    # Only this checkout generates the unseen mazes (the old arm never plans them: see main).
+    planner = KinodynamicRRT(scenario if arm == "old" else problem_scenario(scenario), proposer, dgb=dgb, seed=seed,
+                             **kwargs)
     c0, w0 = time.process_time(), time.perf_counter()
     res = planner.plan(Budget(seconds=budget, clock="cpu"))
     s = res.stats
@@ -118,29 +138,24 @@ def quartiles(values: list[float]) -> tuple[float, float, float]:
 
 
 def table(rows: list[dict], budget: float) -> str:
-    """The markdown table: one line per arm, then one per problem (TTS and length per arm)."""
+    """The markdown table: one line per arm (the benchmark scenarios, then the unseen mazes if any),
+    then one per problem (TTS and length per arm)."""
     arms = [a for a in ARMS if any(r["arm"] == a for r in rows)]
-    problems = sorted({(r["scenario"], r["seed"]) for r in rows})
+    problems = sorted({(r["scenario"], r["seed"]) for r in rows}, key=lambda p: (p[0].startswith(UNSEEN_PREFIX), p))
+    unseen = [r for r in rows if r["scenario"].startswith(UNSEEN_PREFIX)]
     lines = [f"Budget {budget:g} CPU-s per run, first solution; {len(problems)} problems; one process per run, "
-             f"one thread.", "",
-             "| arm | runs | solved | TTS q1 | TTS median | TTS q3 | elapsed TTS median | env steps / CPU-s "
-             "| env steps / solution | sampler calls / solution |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             f"one thread.", ""]
 
     def fmt(v):
         return f">{budget:g}" if v == math.inf else f"{v:.1f}"
 
-    for arm in arms:
-        rs = [r for r in rows if r["arm"] == arm]
-        tts = [r["tts_cpu"] if r["success"] else math.inf for r in rs]
-        wall = [r["tts_wall"] if r["success"] else math.inf for r in rs]
-        solved = [r for r in rs if r["success"]]
-        steps_per_s = sum(r["env_steps"] for r in rs) / max(1e-9, sum(r["search_cpu"] for r in rs))
-        per_sol = sum(r["env_steps"] for r in solved) / max(1, len(solved))
-        calls = sum(r["rounds"] for r in solved) / max(1, len(solved))
-        q1, q2, q3 = quartiles(tts)
-        lines.append(f"| {arm} | {len(rs)} | {len(solved)} | {fmt(q1)} | {fmt(q2)} | {fmt(q3)} | "
-                     f"{fmt(quartiles(wall)[1])} | {steps_per_s:.0f} | {per_sol:.0f} | {calls:.0f} |")
+    for title, group in (("benchmark scenarios", [r for r in rows if r not in unseen]), ("unseen generated mazes", unseen)):
+        if not group:
+            continue
+        if unseen:
+            lines += [f"**{title}** ({len({(r['scenario'], r['seed']) for r in group})} problems)", ""]
+        lines += _summary_lines(group, arms, fmt) + [""]
+    lines.pop()
     lines += ["", "| scenario | seed | " + " | ".join(f"{a} TTS | {a} len" for a in arms) + " |",
               "| --- | ---: | " + " | ".join("---: | ---:" for _ in arms) + " |"]
     for sc, seed in problems:
@@ -157,12 +172,35 @@ def table(rows: list[dict], budget: float) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _summary_lines(rows: list[dict], arms: list[str], fmt) -> list[str]:
+    """One line per arm (of those with rows here): success, TTS quartiles and the step counts."""
+    lines = ["| arm | runs | solved | TTS q1 | TTS median | TTS q3 | elapsed TTS median | env steps / CPU-s "
+             "| env steps / solution | sampler calls / solution |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for arm in arms:
+        rs = [r for r in rows if r["arm"] == arm]
+        if not rs:
+            continue
+        tts = [r["tts_cpu"] if r["success"] else math.inf for r in rs]
+        wall = [r["tts_wall"] if r["success"] else math.inf for r in rs]
+        solved = [r for r in rs if r["success"]]
+        steps_per_s = sum(r["env_steps"] for r in rs) / max(1e-9, sum(r["search_cpu"] for r in rs))
+        per_sol = sum(r["env_steps"] for r in solved) / max(1, len(solved))
+        calls = sum(r["rounds"] for r in solved) / max(1, len(solved))
+        q1, q2, q3 = quartiles(tts)
+        lines.append(f"| {arm} | {len(rs)} | {len(solved)} | {fmt(q1)} | {fmt(q2)} | {fmt(q3)} | "
+                     f"{fmt(quartiles(wall)[1])} | {steps_per_s:.0f} | {per_sol:.0f} | {calls:.0f} |")
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="benchmarks/speed.py", description=__doc__.split("\n")[0])
     ap.add_argument("--compare", action="store_true", help="run the arms side by side (rev1, rev2, and old with --old-tree)")
     ap.add_argument("--arms", nargs="+", default=None, choices=list(ARMS))
     ap.add_argument("--scenarios", nargs="+", default=None, help="default: the 15 in table order")
     ap.add_argument("--seeds", nargs="+", type=int, default=SEEDS)
+    ap.add_argument("--unseen", type=int, default=0, metavar="K",
+                    help="also the first K generated mazes of benchmarks/postprocess.py (every arm but old)")
     ap.add_argument("--budget", type=float, default=120.0, help="CPU seconds per run (default 120)")
     ap.add_argument("--dgb", type=float, default=0.85)
     ap.add_argument("--physics-threads", type=int, default=1)
@@ -187,11 +225,18 @@ def main(argv=None) -> int:
     old_tree = None if args.old_tree is None else str(Path(args.old_tree).resolve())
     if old_tree is not None and not (Path(old_tree) / "ditree_gym" / "planners" / "rrt.py").is_file():
         ap.error(f"--old-tree {args.old_tree}: no ditree_gym/planners/rrt.py there")
+    from ditree_gym.bench.postprocess import UNSEEN_SPECS
+
+    if not 0 <= args.unseen <= len(UNSEEN_SPECS):
+        ap.error(f"--unseen must be between 0 and {len(UNSEEN_SPECS)}, got {args.unseen}")
     scenarios = args.scenarios or table_scenarios()
+    unseen = [f"{UNSEEN_PREFIX}{k}" for k in range(args.unseen)]
     jobs = []
     for seed in args.seeds:  # problem-major: a problem's arms run one after another, under like conditions
-        for sc in scenarios:
+        for sc in scenarios + unseen:
             for arm in arms:
+                if arm == "old" and sc in unseen:
+                    continue
                 kw = {"scenario": sc, "seed": seed, "arm": arm, "budget": args.budget, "dgb": args.dgb,
                       "physics_threads": args.physics_threads, "old_tree": old_tree if arm == "old" else None}
                 jobs.append(runner.Job(f"runs/{arm}/{sc}/seed{seed}", "ditree_gym.bench.speed:speed_job", kw,

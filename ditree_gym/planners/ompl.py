@@ -1,7 +1,7 @@
 """OMPL's control planners as classical peers of DiTree, in this project's harness.
 
 Agents ``ompl-rrt``, ``ompl-kpiece`` and ``ompl-est`` run ``ompl.control.RRT``, ``KPIECE1`` and
-``EST`` from OMPL's Python bindings (``pip install 'ditree-gym[ompl]'``, the ``ompl==2.0.1`` wheel)
+``EST`` (and ``ompl-syclop-rrt`` / ``ompl-syclop-est`` Syclop, below) from OMPL's Python bindings (``pip install 'ditree-gym[ompl]'``, the ``ompl==2.0.1`` wheel)
 on the same problem as every other agent: the same true dynamics, the same collision disk and flip
 test at every physics sub-step, the same goal disk, and the same replay check from the start in a
 fresh full-maze environment. This module holds the planner (:class:`OMPLPlanner`, one run on one
@@ -25,6 +25,52 @@ shared-pointer-owned C++ object outside the bindings and passing it to ``setPlan
 supported path). The binding source in OMPL's repository
 (``py-bindings/control/planners/sst/SST.cpp``) now binds a constructor, so a later wheel may expose it (:func:`probe_planners` says what the installed one constructs). SST is left out
 here; no SST is written in this project.
+
+**Syclop** (agents ``ompl-syclop-rrt``, ``ompl-syclop-est``: ``ompl.control.SyclopRRT`` and
+``SyclopEST``) constructs with ompl 2.0.1 and runs with Python callbacks, on the same state space,
+propagator, validity test and goal as the others, except where said here. What the wheel binds:
+the two constructors ``(si, decomposition)``, and ``GridDecomposition(length, dim, bounds)`` with a
+trampoline for ``project`` and ``sampleFullState`` only. Nothing else of Syclop is reachable: no
+parameter (``params()`` fails to convert OMPL's ``ParamSet``), no ``addEdgeCostFactor`` or
+``setLeadComputeFn``, and ``getNeighbors`` / ``locateRegion`` are not overridable (probed: a Python
+``getNeighbors`` is never called), so Syclop runs at OMPL's defaults (lead by A* with probability
+0.95, else a random depth-first path; 100 000 free-volume samples; 100 region expansions per lead).
+
+*The decomposition cannot reach C++ with ompl 2.0.1* (:data:`SYCLOP_PROJECTION_DEFECT`): the
+trampoline gives ``project(state, coord)`` a Python list copied from C++'s coordinate vector and
+copies nothing back (writing into it and returning coordinates were both tried), so C++ locates
+every state at coordinate (0, 0). With a grid of several regions Syclop would then put every start,
+goal and tree state in the one region holding the origin (the maze's centre) and draw all SyclopRRT
+targets there: a wrong planner, not a weak one. :func:`syclop_projection_reaches_cpp` probes it, and
+``decomposition`` chooses what runs:
+
+* ``"cells"`` (the spec; refused with ompl 2.0.1): a grid of maze cells (``SYCLOP_CELL_SPLIT`` = 1
+  region per cell and axis) over the square from the lower-left corner of the maze's free box (a
+  ``GridDecomposition`` has one length for both axes; for Syclop problems the ``xy`` bounds are that
+  square, which only widens OMPL's uniform samples). Walls are kept out of the leads through
+  Syclop's free-volume estimate, the one lever the wheel leaves: Syclop tests its uniform samples with
+  the space's validity checker, and for Syclop that checker also rejects a state whose torso centre
+  is in a wall cell or the padding (no propagated state is, its disk would have collided first, so no
+  tree verdict changes). A wall region then gets free volume 2.2e-16 and every edge into it an A*
+  cost over 1e50 times a free edge's, so no A* lead enters a wall while a free route exists; the
+  random depth-first lead (probability 0.05) walks the grid's 4-neighbours and may cross a wall
+  region, where there is nothing to expand (a region without tree states is never selected).
+  ``sampleFullState`` draws a uniform state of the whole space (as RRT's targets: only xy is used)
+  and puts its xy at the point OMPL drew in the region.
+* ``"single"`` (what ompl 2.0.1 runs correctly): one region over the free box, widened to hold the
+  origin, so that "every state is in region 0" is true. The lead is that region; SyclopRRT is then RRT
+  toward uniform targets in the box with no goal bias, SyclopEST EST from a uniformly chosen tree
+  state: Syclop's loop around its low-level planner, with no workspace lead.
+* ``"auto"`` (the presets): ``"cells"`` where the wheel passes projections, else ``"single"``. The
+  resolved decomposition is in each result's ``proposer_identity``, and ``stats`` give
+  ``syclop_decomposition``, ``syclop_regions`` and ``syclop_targets`` (SyclopRRT's target draws).
+
+For Syclop the goal is a ``GoalSampleableRegion`` (Syclop locates the goal region from one goal
+sample: the goal point, the rest zero), tested as the others' goal. An iteration of the budget is one
+evaluation of the termination condition, which Syclop makes several times per extension (its lead,
+region, extension and new-motion loops each test it). Syclop's ``solve`` reports "Exact solution"
+whenever it adds any path (an OMPL quirk), so results read ``ProblemDefinition.hasExactSolution``,
+as for the others. The goal bias is recorded as 0.05 and used by neither Syclop planner.
 
 **State space.** A compound space of two real-vector subspaces holding *all* of MuJoCo's
 integration state (``mjSTATE_INTEGRATION``, the snapshot of :mod:`ditree_gym.envs.dynamics`):
@@ -156,11 +202,29 @@ INTEGRATION_BOUND: float = 1e12
 OMPL_GOAL_BIAS: float = 0.05
 
 #: Agent suffix -> ``ompl.control`` class for the planners that construct with ompl 2.0.1.
-PLANNERS: dict[str, str] = {"rrt": "RRT", "kpiece": "KPIECE1", "est": "EST"}
+PLANNERS: dict[str, str] = {"rrt": "RRT", "kpiece": "KPIECE1", "est": "EST", "syclop-rrt": "SyclopRRT",
+                            "syclop-est": "SyclopEST"}
+#: The planners that construct with a decomposition of the workspace (Syclop, see the module docstring).
+SYCLOP = ("SyclopRRT", "SyclopEST")
+#: Syclop decompositions: ``"cells"`` (one region per maze cell, walls excluded from the leads: needs a
+#: wheel whose ``GridDecomposition.project`` override reaches C++), ``"single"`` (one region over the
+#: maze: what ompl 2.0.1 runs correctly), ``"auto"`` (cells where the wheel allows it, else single).
+DECOMPOSITIONS = ("auto", "cells", "single")
+#: Regions per maze cell along each axis of the ``"cells"`` decomposition: 1, a region is a maze cell
+#: (4 units). Syclop's lead is then the maze's own cell path; finer regions would only lengthen the
+#: lead, while Syclop's coverage grid (128 cells per side of the decomposition) already resolves
+#: positions inside a cell.
+SYCLOP_CELL_SPLIT: int = 1
 #: Planners of ``ompl.control`` that exist in the bindings but cannot be constructed (see the module docstring).
 UNREACHABLE: dict[str, str] = {"sst": "SST", "pdst": "PDST"}
 #: Planners whose goal bias the 2.0.1 bindings let us set.
 GOAL_BIAS_SETTABLE = ("RRT",)
+#: What ompl 2.0.1 does with a Python ``GridDecomposition.project`` (measured by :func:`syclop_projection_reaches_cpp`).
+SYCLOP_PROJECTION_DEFECT = (
+    "ompl 2.0.1's GridDecomposition trampoline hands project() a Python list copied from the C++ coordinate "
+    "vector and never copies it back (writing into the list or returning coordinates is lost), so C++ locates "
+    "every state at coordinate (0, 0): one region for all states, for Syclop's lead, region selection and "
+    "coverage alike")
 
 # Layout of the ``mujoco`` subspace's two trailing flags.
 _FLAGS = 2
@@ -230,11 +294,82 @@ def probe_planners() -> dict[str, str]:
     out = {}
     for cls in list(PLANNERS.values()) + list(UNREACHABLE.values()):
         try:
-            getattr(oc, cls)(si)
+            if cls in SYCLOP:
+                getattr(oc, cls)(si, _single_region(ob, oc, ((-1.0,), (1.0,))))
+            else:
+                getattr(oc, cls)(si)
             out[cls] = "ok"
         except Exception as err:  # noqa: BLE001 - the probe reports whatever the bindings say
             out[cls] = f"{type(err).__name__}: {err}"
     return out
+
+
+def _single_region(ob, oc, box):
+    """A one-region ``GridDecomposition`` over ``box`` ((lo...), (hi...)) whose ``project`` writes the
+    state's first coordinates (in vain with ompl 2.0.1) and whose ``sampleFullState`` draws a uniform state."""
+    dim = len(box[0])
+    bounds = ob.RealVectorBounds(dim)
+    for d in range(dim):
+        bounds.setLow(d, float(box[0][d]))
+        bounds.setHigh(d, float(box[1][d]))
+
+    class OneRegion(oc.GridDecomposition):
+        def project(self, state, coord):
+            for d in range(dim):
+                coord[d] = state[d]
+
+        def sampleFullState(self, sampler, coord, state):
+            sampler.sampleUniform(state)
+
+    return OneRegion(1, dim, bounds)
+
+
+_PROJECTION_PROBE: dict = {}
+
+
+def syclop_projection_reaches_cpp() -> bool:
+    """Whether a Python ``GridDecomposition.project`` override decides where C++ locates a state (needs ompl).
+
+    A 2-region decomposition of [0, 2] whose ``project`` writes the state's coordinate: a state at 1.5
+    must be located in region 1. ompl 2.0.1 locates it in region 0 (see :data:`SYCLOP_PROJECTION_DEFECT`).
+    """
+    if "ok" not in _PROJECTION_PROBE:
+        ob, oc, ou = import_ompl()
+        bounds = ob.RealVectorBounds(1)
+        bounds.setLow(0.0)
+        bounds.setHigh(2.0)
+
+        class Probe(oc.GridDecomposition):
+            def project(self, state, coord):
+                coord[0] = state[0]
+                return [state[0]]
+
+            def sampleFullState(self, sampler, coord, state):
+                sampler.sampleUniform(state)
+
+        space = ob.RealVectorStateSpace(1)
+        space.setBounds(bounds)
+        state = space.allocState()
+        state[0] = 1.5
+        _PROJECTION_PROBE["ok"] = Probe(2, 1, bounds).locateRegion(state) == 1
+    return _PROJECTION_PROBE["ok"]
+
+
+def resolve_decomposition(decomposition: str) -> str:
+    """``"cells"`` or ``"single"`` for ``decomposition`` (one of :data:`DECOMPOSITIONS`) on the installed wheel.
+
+    ``"auto"`` is ``"cells"`` where the wheel passes a Python projection to C++, else ``"single"``;
+    ``"cells"`` on a wheel that does not (ompl 2.0.1) is a ValueError saying why.
+    """
+    if decomposition not in DECOMPOSITIONS:
+        raise ValueError(f"a Syclop decomposition is one of {', '.join(DECOMPOSITIONS)}, got {decomposition!r}")
+    if decomposition == "single":
+        return "single"
+    works = syclop_projection_reaches_cpp()
+    if decomposition == "cells" and not works:
+        raise ValueError(f"Syclop's maze-cell decomposition cannot be used with this ompl ({ompl_version()}): "
+                         f"{SYCLOP_PROJECTION_DEFECT}; use decomposition='single' (or 'auto')")
+    return "cells" if works else "single"
 
 
 def check_ompl_seed(seed) -> int:
@@ -263,10 +398,95 @@ def _ompl_log(ou, level):
         ou.setLogLevel(previous)
 
 
+class _SyclopGrid:
+    """Syclop's decomposition of one scenario's workspace (torso xy, maze units, world), as plain data.
+
+    ``"cells"``: a ``GridDecomposition`` needs one number of regions per axis, so it covers the
+    square ``[lo, lo + n s]^2`` from the lower-left corner of the maze's free box, n the larger of
+    its sides in cells, with ``SYCLOP_CELL_SPLIT`` regions per cell and axis; region ``ix + iy L``
+    (OMPL's order) holds ``x`` in column ``ix`` and ``y`` in row ``iy`` from the bottom. ``blocked``
+    marks regions in a wall cell or outside the map. ``"single"``: one region over the free box,
+    widened to hold the origin, where ompl 2.0.1 locates every state.
+    """
+
+    def __init__(self, scenario: Scenario, kind: str):
+        if kind not in ("cells", "single"):
+            raise ValueError(f"_SyclopGrid: kind is 'cells' or 'single', got {kind!r}")
+        maze = scenario.maze
+        self.kind = kind
+        box_lo, box_hi = maze.bounds
+        if kind == "single":
+            self.length = 1
+            self.lo = np.minimum(box_lo, -1e-6)  # coordinate (0, 0) strictly inside (ompl 2.0.1 locates states there)
+            self.hi = np.maximum(box_hi, 1e-6)
+            self.cell = float(np.max(self.hi - self.lo))
+            self.blocked = (False,)
+        else:
+            n = int(round(float(np.max(box_hi - box_lo)) / maze.scale))
+            self.length = n * SYCLOP_CELL_SPLIT
+            self.cell = maze.scale / SYCLOP_CELL_SPLIT
+            self.lo = np.asarray(box_lo, dtype=float)
+            self.hi = self.lo + n * maze.scale
+            centres = np.array([[self.lo[0] + (ix + 0.5) * self.cell, self.lo[1] + (iy + 0.5) * self.cell]
+                                for iy in range(self.length) for ix in range(self.length)])
+            cells = maze.xy_to_cell(centres)
+            self.blocked = tuple(bool(maze.is_wall_cell(c)) for c in cells)
+        x0, y0, inv, last = float(self.lo[0]), float(self.lo[1]), 1.0 / self.cell, self.length - 1
+        length = self.length
+
+        def region_of(x: float, y: float) -> int:
+            ix = min(max(int(math.floor((x - x0) * inv)), 0), last)
+            iy = min(max(int(math.floor((y - y0) * inv)), 0), last)
+            return ix + iy * length
+
+        self.region_of = region_of
+
+    @property
+    def regions(self) -> int:
+        return self.length * self.length
+
+    def info(self) -> dict:
+        """What makes this decomposition (for a result's ``proposer_identity``)."""
+        out = {"kind": self.kind, "regions_per_side": self.length, "region_side": self.cell,
+               "low": [float(v) for v in self.lo], "high": [float(v) for v in self.hi]}
+        if self.kind == "cells":
+            out["wall_regions"] = int(sum(self.blocked))
+        return out
+
+    def make(self, ob, oc):
+        """The ``ompl.control.GridDecomposition`` (a Python subclass holding plain data only, see _AntProblem)."""
+        bounds = ob.RealVectorBounds(2)
+        for d in range(2):
+            bounds.setLow(d, float(self.lo[d]))
+            bounds.setHigh(d, float(self.hi[d]))
+        cells = self.kind == "cells"
+
+        class MazeDecomposition(oc.GridDecomposition):
+            samples = 0  # sampleFullState calls (SyclopRRT's targets)
+
+            def project(self, state, coord):
+                # Torso xy. With ompl 2.0.1 the written coordinates never reach C++ (SYCLOP_PROJECTION_DEFECT).
+                s = state[0]
+                coord[0], coord[1] = s[0], s[1]
+
+            def sampleFullState(self, sampler, coord, state):
+                # A target only, as RRT's random samples: a uniform state of the whole space (the mujoco
+                # subspace drawn and never used, its flags "valid, not latched"), its xy put at ``coord``,
+                # a point OMPL drew in the region. One region: the uniform xy is already in it.
+                self.samples += 1
+                sampler.sampleUniform(state)
+                if cells:
+                    s = state[0]
+                    s[0], s[1] = coord[0], coord[1]
+
+        return MazeDecomposition(self.length, 2, bounds)
+
+
 class _AntProblem:
     """The OMPL spaces, propagator, validity checker, goal and projection of one scenario (one planning run)."""
 
-    def __init__(self, scenario: Scenario, ob, oc):
+    def __init__(self, scenario: Scenario, ob, oc, decomposition: str | None = None):
+        """``decomposition``: None (no Syclop), ``"cells"`` or ``"single"`` (see :func:`resolve_decomposition`)."""
         self.scenario = scenario
         self.validity = StateValidity(scenario.maze, scenario.goal_xy)
         self.dynamics = AntDynamics()
@@ -280,6 +500,9 @@ class _AntProblem:
         space = ob.CompoundStateSpace()
         xy = ob.RealVectorStateSpace(2)
         lo, hi = scenario.maze.bounds
+        grid = _SyclopGrid(scenario, decomposition) if decomposition is not None else None
+        if grid is not None and grid.kind == "cells":
+            lo, hi = grid.lo, grid.hi  # the square the grid covers: its padding must be sampled too (docstring)
         b = ob.RealVectorBounds(2)
         for d in range(2):
             b.setLow(d, float(lo[d]))
@@ -324,6 +547,19 @@ class _AntProblem:
             # the propagator. Judging them by their xy disk too would cost a wall query per step.
             return state[1][verdict_index] == VALID
 
+        if grid is not None and grid.kind == "cells":
+            blocked, region_of = grid.blocked, grid.region_of
+
+            def is_valid(state) -> bool:  # noqa: F811 - Syclop's: walls also mark a state invalid
+                # A state whose torso centre is in a wall cell (or the padding) is invalid. Propagated
+                # states never are (their 1.2 disk would have collided first), so this changes no verdict
+                # of a tree state; it makes Syclop's free-volume estimate, which tests OMPL's uniform
+                # samples with this checker, give wall regions no free volume (module docstring).
+                if state[1][verdict_index] != VALID:
+                    return False
+                s = state[0]
+                return not blocked[region_of(s[0], s[1])]
+
         class XYProjection(ob.ProjectionEvaluator):
             def getDimension(self):
                 return 2
@@ -340,6 +576,24 @@ class _AntProblem:
                 s = state[0]
                 return math.hypot(s[0] - goal[0], s[1] - goal[1])
 
+        class SampleableSuccessDisk(ob.GoalSampleableRegion):
+            # Syclop's: it locates the goal region from one goal sample (the goal point, the rest zero,
+            # "valid, not latched"); the test of a state is SuccessDisk's.
+            def distanceGoal(self, state):
+                if state[1][latch_index] > 0.5:
+                    return 0.0
+                s = state[0]
+                return math.hypot(s[0] - goal[0], s[1] - goal[1])
+
+            def sampleGoal(self, state):
+                state[0][0], state[0][1] = goal
+                rest = state[1]
+                for i in range(latch_index + 1):
+                    rest[i] = 0.0
+
+            def maxSampleCount(self):
+                return 1
+
         self.projection = XYProjection(space)
         space.registerDefaultProjection(self.projection)
         si = oc.SpaceInformation(space, cspace)
@@ -349,8 +603,10 @@ class _AntProblem:
         si.setMinMaxControlDuration(MIN_DURATION_STEPS, MAX_DURATION_STEPS)
         si.setup()
         self.space, self.cspace, self.si = space, cspace, si
-        self.goal_region = SuccessDisk(si)
+        self.goal_region = (SampleableSuccessDisk if grid is not None else SuccessDisk)(si)
         self.goal_region.setThreshold(self.validity.success_radius)
+        self.grid = grid
+        self.decomposition = grid.make(ob, oc) if grid is not None else None
         # calls: env steps served to OMPL; simulated_steps: env steps the physics ran (look-ahead
         # thrown away included); lookaheads / first_step_failures: chunks simulated / those whose
         # first step collided or flipped.
@@ -424,23 +680,37 @@ class OMPLPlanner:
     """One OMPL control planner on one scenario (see the module docstring).
 
     Arguments: ``scenario`` (name or :class:`Scenario`), ``planner`` (``"rrt"``, ``"kpiece"``,
-    ``"est"``), ``seed`` (1 to 2**32 - 1), ``goal_bias`` (in [0, 1]; RRT only, the others run at
-    OMPL's 0.05), ``record`` (extra entries for the result's ``params``, e.g. the agent).
+    ``"est"``, ``"syclop-rrt"``, ``"syclop-est"``), ``seed`` (1 to 2**32 - 1), ``goal_bias`` (in
+    [0, 1]; RRT only, the others run at OMPL's 0.05), ``record`` (extra entries for the result's
+    ``params``, e.g. the agent), ``decomposition`` (Syclop only: one of :data:`DECOMPOSITIONS`,
+    resolved when planning, see :func:`resolve_decomposition`).
     """
 
     def __init__(self, scenario: "Scenario | str", planner: str = "rrt", *, seed: int = 42,
-                 goal_bias: float = OMPL_GOAL_BIAS, record: dict | None = None):
+                 goal_bias: float = OMPL_GOAL_BIAS, record: dict | None = None, decomposition: str = "auto"):
         self.scenario = get_scenario(scenario)
         self.planner = planner_class_name(planner)
         self.seed = check_ompl_seed(seed)
         self.goal_bias = check_goal_bias(self.planner, goal_bias)
         self.record = dict(record or {})
+        if decomposition not in DECOMPOSITIONS:
+            raise ValueError(f"a Syclop decomposition is one of {', '.join(DECOMPOSITIONS)}, got {decomposition!r}")
+        if self.planner not in SYCLOP and decomposition != "auto":
+            raise ValueError(f"OMPL {self.planner} takes no decomposition (only {', '.join(SYCLOP)} do), got {decomposition!r}")
+        self.decomposition = decomposition
 
     def identity(self) -> dict:
         """The ``proposer_identity`` of this planner's results: what, besides seed and budget, makes its runs."""
-        return {"name": "ompl", "planner": self.planner, "ompl": OMPL_VERSION, "min_duration_steps": MIN_DURATION_STEPS,
-                "max_duration_steps": MAX_DURATION_STEPS, "projection_cell": PROJECTION_CELL,
-                "metric": "torso xy (full integration state held, weight 0)"}
+        out = {"name": "ompl", "planner": self.planner, "ompl": OMPL_VERSION, "min_duration_steps": MIN_DURATION_STEPS,
+               "max_duration_steps": MAX_DURATION_STEPS, "projection_cell": PROJECTION_CELL,
+               "metric": "torso xy (full integration state held, weight 0)"}
+        if self.planner in SYCLOP:
+            # Resolved here (it needs ompl): "auto" on another wheel may be another decomposition, another run.
+            try:
+                out["decomposition"] = _SyclopGrid(self.scenario, resolve_decomposition(self.decomposition)).info()
+            except OMPLUnavailable:  # nothing can plan here; the identity says what was asked for
+                out["decomposition"] = {"requested": self.decomposition}
+        return out
 
     def params(self, budget: Budget) -> dict:
         return dict(self.record, scenario=self.scenario.name, seed=self.seed, dgb=self.goal_bias, rs=None,
@@ -464,12 +734,13 @@ class OMPLPlanner:
                 # logs an error when generators existed before (earlier runs in this process), although
                 # the new seed does take effect for every generator made afterwards (tested).
                 ou.RNG.setSeed(self.seed)
-            prob = _AntProblem(self.scenario, ob, oc)
+            syclop = self.planner in SYCLOP
+            prob = _AntProblem(self.scenario, ob, oc, resolve_decomposition(self.decomposition) if syclop else None)
             root = prob.dynamics.initial_snapshot(self.scenario.start_xy)
             pdef = ob.ProblemDefinition(prob.si)
             pdef.addStartState(prob.start_state(root))
             pdef.setGoal(prob.goal_region)
-            planner = getattr(oc, self.planner)(prob.si)
+            planner = getattr(oc, self.planner)(prob.si, prob.decomposition) if syclop else getattr(oc, self.planner)(prob.si)
             if self.planner in GOAL_BIAS_SETTABLE:
                 planner.setGoalBias(self.goal_bias)
             planner.setProblemDefinition(pdef)
@@ -533,7 +804,9 @@ class OMPLPlanner:
                    "path_steps": int(ends[-1]) if len(ends) else 0, "replay_status": rep.status,
                    "replay_max_diff": check["max_diff"], "cpu_time": time.process_time() - cpu_start,
                    "cpu_time_to_solution": (cpu_end_solve - cpu_start) if success else None,
-                   "search_time": search},
+                   "search_time": search,
+                   **({"syclop_decomposition": prob.grid.kind, "syclop_regions": prob.grid.regions,
+                       "syclop_targets": int(prob.decomposition.samples)} if prob.grid is not None else {})},
             replay_identical=check["identical"],
             tree_xy=tree_xy.astype(np.float32), tree_parent=tree_parent, tree_edge_xy=edge_xy, tree_edge_offsets=offsets,
         )
@@ -624,6 +897,7 @@ def check_goal_bias(planner_cls: str, goal_bias) -> float:
     return value
 
 
-__all__ = ["GOAL_BIAS_SETTABLE", "INTEGRATION_BOUND", "LOOKAHEAD_STEPS", "MAX_DURATION_STEPS", "MIN_DURATION_STEPS",
+__all__ = ["DECOMPOSITIONS", "SYCLOP", "SYCLOP_CELL_SPLIT", "SYCLOP_PROJECTION_DEFECT", "resolve_decomposition",
+           "syclop_projection_reaches_cpp", "GOAL_BIAS_SETTABLE", "INTEGRATION_BOUND", "LOOKAHEAD_STEPS", "MAX_DURATION_STEPS", "MIN_DURATION_STEPS",
            "OMPL_GOAL_BIAS", "OMPL_VERSION", "OMPLPlanner", "OMPLUnavailable", "PLANNERS", "PROJECTION_CELL", "UNREACHABLE",
            "check_goal_bias", "check_ompl_seed", "import_ompl", "ompl_budget", "ompl_version", "planner_class_name", "probe_planners"]

@@ -108,3 +108,14 @@ LEAD_LOOKAHEAD: float = 8.0
 #: the greedy choice, as ``RETIRE_AFTER_FAILURES`` counts failed edges: without it a node whose
 #: edges succeed but end farther from the goal would be chosen forever. Not tuned.
 GUIDED_TRIES: int = 3
+
+#: Policy MPC (``ditree_gym/planners/mpc.py``, agent ``policy-mpc``): env steps after which an attempt that has
+#: neither reached the goal nor collided or flipped is restarted from the start (250 s of motion).
+#: About twice what the policy needs on the benchmark's longest problem: the flow sampler steered to
+#: the goal took 18-24 env steps per unit of the geodesic to the goal region in 10 successful
+#: attempts (an open 12 x 5-cell room along both axes, 5 seeds; Narrow 2 and Shapes2 3 seeds),
+#: so Shapes' 107 units take at most about 2,570 steps; an attempt still going after twice that has
+#: lost its way. Timeouts are rare: over Narrow, Shapes2 and RandLarge3 (seed 42, 30 CPU-s each) all
+#: 71 failed attempts ended in a collision, the longest after 616 steps, so the value only bounds
+#: a policy that stalls or circles, at little cost to one that does not.
+MPC_TIMEOUT_STEPS: int = 5000

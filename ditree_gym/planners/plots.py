@@ -36,7 +36,7 @@ def plot_tree(scenario: Scenario, result: PlanResult, path=None, ax=None, title:
         rs = "" if p.get("rs") is None else f", RS {p['rs']:g}"
         outcome = f"success, length {result.length:.1f}" if result.success else f"no solution ({result.status})"
         title = (f"{scenario.name}: {p.get('agent', '')} seed {p.get('seed')}, DGB {p.get('dgb'):g}{rs}, {p.get('proposer')}\n"
-                 f"{outcome}; {result.iterations} edges, {result.tree_size} nodes, {result.wall_time:.1f} s")
+                 f"{outcome}; {_work(result)}, {result.wall_time:.1f} s")
     ax.set_title(title, fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
     if path is not None:
@@ -55,3 +55,11 @@ def plot_pool(scenario: Scenario, pool: PoolResult, path=None):
              + ("" if best is None else f", best {best.label} length {best.length:.1f}"))
     return plot_trajectories(scenario, paths, highlight=None if best is None else best.label, title=title, path=path)
 
+
+
+def _work(result) -> str:
+    """What a result's ``iterations`` and ``tree_size`` count, in words: a tree's edges and nodes, or the
+    policy-MPC controller's sampler queries and attempts (``params["planner"]``)."""
+    if result.params.get("planner") == "policy-mpc":
+        return f"{result.iterations} sampler queries, {result.stats.get('attempts', result.tree_size - 1)} attempts"
+    return f"{result.iterations} edges, {result.tree_size} nodes"
