@@ -179,8 +179,10 @@ def test_problem_names_resolve_to_registered_and_generated_mazes():
     unseen = peers.problem_scenario("Unseen1")
     assert unseen.name == postprocess.unseen_scenario(1).name and unseen.name.startswith("Unseen1-")
     assert speed.problem_scenario("Unseen1").identity() == unseen.identity() and speed.problem_scenario("Narrow") == "Narrow"
-    with pytest.raises(KeyError):
-        peers.problem_scenario("UnseenX")
+    assert postprocess.problem_scenario(unseen.name).identity() == unseen.identity()  # its folder name resolves too
+    for bad in ("UnseenX", "Unseen1-nostyle"):
+        with pytest.raises(KeyError):
+            peers.problem_scenario(bad)
 
 
 def test_the_speed_table_summarises_unseen_mazes_apart():

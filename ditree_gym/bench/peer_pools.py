@@ -73,13 +73,13 @@ def row_job(*, runs: list[str], planner: str, scenario: str, identity: dict):
     when loaded), its row as a JSON-only product ``{**identity, "row": ...}``."""
     import numpy as np
 
-    from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.bench.postprocess import problem_scenario
     from ditree_gym.hybrid import HybridConfig, hybridize, shortcut
     from ditree_gym.hybrid.result import gain_pct
     from ditree_gym.planners.results import PlanResult
     from ditree_gym.runner import Product
 
-    scen = get_scenario(scenario)
+    scen = problem_scenario(scenario)  # a registered scenario or an unseen maze of the peers benchmark
     cands = [PlanResult.load(Path(s), scenario=scen) for s in runs]  # replayed: states rebuilt and checked
     bound = scen.geodesic_lower_bound()
     lengths = np.array([c.length for c in cands])

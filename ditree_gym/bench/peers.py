@@ -66,6 +66,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ditree_gym.bench.postprocess import UNSEEN_PREFIX, problem_scenario, unseen_index
+
 #: Benchmark planner name -> (agent preset, OMPL log planner name).
 PLANNERS = {"ditree": ("baseline", "ditree_flow"), "rrt": ("rrt", "ditree_RRT_uniform"),
             "ompl-rrt": ("ompl-rrt", "control_RRT"), "ompl-kpiece": ("ompl-kpiece", "control_KPIECE1"),
@@ -76,14 +78,6 @@ PLANNERS = {"ditree": ("baseline", "ditree_flow"), "rrt": ("rrt", "ditree_RRT_un
 LEARNED = ("ditree", "guided", "policy-mpc")
 #: The planners others are compared with, run for run, in the summary ("<reference> vs" tables).
 REFERENCES = ("ditree", "guided")
-#: Problem names of the generated mazes (``Unseen<k>``), as in ``benchmarks/speed.py``.
-UNSEEN_PREFIX = "Unseen"
-COLUMNS = ["planner", "scenario", "seed", "success", "status", "time_to_solution", "wall_time_to_solution", "wall_time",
-           "budget_s", "clock",
-           "iterations", "tree_size", "length", "geodesic_to_goal_region", "length_over_bound", "steps", "env_steps",
-           "search_s", "env_steps_per_s", "replay_identical"]
-
-
 def _agent(planner: str, seed: int, proposer: str = "flow"):
     """The agent of ``planner`` at ``seed``; ``proposer``: DiTree's sampler (``flow``, or ``flow-torch``, the
     float32 torch sampler the committed ``results/peers`` runs were planned with)."""
@@ -93,21 +87,9 @@ def _agent(planner: str, seed: int, proposer: str = "flow"):
     return make_agent(PLANNERS[planner][0], seed=seed, progress=False, **extra)
 
 
-def problem_scenario(name: str):
-    """The scenario of a problem name: a registered scenario, or ``Unseen<k>``, the k-th generated maze
-    (:func:`ditree_gym.bench.postprocess.unseen_scenario`)."""
-    from ditree_gym.envs.scenarios import get_scenario
-
-    if name.startswith(UNSEEN_PREFIX) and name[len(UNSEEN_PREFIX):].isdigit():
-        from ditree_gym.bench.postprocess import unseen_scenario
-
-        return unseen_scenario(int(name[len(UNSEEN_PREFIX):]))
-    return get_scenario(name)
-
-
 def is_unseen(row: dict) -> bool:
     """Whether a row is a generated maze's (their scenarios are named ``Unseen<k>-<style>``)."""
-    return row["scenario"].startswith(UNSEEN_PREFIX)
+    return unseen_index(row["scenario"]) is not None
 
 
 def row_of(planner: str, scenario, seed: int, res: dict, budget) -> dict:

@@ -82,6 +82,33 @@ def unseen_scenario(k: int):
     return make_scenario(walls.tolist(), start, goal, name=f"Unseen{k}-{spec['style']}")
 
 
+#: How the generated mazes' problems are named: ``Unseen<k>`` (their scenarios: ``Unseen<k>-<style>``).
+UNSEEN_PREFIX = "Unseen"
+
+
+def unseen_index(name: str) -> int | None:
+    """k for a problem named ``Unseen<k>`` or a scenario named ``Unseen<k>-<style>``, else None."""
+    if not name.startswith(UNSEEN_PREFIX):
+        return None
+    k = name[len(UNSEEN_PREFIX):].split("-", 1)[0]
+    return int(k) if k.isdigit() else None
+
+
+def problem_scenario(name: str):
+    """The scenario a problem or scenario name stands for: the k-th unseen maze for ``Unseen<k>``
+    (:func:`unseen_scenario`; a ``-<style>`` suffix must be that maze's own), else the registered
+    scenario (a KeyError naming the known ones when there is none)."""
+    from ditree_gym.envs.scenarios import get_scenario
+
+    k = unseen_index(name)
+    if k is None:
+        return get_scenario(name)
+    scen = unseen_scenario(k)
+    if name not in (f"{UNSEEN_PREFIX}{k}", scen.name):
+        raise KeyError(f"{name!r} is not an unseen maze's name: the {k}-th is {scen.name!r}")
+    return scen
+
+
 def _shortcut_row(prefix: str, res, bound: float) -> dict:
     return {f"{prefix}_over_bound": res.length / bound, f"{prefix}_s": res.time_s,
             f"{prefix}_tried": res.bridges_verified, f"{prefix}_accepted": res.shortcuts_accepted}
@@ -125,8 +152,8 @@ def row_job(*, problem: str, study: str, pool: list[str], pool_budget: float, ro
     from ditree_gym.study import analysis
 
     t0 = time.perf_counter()
-    if problem.startswith("Unseen"):
-        scen = unseen_scenario(int(problem[len("Unseen"):]))
+    if unseen_index(problem) is not None:
+        scen = unseen_scenario(unseen_index(problem))
         runs = [PlanResult.load(Path(stem), scenario=scen) for stem in pool]  # replayed from the start
         t0 -= sum(r.wall_time for r in runs)  # the row's wall seconds include planning its pool, as ever
         cands = [r for r in runs if r.success]
@@ -172,7 +199,7 @@ def _overhead(r: dict) -> str:
 def write_tables(rows: list[dict], out: Path, config: dict) -> None:
     from ditree_gym._io import write_csv, write_json, write_text
 
-    rows = sorted(rows, key=lambda r: (r["problem"].startswith("Unseen"), r["problem"]))
+    rows = sorted(rows, key=lambda r: (r["problem"].startswith(UNSEEN_PREFIX), r["problem"]))
     write_csv(out / "postprocess.csv", rows, sorted({k for r in rows for k in r}, key=lambda k: (k != "problem", k)))
     lines = ["| problem | N | best | shortcut | H-Graph (raw) | H-Graph + shortcut | shortcut s | H-Graph s | "
              "H-Graph+shortcut s | executions tried (sc / hg / hg+sc) | tracking overhead |", "|" + "---|" * 11]
@@ -181,7 +208,7 @@ def write_tables(rows: list[dict], out: Path, config: dict) -> None:
         if "best_over_bound" not in r:
             lines.append(f"| {r['problem']} | 0 | {r.get('note', '')} |" + " |" * 8)
             continue
-        groups["unseen" if r["problem"].startswith("Unseen") else "benchmark"].append(r)
+        groups["unseen" if r["problem"].startswith(UNSEEN_PREFIX) else "benchmark"].append(r)
         lines.append(f"| {r['problem']} | {r['candidates']} | {_fmt(r['best_over_bound'])} | {_fmt(r['shortcut_over_bound'])} | "
                      f"{_fmt(r['hgraph_over_bound'])} ({_fmt(r['hgraph_raw_over_bound'])}) | "
                      f"{_fmt(r['hgraph+shortcut_over_bound'])} | {_fmt(r['shortcut_s'], 1)} | {_fmt(r['hgraph_s'], 1)} | "
@@ -246,7 +273,7 @@ def main(argv=None) -> int:
     print(f"{len(problems) - len(todo)} problems done, {len(todo)} to run", file=sys.stderr, flush=True)
     # The unseen pools whose rows are made first (plan jobs), then the rows, which read the pools (and
     # the study) from disk: the local backend, this machine's processes.
-    pools = {p: pool_jobs(int(p[len("Unseen"):]), args.pool_budget) for p in todo if p.startswith("Unseen")}
+    pools = {p: pool_jobs(unseen_index(p), args.pool_budget) for p in todo if unseen_index(p) is not None}
     res = runner.run_all([j for js in pools.values() for j in js], out, workers=args.workers, reuse=reuse_plan,
                          desc="postprocess: unseen pools")
     if pools:

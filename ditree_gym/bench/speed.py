@@ -55,12 +55,14 @@ UNSEEN_PREFIX = "Unseen"
 
 
 def problem_scenario(name: str):
-    """The scenario of a problem name: a registered scenario's name, or ``Unseen<k>`` for the k-th generated maze."""
-    if name.startswith(UNSEEN_PREFIX) and name[len(UNSEEN_PREFIX):].isdigit():
-        from ditree_gym.bench.postprocess import unseen_scenario
+    """What the planner is given for a problem name: a registered scenario's name as it is, the k-th
+    generated maze's scenario for ``Unseen<k>`` (:func:`ditree_gym.bench.postprocess.problem_scenario`,
+    imported only then: the worker of the old arm imports nothing of this checkout's bench)."""
+    if not name.startswith(UNSEEN_PREFIX):
+        return name
+    from ditree_gym.bench.postprocess import problem_scenario as resolve
 
-        return unseen_scenario(int(name[len(UNSEEN_PREFIX):]))
-    return name
+    return resolve(name)
 
 
 def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physics_threads: int) -> dict:

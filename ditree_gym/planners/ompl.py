@@ -118,6 +118,13 @@ succeeds at the first step whose state is inside the disk. The propagator theref
 latch in every state after the motion passed through the disk, and the goal counts a latched state
 as satisfied; a solution's actions are cut at the first step inside the disk, where the replay ends.
 
+*Known defect, kept (found 2026-12-17):* OMPL's control RRT draws its goal-biased target with
+``GoalSampleableRegion::sampleGoal``; a plain ``GoalRegion`` cannot be sampled, so RRT never draws
+a goal target and ``ompl-rrt``'s goal bias has no effect (runs at 0, 0.05 and 0.9 are bit for bit
+the same). The committed ``ompl-rrt`` runs are therefore OMPL's RRT without goal bias. Making the
+goal sampleable (as for Syclop, below) would change every ``ompl-rrt`` run, so it waits for a
+change that also marks those runs as another planner's.
+
 **Results.** Every OMPL path (exact or approximate) is turned into per-step actions (T, 8) and
 replayed from the start in a fresh full-maze environment (:func:`ditree_gym.envs.planning.replay`);
 the replay must end as OMPL claims (the goal for an exact solution, no event for an approximate one)
