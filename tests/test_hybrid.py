@@ -364,7 +364,7 @@ def test_make_agent_builds_the_hgraph_agents():
     aligned = make_agent("hgraph-factorial", proposer="uniform", hgraph={"strategy": "alignment"})
     assert aligned.hybrid_config.strategy == "alignment" and aligned.inner.name == "factorial"
     assert {"hgraph-factorial", "hgraph-rs"} <= set(agent_names())
-    with pytest.raises(KeyError, match="unknown agent 'hgraph-nope'; known: .*hgraph-factorial, hgraph-rs"):
+    with pytest.raises(KeyError, match="unknown agent 'hgraph-nope'; known: .*hgraph-factorial, hgraph-guided, hgraph-rs"):
         make_agent("hgraph-nope")
     with pytest.raises(KeyError, match="known: .*rrt, .*hgraph-factorial"):
         make_agent("nope")

@@ -6,7 +6,7 @@
 
 Each problem (scenario, seed) is planned by every arm, each run in a fresh Python process with one
 torch / BLAS thread (so that no arm inherits another's caches or imports), at the baseline's DGB
-0.85, RS 1, portable ``flow`` proposer, stopping at the first solution within ``--budget`` CPU
+0.85, RS 1, portable ``flow`` proposer (unless the arm says otherwise), stopping at the first solution within ``--budget`` CPU
 seconds. The arms:
 
 * ``rev1``: planner revision 1, 16 edges in flight: the committed study's algorithm, this code;
@@ -15,6 +15,8 @@ seconds. The arms:
 * ``rev1-batch1``: revision 1 with one edge in flight (what revision 2 adds beyond that);
 * ``guided``: the guided agent's planner (revision 2 with workspace guidance,
   :mod:`ditree_gym.planners.guidance`; beyond the paper);
+* ``guided-torch``: the same with the float32 torch sampler (``flow-torch``), whose bits follow the
+  CPU: what portability costs the guided planner;
 * ``old`` (with ``--old-tree DIR``): revision 1 run by the code in ``DIR`` (e.g. ``git archive
   b78259b ditree_gym envs planners | tar -x -C DIR``), to measure code changes that keep trajectories.
 
@@ -49,7 +51,8 @@ from pathlib import Path
 
 SEEDS = [42, 142, 242]
 ARMS = {"old": {"revision": 1}, "rev1": {"revision": 1}, "rev1-batch1": {"revision": 1, "batch": 1},
-        "rev2": {"revision": 2}, "guided": {"revision": 2, "guided": True}}
+        "rev2": {"revision": 2}, "guided": {"revision": 2, "guided": True},
+        "guided-torch": {"revision": 2, "guided": True, "proposer": "flow-torch"}}
 #: Problem names of the generated mazes (``Unseen<k>``, :func:`ditree_gym.bench.postprocess.unseen_scenario`).
 UNSEEN_PREFIX = "Unseen"
 
@@ -72,8 +75,8 @@ def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physi
     from ditree_gym.planners.proposer import proposer_factory
     from ditree_gym.planners.rrt import Budget, KinodynamicRRT
 
-    proposer = proposer_factory("flow")[1](1.0)
     kwargs = {} if arm == "old" else dict(ARMS[arm])
+    proposer = proposer_factory(kwargs.pop("proposer", "flow"))[1](1.0)
     if physics_threads > 1 and arm != "old":  # the old code may not know it (it changes no result)
         kwargs["physics_threads"] = physics_threads
     # Only this checkout generates the unseen mazes (the old arm never plans them: see main).
