@@ -76,7 +76,7 @@ def test_the_planner_checks_the_lead_before_planning(monkeypatch):
 
 
 def test_the_guided_agent_plans_to_the_goal_and_records_its_identity(tmp_path):
-    """The learned sampler, guided, reaches the goal of the L-corridor in a few edges (8 at seed 42);
+    """The learned sampler, guided, reaches the goal of the L-corridor in a few edges;
     the result replays, carries ``guidance`` and is another run than the unguided planner's."""
     sc = make_scenario(SMALL_MAP, (1, 1), (3, 1), name="SmallL")
     agent = make_agent("guided")
@@ -90,7 +90,7 @@ def test_the_guided_agent_plans_to_the_goal_and_records_its_identity(tmp_path):
     cand, budget = agent.candidates()[0], Budget(iterations=40)
     unguided = make_agent("baseline", revision=2).run_params(sc, cand, budget)
     assert "guidance" not in unguided and "guidance" not in make_agent("baseline").run_params(sc, cand, budget)
-    assert set(identity_mismatch(res.params, unguided)) == {"guidance"}
+    assert set(identity_mismatch(res.params, unguided)) == {"guidance", "proposer_identity"}  # and its Euler steps
     with pytest.raises(ValueError, match="planner revision 2"):
         make_agent("guided", revision=1)
 
@@ -109,3 +109,29 @@ def test_a_guided_pool_fuses_with_h_graph(tmp_path):
     pool = PlanResult.load(tmp_path / "SmallL" / pool_agent.candidates()[0].label, scenario=sc)
     assert pool.params["guidance"] and pool.params["planner_revision"] == 2
     assert fused.success and fused.n_successful == 2 and fused.length <= fused.best_individual + 1e-9
+
+
+def test_the_guided_agents_sample_with_their_own_euler_steps_and_say_so():
+    """Guided runs integrate the flow with GUIDED_EULER_STEPS (1), recorded in the proposer's identity, so
+    they are never taken for runs of the sampler's own 2 steps; the baseline keeps 2."""
+    from ditree_gym.planners.params import GUIDED_EULER_STEPS
+    from ditree_gym.planners.proposer import UniformControlProposer, with_euler_steps
+    from ditree_gym.sampler.params import EULER_STEPS
+
+    sc, budget = make_scenario(SMALL_MAP, (1, 1), (3, 1), name="SmallL"), Budget(iterations=5)
+    for name in ("guided", "guided-seeds"):
+        agent = make_agent(name)
+        assert agent.run_params(sc, agent.candidates()[0], budget)["proposer_identity"]["euler_steps"] == GUIDED_EULER_STEPS
+    base = make_agent("baseline")
+    assert base.run_params(sc, base.candidates()[0], budget)["proposer_identity"]["euler_steps"] == EULER_STEPS != GUIDED_EULER_STEPS
+    flow = base.make_proposer(1.0)
+    one = with_euler_steps(flow, 1)
+    assert one.steps == 1 and one.identity["euler_steps"] == 1 and flow.steps == EULER_STEPS  # a copy, the original kept
+    uniform = UniformControlProposer()
+    assert with_euler_steps(uniform, 1) is uniform  # nothing to integrate
+    with pytest.raises(ValueError, match="positive integer"):
+        with_euler_steps(flow, 0)
+    bare = with_euler_steps(flow, 2)
+    del bare.identity
+    with pytest.raises(ValueError, match="does not record its Euler steps"):
+        with_euler_steps(bare, 1)

@@ -36,9 +36,10 @@ import numpy as np
 from ditree_gym._io import check_out_folder, read_json_object, remove_temp_files, write_json
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, SUCCESS_RADIUS
-from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, EDGE_STEPS
+from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, EDGE_STEPS, GUIDED_EULER_STEPS
 from ditree_gym.planners.presets import PresetError, load_preset
-from ditree_gym.planners.proposer import DEFAULT_PROPOSER, ProposerFactory, check_proposer, proposer_factory
+from ditree_gym.planners.proposer import (DEFAULT_PROPOSER, ProposerFactory, check_proposer, proposer_factory,
+                                         with_euler_steps)
 from ditree_gym.planners.results import (PlanResult, PoolResult, ResultLoadError, candidate_label, describe_mismatch,
                                          identity_mismatch, identity_of, read_sidecar, result_paths)
 from ditree_gym.planners.rrt import (Budget, KinodynamicRRT, check_batch, check_positive_int, check_revision, check_seed,
@@ -109,9 +110,12 @@ def make_planner(scenario: Scenario, cand: RunSpec, make_proposer: ProposerFacto
                  edge_steps: int = EDGE_STEPS, batch: int | None = None, revision: int = DEFAULT_PLANNER_REVISION,
                  physics_threads: int = 1, guided: bool = False) -> KinodynamicRRT:
     """The :class:`KinodynamicRRT` that plans the run ``cand`` (its proposer built at the run's RS);
-    ``batch`` None: the planner ``revision``'s own (``planners/params.py``); ``guided``: workspace guidance."""
+    ``batch`` None: the planner ``revision``'s own (``planners/params.py``); ``guided``: workspace
+    guidance, whose sampler integrates with ``GUIDED_EULER_STEPS`` (``planners/params.py``)."""
     proposer = make_proposer(1.0 if cand.rs is None else cand.rs)
     check_proposer(proposer)
+    if guided:
+        proposer = with_euler_steps(proposer, GUIDED_EULER_STEPS)
     return KinodynamicRRT(scenario, proposer, dgb=cand.dgb, seed=cand.seed, edge_steps=edge_steps, batch=batch,
                           revision=revision, physics_threads=physics_threads, guided=guided,
                           record={"agent": agent, "rs": cand.rs, "proposer": proposer_name})

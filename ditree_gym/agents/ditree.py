@@ -53,7 +53,9 @@ def _guided_revision(name: str, revision) -> int:
 class Guided(Baseline):
     """One guided DiTree run (beyond the paper): the same sampler and RRT, revision 2, with targets
     along a workspace lead and the greedy node of least cost-to-go (``KinodynamicRRT(guided=True)``,
-    :mod:`~ditree_gym.planners.guidance`); seed 42, DGB 0.85, RS 1 as the baseline."""
+    :mod:`~ditree_gym.planners.guidance`); seed 42, DGB 0.85, RS 1 as the baseline. Its sampler
+    integrates the flow in ``GUIDED_EULER_STEPS`` (1) Euler steps, the sampler's own being 2
+    (``planners/params.py`` says why), which its runs' proposer identity records."""
 
     name = "guided"
     guided = True

@@ -68,6 +68,17 @@ def problem_scenario(name: str):
     return resolve(name)
 
 
+def arm_identity(arm: str) -> dict:
+    """What a run's identity adds to its config for ``arm``: the guided arms' sampler Euler steps (a guided
+    row planned with other steps is another run, made again); nothing for the others, whose rows keep
+    the identity they were saved with."""
+    if not ARMS[arm].get("guided"):
+        return {}
+    from ditree_gym.planners.params import GUIDED_EULER_STEPS
+
+    return {"guided_euler_steps": GUIDED_EULER_STEPS}
+
+
 def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physics_threads: int) -> dict:
     """One plan in this process (the subprocess of :func:`speed_job`); returns its row."""
     import time
@@ -76,12 +87,21 @@ def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physi
     from ditree_gym.planners.rrt import Budget, KinodynamicRRT
 
     kwargs = {} if arm == "old" else dict(ARMS[arm])
-    proposer = proposer_factory(kwargs.pop("proposer", "flow"))[1](1.0)
+    name = kwargs.pop("proposer", "flow")
     if physics_threads > 1 and arm != "old":  # the old code may not know it (it changes no result)
         kwargs["physics_threads"] = physics_threads
-    # Only this checkout generates the unseen mazes (the old arm never plans them: see main).
-    planner = KinodynamicRRT(scenario if arm == "old" else problem_scenario(scenario), proposer, dgb=dgb, seed=seed,
-                             **kwargs)
+    if kwargs.get("guided"):
+        # The guided agents' own planner builder, so that the arm is what the agent plans (its
+        # sampler's Euler steps included, GUIDED_EULER_STEPS).
+        from ditree_gym.agents.base import RunSpec, make_planner
+
+        kwargs.pop("guided")
+        planner = make_planner(problem_scenario(scenario), RunSpec(seed, dgb, 1.0), proposer_factory(name)[1], "guided",
+                               name, guided=True, **kwargs)
+    else:
+        # Only this checkout generates the unseen mazes (the old arm never plans them: see main).
+        planner = KinodynamicRRT(scenario if arm == "old" else problem_scenario(scenario), proposer_factory(name)[1](1.0),
+                                 dgb=dgb, seed=seed, **kwargs)
     c0, w0 = time.process_time(), time.perf_counter()
     res = planner.plan(Budget(seconds=budget, clock="cpu"))
     s = res.stats
@@ -117,7 +137,7 @@ def speed_job(*, scenario: str, seed: int, arm: str, budget: float, dgb: float, 
     row = json.loads(out.stdout.strip().splitlines()[-1])
     config = {"scenario": scenario, "seed": seed, "arm": arm, "budget": budget, "dgb": dgb,
               "physics_threads": physics_threads, "old_tree": old_tree}
-    return Product(None, {"config": config, "row": row})
+    return Product(None, {"config": config, **arm_identity(arm), "row": row})
 
 
 def _die_with_parent() -> None:
@@ -245,7 +265,7 @@ def main(argv=None) -> int:
                 kw = {"scenario": sc, "seed": seed, "arm": arm, "budget": args.budget, "dgb": args.dgb,
                       "physics_threads": args.physics_threads, "old_tree": old_tree if arm == "old" else None}
                 jobs.append(runner.Job(f"runs/{arm}/{sc}/seed{seed}", "ditree_gym.bench.speed:speed_job", kw,
-                                       {"config": kw}))
+                                       {"config": kw, **arm_identity(arm)}))
     out = Path(args.out)
     rows: list[dict] = []
 

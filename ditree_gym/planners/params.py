@@ -109,6 +109,19 @@ LEAD_LOOKAHEAD: float = 8.0
 #: edges succeed but end farther from the goal would be chosen forever. Not tuned.
 GUIDED_TRIES: int = 3
 
+#: Guided planning: Euler steps of the flow sampler's generation in the guided agents (``guided``,
+#: ``guided-seeds``; :func:`~ditree_gym.planners.proposer.with_euler_steps`, applied by the agents'
+#: planner builder), against the sampler's own 2 (``sampler/params.py``, chosen in closed loop
+#: without a tree, where one step lost corridors: 62% against 73%). With a lead the corridor is the
+#: lead's job, and one step halves each query's network cost; it is also DiTree's own AntMaze setting
+#: (one flow-matching step at planning time). Measured on the 15 scenarios at 60 CPU-s, one
+#: process, median CPU seconds to the first solution and length / bound, 2 steps -> 1 step: seed 42
+#: with ``flow-torch`` 2.73 -> 1.98 and 1.232 -> 1.192; seed 142 with the portable ``flow`` on the
+#: first 10 scenarios, faster on 9 of 10 and shorter on 10 of 10 (Shapes 5.34 -> 3.96 CPU-s, RandLarge3
+#: 6.32 -> 2.22). Executing 4 actions per query instead of 2 was faster again (1.59 CPU-s) but
+#: longer (1.264), and the paper's action horizon stays.
+GUIDED_EULER_STEPS: int = 1
+
 #: Policy MPC (``ditree_gym/planners/mpc.py``, agent ``policy-mpc``): env steps after which an attempt that has
 #: neither reached the goal nor collided or flipped is restarted from the start (250 s of motion).
 #: About twice what the policy needs on the benchmark's longest problem: the flow sampler steered to

@@ -20,6 +20,7 @@ so that a planner seed determines a run completely.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from collections.abc import Callable
@@ -133,6 +134,27 @@ class UniformControlProposer:
 
 
 ProposerFactory = Callable[[float], ActionProposer]
+
+
+def with_euler_steps(proposer: ActionProposer, steps: int) -> ActionProposer:
+    """``proposer`` integrating its flow with ``steps`` Euler steps: a copy whose identity records them.
+
+    A proposer without a flow to integrate (no ``steps`` attribute: uniform controls) is returned as
+    it is. A flow proposer whose identity does not record its Euler steps is refused (ValueError):
+    results made with the copy must not be taken for the original's.
+    """
+    if not hasattr(proposer, "steps"):
+        return proposer
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"Euler steps must be a positive integer, got {steps!r}")
+    ident = getattr(proposer, "identity", None)
+    if not (isinstance(ident, dict) and "euler_steps" in ident):
+        raise ValueError(f"proposer {proposer_name(proposer)}: its identity does not record its Euler steps, so a copy "
+                         f"with {steps} steps could not be told apart from it")
+    copy_ = copy.copy(proposer)
+    copy_.steps = int(steps)
+    copy_.identity = dict(ident, euler_steps=int(steps))
+    return copy_
 
 
 def _uniform_factory(rs: float) -> ActionProposer:
