@@ -14,7 +14,10 @@ Per pool: candidates, best / bound, pool mean / bound, H-Graph / bound (and its 
 before the never-worse rule), gain vs best and vs pool mean (%), bridges verified, fusion CPU
 seconds; then kinodynamic shortcutting (:func:`ditree_gym.hybrid.shortcut`, its default
 configuration) of the best candidate and of the H-Graph result, over the bound: whether a pool
-still leaves H-Graph something that shortcutting one path would not find. Rows are saved to ``<out>/rows/<planner>-<scenario>.json`` and reused while their inputs
+still leaves H-Graph something that shortcutting one path would not find. The bound is the geodesic
+lower bound to the goal *point* (:meth:`~ditree_gym.envs.scenarios.Scenario.geodesic_lower_bound`): a success ends on entering
+the 1.8-unit goal disk, so a ratio may fall below 1 (the peers benchmark divides by the bound to the
+goal region instead). Rows are saved to ``<out>/rows/<planner>-<scenario>.json`` and reused while their inputs
 (the runs' array checksums) and the fusion code (:func:`ditree_gym.hybrid.core.made_with`) are
 unchanged; ``peer_pools.csv``/``.md`` are rewritten at the end.
 """
@@ -107,7 +110,8 @@ def markdown(rows: list[dict], planners: list[str]) -> str:
         return "-" if x is None else f"{x:.{nd}f}"
 
     lines = ["H-Graph over each planner's successful peers-benchmark runs (seeds 42/142/242; pools of 2-3), lengths "
-             "over the geodesic lower bound.", "",
+             "over the geodesic lower bound to the goal point (a success ends on entering the goal disk, so a ratio "
+             "may fall below 1).", "",
              "| planner | scenario | N | best | pool mean | H-Graph (raw) | gain vs best % | gain vs mean % | bridges verified "
              "| shortcut(best) | shortcut(H-Graph) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]

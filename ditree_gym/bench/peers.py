@@ -82,6 +82,8 @@ COLUMNS = ["planner", "scenario", "seed", "success", "status", "time_to_solution
            "budget_s", "clock",
            "iterations", "tree_size", "length", "geodesic_to_goal_region", "length_over_bound", "steps", "env_steps",
            "search_s", "env_steps_per_s", "replay_identical"]
+
+
 def _agent(planner: str, seed: int, proposer: str = "flow"):
     """The agent of ``planner`` at ``seed``; ``proposer``: DiTree's sampler (``flow``, or ``flow-torch``, the
     float32 torch sampler the committed ``results/peers`` runs were planned with)."""

@@ -13,8 +13,9 @@ seconds. The arms:
 * ``rev2``: planner revision 2 (one edge at a time; a node whose edges keep failing is retired,
   ``planners/params.py``);
 * ``rev1-batch1``: revision 1 with one edge in flight (what revision 2 adds beyond that);
-* ``guided``: the guided agent's planner (revision 2 with workspace guidance,
-  :mod:`ditree_gym.planners.guidance`; beyond the paper);
+* ``guided``: the guided agents' planner (revision 2 with workspace guidance,
+  :mod:`ditree_gym.planners.guidance`, the sampler in ``GUIDED_EULER_STEPS`` Euler steps; beyond
+  the paper);
 * ``guided-torch``: the same with the float32 torch sampler (``flow-torch``), whose bits follow the
   CPU: what portability costs the guided planner;
 * ``old`` (with ``--old-tree DIR``): revision 1 run by the code in ``DIR`` (e.g. ``git archive
@@ -34,9 +35,10 @@ Per run: success, CPU and elapsed time to the first solution, CPU time of the se
 atomically) gives per arm the success count, TTS quartiles (an unsolved run counts as never
 solved), env steps per CPU-s of search and per solution.
 
-The worker side (:func:`run_one`) imports only ``ditree_gym.planners.proposer`` and
-``ditree_gym.planners.rrt``, which every checkout has, because the ``old`` arm runs this file as a
-script on another checkout's package.
+The worker side (:func:`run_one`) imports, for the ``old`` arm, only ``ditree_gym.planners.proposer``
+and ``ditree_gym.planners.rrt``, which every checkout has, because that arm runs this file as a
+script on another checkout's package; the guided arms plan with the agents' own planner builder
+(:func:`ditree_gym.agents.base.make_planner`) and the unseen mazes come from this checkout's bench.
 """
 
 from __future__ import annotations
