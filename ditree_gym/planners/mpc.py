@@ -36,7 +36,7 @@ prefix of that same sequence of queries.
 
 Verification. The returned trajectory (a success, or for a failure the valid prefix, of any attempt,
 that ended nearest the goal) is replayed from the start in a fresh full-maze environment
-(:func:`~ditree_gym.envs.planning.replay`): it must reach the goal (a failure: run through) with the
+(:func:`~ditree_gym.planners.rrt.check_replay`, as the RRT's): it must reach the goal (a failure: run through) with the
 planner's states, or :class:`~ditree_gym.planners.rrt.ReplayMismatch` is raised (a bug, never a result).
 """
 
@@ -50,15 +50,14 @@ import numpy as np
 
 from ditree_gym import numerics as nx
 from ditree_gym.envs.dynamics import ACTION_DIM, SNAPSHOT_SPEC, AntDynamics, first_event, run_actions, step_codes
-from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.envs.validity import StateValidity
 from ditree_gym.metrics import path_length
 from ditree_gym.params import ENV_REVISION
-from ditree_gym.planners.params import MPC_TIMEOUT_STEPS, REPLAY_ATOL
+from ditree_gym.planners.params import MPC_TIMEOUT_STEPS
 from ditree_gym.planners.proposer import ActionProposer, check_proposer, proposer_identity, proposer_name
 from ditree_gym.planners.results import PlanResult
-from ditree_gym.planners.rrt import _CLOCK_FUNCS, Budget, ReplayMismatch, check_positive_int, check_seed
+from ditree_gym.planners.rrt import _CLOCK_FUNCS, Budget, check_positive_int, check_replay, check_seed
 from ditree_gym.sampler.query import ProposalQuery
 
 #: What a policy-MPC run records as ``params["planner"]`` and inside its ``proposer_identity``.
@@ -237,7 +236,10 @@ class PolicyMPC:
         success = solution is not None
         out_actions, out_xy, end = solution if success else (best["actions"], best["xy"], best["end"])
         t2 = time.perf_counter()
-        snapshots, identical = self._verify(out_actions, np.vstack([root[None, x0 : x0 + 2], out_xy]), end, success)
+        # The replay must pass through every state's xy and end in the planner's last state (none: no action).
+        snapshots, identical = check_replay(self.scenario, self.seed, out_actions, np.vstack([root[None, x0 : x0 + 2], out_xy]),
+                                            [len(out_actions)] if end is not None else [],
+                                            [end] if end is not None else [], success, who="policy")
         t_replay = time.perf_counter() - t2
 
         start_xy = root[x0 : x0 + 2]
@@ -262,30 +264,3 @@ class PolicyMPC:
             tree_xy=tree_xy, tree_parent=np.array([-1] + [0] * len(attempt_xy), dtype=np.int32),
             tree_edge_xy=edge_xy, tree_edge_offsets=offsets,
         )
-
-    def _verify(self, actions: np.ndarray, planned_xy: np.ndarray, end: np.ndarray | None,
-                success: bool) -> tuple[np.ndarray, bool]:
-        """Replay ``actions`` from the start in a fresh environment; raise unless it ends as planned,
-        through the planner's xy (``planned_xy``, (n + 1, 2)) to its last state ``end`` (None: no
-        action). Returns the replayed snapshots and whether they match bit for bit."""
-        rep = replay(self.scenario, actions)
-        expected = "goal" if success else "running"
-        where = f"{self.scenario.name}, seed {self.seed}, {len(actions)} actions"
-        if rep.status != expected:
-            raise ReplayMismatch(f"{where}: the policy's trajectory replays with status {rep.status!r}, "
-                                 f"expected {expected!r}")
-        if len(rep.snapshots) != len(actions) + 1:
-            raise ReplayMismatch(f"{where}: replay has {len(rep.snapshots)} states for {len(actions)} actions")
-        last = rep.snapshots[-1] if end is None else end
-        if np.array_equal(rep.xy, planned_xy) and np.array_equal(rep.snapshots[-1], last):
-            return rep.snapshots, True
-        diff = max(float(np.max(np.abs(rep.xy - planned_xy))), float(np.max(np.abs(rep.snapshots[-1] - last))))
-        if diff > REPLAY_ATOL:
-            raise ReplayMismatch(f"{where}: the replayed states differ from the policy's by up to {diff:g}")
-        return rep.snapshots, False
-
-
-def plan_mpc(scenario: "Scenario | str", proposer: ActionProposer, budget: "Budget | float | None" = None, *,
-             iterations: int | None = None, seed: int = 42, **kwargs) -> PlanResult:
-    """One-call form: ``PolicyMPC(scenario, proposer, seed=..., **kwargs).plan(budget, iterations)``."""
-    return PolicyMPC(scenario, proposer, seed=seed, **kwargs).plan(budget, iterations)

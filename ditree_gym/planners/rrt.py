@@ -487,27 +487,36 @@ class KinodynamicRRT:
 
     def _verify(self, actions: np.ndarray, planned_xy: np.ndarray, ends: np.ndarray, node_states: list,
                 success: bool) -> tuple[np.ndarray, bool]:
-        """Replay ``actions`` from the start in a fresh environment; raise unless it is the planned trajectory.
+        """Replay ``actions`` from the start; raise unless it is the planned trajectory (:func:`check_replay`)."""
+        return check_replay(self.scenario, self.seed, actions, planned_xy, ends, node_states, success)
 
-        The planner kept each state's xy (``planned_xy``, (n + 1, 2)) and each tree node's full
-        snapshot (``node_states``, the states at indices ``ends``): the replay must match both.
-        Returns the replayed snapshots (the result's states) and whether they match bit for bit.
-        """
-        rep = replay(self.scenario, actions)
-        expected = "goal" if success else "running"
-        where = f"{self.scenario.name}, seed {self.seed}, {len(actions)} actions"
-        if rep.status != expected:
-            raise ReplayMismatch(f"{where}: the planner's trajectory replays with status {rep.status!r}, expected {expected!r}")
-        if len(rep.snapshots) != len(planned_xy):
-            raise ReplayMismatch(f"{where}: replay has {len(rep.snapshots)} states, the planner {len(planned_xy)}")
-        nodes = np.asarray(node_states, dtype=np.float64).reshape(len(ends), rep.snapshots.shape[1])
-        got_xy, got_nodes = rep.xy, rep.snapshots[ends]
-        if np.array_equal(got_xy, planned_xy) and np.array_equal(got_nodes, nodes):
-            return rep.snapshots, True
-        diff = max(float(np.max(np.abs(got_xy - planned_xy))), float(np.max(np.abs(got_nodes - nodes), initial=0.0)))
-        if diff > REPLAY_ATOL:
-            raise ReplayMismatch(f"{where}: replayed states differ from the planner's by up to {diff:g}")
-        return rep.snapshots, False
+
+def check_replay(scenario: Scenario, seed: int, actions: np.ndarray, planned_xy: np.ndarray, ends, node_states,
+                 success: bool, who: str = "planner") -> tuple[np.ndarray, bool]:
+    """Replay ``actions`` (T, 8) from ``scenario``'s start in a fresh environment; raise
+    :class:`ReplayMismatch` unless it is the planned trajectory.
+
+    The planner (``who``, for the messages) kept each state's xy (``planned_xy``, (T + 1, 2), maze
+    units, world) and full snapshots at some of them (``node_states``, the states at step indices
+    ``ends``): the replay must end as planned (the goal for a ``success``, no event otherwise) and
+    match both. Returns the replayed snapshots (the result's states) and whether they match bit for bit.
+    """
+    rep = replay(scenario, actions)
+    expected = "goal" if success else "running"
+    where = f"{scenario.name}, seed {seed}, {len(actions)} actions"
+    if rep.status != expected:
+        raise ReplayMismatch(f"{where}: the {who}'s trajectory replays with status {rep.status!r}, expected {expected!r}")
+    if len(rep.snapshots) != len(planned_xy):
+        raise ReplayMismatch(f"{where}: replay has {len(rep.snapshots)} states, the {who} {len(planned_xy)}")
+    ends = np.asarray(ends, dtype=np.int64)
+    nodes = np.asarray(node_states, dtype=np.float64).reshape(len(ends), rep.snapshots.shape[1])
+    got_xy, got_nodes = rep.xy, rep.snapshots[ends]
+    if np.array_equal(got_xy, planned_xy) and np.array_equal(got_nodes, nodes):
+        return rep.snapshots, True
+    diff = max(float(np.max(np.abs(got_xy - planned_xy))), float(np.max(np.abs(got_nodes - nodes), initial=0.0)))
+    if diff > REPLAY_ATOL:
+        raise ReplayMismatch(f"{where}: replayed states differ from the {who}'s by up to {diff:g}")
+    return rep.snapshots, False
 
 
 def plan_rrt(scenario: "Scenario | str", proposer: ActionProposer, budget: "Budget | float | None" = None, *,
