@@ -43,12 +43,13 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     from ditree_gym._io import write_csv, write_json, write_text
+    from ditree_gym.agents import make_agent
+    from ditree_gym.budget import Budget
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.hybrid import hybridize
-    from ditree_gym.agents import make_agent
     from ditree_gym.planners.results import PlanResult
-    from ditree_gym.planners.rrt import Budget
     from ditree_gym.study.analysis import markdown_table
+    from ditree_gym.study.catalogue import POOLS
 
     scen = get_scenario(args.scenario)
     n_seeds = -(-max(args.sizes) // len(DGBS))
@@ -56,7 +57,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     folder = out / scen.name
     folder.mkdir(parents=True, exist_ok=True)
-    study_folder = Path(args.study) / "factorial" / scen.name
+    study_folder = Path(args.study) / POOLS["factorial"].study / scen.name
     for src in sorted(study_folder.glob("seed*.json")) if study_folder.is_dir() else []:
         for suffix in (".json", ".npz"):  # reused only if its identity matches (the agent checks)
             dst = folder / (src.stem + suffix)
@@ -93,8 +94,8 @@ def _plan_parallel(agent, scen, budget, out: Path, workers: int) -> None:
 
     ``out/<scenario>/<label>``, as the study's folders: the fusion then loads them in-process."""
     from ditree_gym import runner
-    from ditree_gym.study.runner import study_jobs
     from ditree_gym.agents.registry import reuse_plan
+    from ditree_gym.study.planning import study_jobs
 
     def show(done):
         if not done.reused:

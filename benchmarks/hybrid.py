@@ -43,18 +43,16 @@ OPEN_ROOM_WAYPOINTS = {"A": [(-4, 0), (2, 0), (4, 4), (6.5, 4)],
 # ----- pools -----------------------------------------------------------------------------------------
 
 def _drive(scenario, controller, max_steps: int, label: str):
-    """Run ``controller(qpos, qvel, xy) -> action`` from the scenario's start through the true dynamics."""
-    from ditree_gym.envs.dynamics import AntDynamics
-    from ditree_gym.envs.validity import StateValidity
+    """Run ``controller(qpos, qvel, xy) -> action`` from the scenario's start through the Ant's true dynamics."""
     from ditree_gym.hybrid import PoolTrajectory
+    from ditree_gym.robots.base import as_robot
 
-    dyn = AntDynamics()
-    validity = StateValidity(scenario.maze, scenario.goal_xy)
-    layout = dyn.layout
-    s = dyn.initial_snapshot(scenario.start_xy)
+    robot = as_robot(scenario)
+    layout = robot.layout
+    s = robot.start_state()
     states, actions, status = [s], [], "running"
     for _ in range(max_steps):
-        prop = dyn.propagate(s, np.asarray(controller(s[layout.qpos], s[layout.qvel], layout.xy(s)))[None], validity)
+        prop = robot.propagate(s, np.asarray(controller(s[layout.qpos], s[layout.qvel], robot.xy(s)))[None])
         s = prop.snapshots[-1]
         states.append(s)
         actions.append(prop.actions[-1])
@@ -66,10 +64,10 @@ def _drive(scenario, controller, max_steps: int, label: str):
 
 def open_room_pool():
     from ditree_gym.envs.scenarios import make_scenario
-    from ditree_gym.hybrid.bridges import _shipped_expert
+    from ditree_gym.robots.ant import shipped_expert
 
     scenario = make_scenario(OPEN_ROOM, (2, 1), (2, 5), name="OpenRoom")
-    policy = _shipped_expert()
+    policy = shipped_expert()
     pool = []
     for label, waypoints in OPEN_ROOM_WAYPOINTS.items():
         targets = [np.array(w, float) for w in waypoints] + [scenario.goal_xy]
@@ -87,13 +85,13 @@ def open_room_pool():
 def navigator_pool(name: str, runs: int):
     from ditree_gym.datasets.navigator import MazeNavigator
     from ditree_gym.envs.scenarios import get_scenario
-    from ditree_gym.hybrid.bridges import _shipped_expert
+    from ditree_gym.robots.ant import shipped_expert
 
     scenario = get_scenario(name)
     pool = []
     limit = int(4 * scenario.geodesic_lower_bound() / (0.4 * 0.05)) + 200  # a third of walking speed, with slack
     for seed in range(runs):
-        nav = MazeNavigator(scenario.maze, _shipped_expert(), np.random.default_rng(seed))
+        nav = MazeNavigator(scenario.maze, shipped_expert(), np.random.default_rng(seed))
         nav.plan(scenario.start_xy, scenario.goal_cell)
         pool.append(_drive(scenario, lambda q, v, xy, nav=nav: nav.act(q, v, noise=True), limit, f"navigator seed {seed}"))
     return scenario, pool, None

@@ -40,7 +40,7 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     from ditree_gym.agents import make_agent
-    from ditree_gym.planners.rrt import Budget
+    from ditree_gym.budget import Budget
 
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     agent = make_agent("baseline", seed=42, dgb=0.85, rs=args.rs, progress=False)

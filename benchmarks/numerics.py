@@ -71,8 +71,9 @@ def expert_row(repeats: int) -> dict:
 
 
 def plan_rows(scenarios, iterations: int) -> list[dict]:
+    from ditree_gym.budget import Budget
     from ditree_gym.planners.proposer import proposer_factory
-    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+    from ditree_gym.planners.rrt import KinodynamicRRT
 
     rows = []
     for scen in scenarios:

@@ -42,7 +42,6 @@ def row_of(scenario: str, seed: int, proposer: str, res: dict) -> dict:
 
 def write_tables(rows: list[dict], folder: Path, config: dict) -> None:
     from ditree_gym._io import write_csv, write_json
-
     from ditree_gym.bench import table_scenarios
 
     order = table_scenarios()

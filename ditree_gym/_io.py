@@ -136,10 +136,11 @@ def content_sha256(payload: dict) -> str:
 
 def content_check(payload: dict) -> bool | None:
     """Whether a sidecar read back is the one written: True (its recorded content checksum matches),
-    False (it was edited after it was saved), None (it records none: written before sidecars did)."""
-    recorded = payload.get(SIDECAR_SHA256)
-    if recorded is None:
+    False (it was edited after it was saved, or its checksum entry is not a checksum: a ``null``
+    there switches nothing off), None (it has no such entry: written before sidecars did)."""
+    if SIDECAR_SHA256 not in payload:
         return None
+    recorded = payload[SIDECAR_SHA256]
     return isinstance(recorded, str) and recorded == content_sha256(payload)
 
 
@@ -178,21 +179,19 @@ def npz_bytes(arrays: dict) -> bytes:
     return buf.getvalue()
 
 
-def write_pair(npz, arrays: "dict | bytes | None", sidecar, meta_of) -> tuple[Path | None, Path]:
-    """Write ``arrays`` to ``npz`` and the JSON object ``meta_of(sha256 of the npz)`` to ``sidecar``, as a pair.
+def write_pair(npz, data: bytes | None, sidecar, meta: dict) -> tuple[Path | None, Path]:
+    """Write the npz bytes ``data`` to ``npz`` and the JSON object ``meta`` to ``sidecar``, as a pair.
 
-    The one writer of every result, fused result and runner product. ``arrays``: a dict of arrays
-    (encoded by :func:`npz_bytes`), the bytes :func:`npz_bytes` already made (a worker encodes, the
-    driver writes), or None for a JSON-only product (``meta_of(None)``; an older npz beside it is
-    removed). Both files are written in full to temporaries first; only then the old sidecar (if
-    any) is removed, the npz renamed into place and the sidecar last. A failure while writing (a
-    full disk, a read-only folder) leaves the previous pair as it was and no temporary: a
-    :class:`SaveError` naming the file. A sidecar on disk thus always has its own arrays beside it;
-    a lone npz is an interrupted save, which readers name. The sidecar records its content checksum
-    (:data:`SIDECAR_SHA256`). Returns ``(npz or None, sidecar)``.
+    The pair primitive under the store's one writer (:func:`ditree_gym.store.write`, which encodes
+    the arrays with :func:`npz_bytes` and fills in the sidecar's arrays record). ``data`` None: a
+    JSON-only product (an older npz beside it is removed). Both files are written in full to
+    temporaries first; only then the old sidecar (if any) is removed, the npz renamed into place and
+    the sidecar last. A failure while writing (a full disk, a read-only folder) leaves the previous
+    pair as it was and no temporary: a :class:`SaveError` naming the file. A sidecar on disk thus
+    always has its own arrays beside it; a lone npz is an interrupted save, which readers name. The
+    sidecar records its content checksum (:data:`SIDECAR_SHA256`). Returns ``(npz or None, sidecar)``.
     """
     npz, sidecar = Path(npz), Path(sidecar)
-    data = npz_bytes(arrays) if isinstance(arrays, dict) else arrays
     temps: list[Path] = []
     try:
         sidecar.parent.mkdir(parents=True, exist_ok=True)
@@ -203,7 +202,7 @@ def write_pair(npz, arrays: "dict | bytes | None", sidecar, meta_of) -> tuple[Pa
             tmp_npz.write_bytes(data)
         tmp_json = _temp_beside(sidecar)
         temps.append(tmp_json)
-        meta = json_safe(meta_of(None if data is None else hashlib.sha256(data).hexdigest()))
+        meta = json_safe(meta)
         meta.pop(SIDECAR_SHA256, None)
         meta[SIDECAR_SHA256] = content_sha256(meta)
         tmp_json.write_text(json.dumps(meta, indent=2, allow_nan=False) + "\n")
@@ -261,13 +260,6 @@ def check_out_folder(out, what: str = "output folder") -> Path:
     except OSError as err:
         raise ValueError(f"the {what} {str(folder)!r} cannot be written ({err.strerror or err})") from None
     return folder
-
-
-def with_extension(stem, extension: str) -> Path:
-    """``stem`` + ``extension`` as a path. Unlike ``Path.with_suffix`` it keeps dots in the stem,
-    which result labels have (``seed42-dgb0.15-rs1`` + ``.npz``, not ``seed42-dgb0.npz``)."""
-    stem = Path(stem)
-    return stem.with_name(stem.name + extension)
 
 
 def write_csv(path, rows: list[dict], columns: list[str] | None = None) -> Path:

@@ -27,6 +27,7 @@ import numpy as np
 
 from ditree_gym._io import read_json_object, write_json
 from ditree_gym.numerics import platform_record
+from ditree_gym.study.catalogue import DEFAULT_ROOT, MANIFEST, POOLS
 
 TABLE = Path(__file__).resolve().parent.parent / "results" / "digests" / "digests.json"
 FORMAT = "ditree-gym-digests-v1"
@@ -40,7 +41,7 @@ PLAN_SEED, PLAN_DGB, PLAN_ITERATIONS = 42, 0.85, 24
 #: successful candidate replayed from its compact file): a corridor, free-standing shapes and boxes,
 #: each fused in 15-25 CPU-seconds.
 FUSIONS = ("Narrow", "Shapes2", "Boxes2")
-POOL_ROOT = Path(__file__).resolve().parent.parent / "results" / "study" / "factorial"
+POOL_ROOT = Path(__file__).resolve().parent.parent / DEFAULT_ROOT / POOLS["factorial"].study
 
 
 def actions_digest(actions: np.ndarray) -> str:
@@ -67,8 +68,9 @@ class Entry:
 
 def make_plan(scenario: str) -> Entry:
     """The short plan of ``scenario`` (portable flow sampler, seed 42, DGB 0.85, 24 edges), digested."""
+    from ditree_gym.budget import Budget
     from ditree_gym.planners.proposer import proposer_factory
-    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+    from ditree_gym.planners.rrt import KinodynamicRRT
 
     proposer = proposer_factory("flow")[1](1.0)
     res = KinodynamicRRT(scenario, proposer, dgb=PLAN_DGB, seed=PLAN_SEED).plan(Budget(iterations=PLAN_ITERATIONS, clock="cpu"))
@@ -89,7 +91,7 @@ def make_fusion(scenario: str, root: Path = POOL_ROOT) -> Entry:
     from ditree_gym.planners.results import PlanResult
 
     folder = Path(root) / scenario
-    manifest = read_json_object(Path(root) / "study.json", "study manifest")
+    manifest = read_json_object(Path(root) / MANIFEST, "study manifest")
     cands = [PlanResult.load(folder / label, scenario=scenario) for label in manifest["candidates"]]
     res = hybridize([c for c in cands if c.success], scenario)
     return Entry("fusion", scenario, actions_digest(res.actions), len(res.actions), round(float(res.length), 9))

@@ -10,6 +10,10 @@ environment's own cameras (``render_mode="rgb_array"``, ``camera="top"|"follow"`
 ditree_gym`` sets when no display is configured and the variable is unset. Figures draw the maze
 from its map, in the style of the paper's: walls dark, start green, goal red with its success
 radius, candidate trajectories thin in colour and a highlighted one bold.
+
+Every function that writes a video takes ``progress``, its progress bar (frames rendered so far, to
+stderr): None (default) shows it when stderr is a terminal, True always, False never
+(``ditree-gym ... --no-progress`` passes False).
 """
 
 from __future__ import annotations
@@ -26,10 +30,6 @@ from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.params import CONTROL_DT
 
 VIDEO_FPS = round(1 / CONTROL_DT)  # real time: one frame per env step
-
-#: Progress bars while a video is written (frames rendered so far, to stderr): None (default) shows
-#: them when stderr is a terminal, True always, False never. ``ditree-gym ... --no-progress`` sets False.
-PROGRESS: bool | None = None
 
 
 def render_snapshots(env, snapshots, every: int = 1) -> list[np.ndarray]:
@@ -55,12 +55,14 @@ def render_snapshots(env, snapshots, every: int = 1) -> list[np.ndarray]:
         base.set_snapshot(saved)
 
 
-def _with_progress(frames: Iterable[np.ndarray], total: int | None, desc: str) -> Iterator[np.ndarray]:
-    """``frames`` passed through, with a progress bar (see :data:`PROGRESS`)."""
+def _with_progress(frames: Iterable[np.ndarray], total: int | None, desc: str,
+                   progress: bool | None = None) -> Iterator[np.ndarray]:
+    """``frames`` passed through, with a progress bar: ``progress`` None (a bar when stderr is a
+    terminal, as tqdm's ``disable=None``), True (always) or False (none)."""
     from tqdm.auto import tqdm
 
     with tqdm(total=total, desc=desc, unit="frame", leave=False,
-              disable=None if PROGRESS is None else not PROGRESS) as bar:
+              disable=None if progress is None else not progress) as bar:
         for frame in frames:
             yield frame
             bar.update(1)
@@ -89,15 +91,17 @@ def check_video_path(path) -> Path:
     return path
 
 
-def write_video(path, frames: Iterable[np.ndarray], fps: float = VIDEO_FPS, *, total: int | None = None) -> Path:
+def write_video(path, frames: Iterable[np.ndarray], fps: float = VIDEO_FPS, *, total: int | None = None,
+                progress: bool | None = None) -> Path:
     """Write RGB frames, each (H, W, 3) uint8, to ``path``: an mp4 (H.264 via imageio-ffmpeg, frames
     streamed, sides padded to multiples of 8) or, for a ``.gif`` suffix, an animated gif (looping).
     Atomic: no partial file on failure. A progress bar counts the frames (of ``total``, if given;
-    see :data:`PROGRESS`). A path :func:`check_video_path` refuses is refused before any frame is rendered."""
+    ``progress``: None, a bar when stderr is a terminal; True, always; False, none). A path
+    :func:`check_video_path` refuses is refused before any frame is rendered."""
     import imageio.v2 as imageio
 
     path = check_video_path(path)
-    it = iter(_with_progress(frames, total, f"video {path.name}"))
+    it = iter(_with_progress(frames, total, f"video {path.name}", progress))
     first = next(it, None)
     if first is None:
         raise ValueError("no frames to write")
@@ -117,15 +121,17 @@ def write_video(path, frames: Iterable[np.ndarray], fps: float = VIDEO_FPS, *, t
 
 
 def write_rollout_video(path, scenario: "Scenario | str", snapshots, camera: str = "overview", every: int = 1,
-                        width: int = 480, height: int = 480, agent: str | None = None) -> Path:
+                        width: int = 480, height: int = 480, agent: str | None = None, *,
+                        progress: bool | None = None) -> Path:
     """Render ``snapshots`` (T, S) of ``scenario`` into a video at ``path`` (.mp4 or .gif).
 
     ``camera="overview"`` (default): :func:`write_plan_video`'s frames (whole maze with trail and
     marked ant beside the follow view, title line with ``agent``), ``height`` px per view (``width``
     is then unused). ``"top"`` or ``"follow"``: the environment's own camera, ``width`` x ``height``.
+    ``progress``: the progress bar, as :func:`write_video`'s.
     """
     if camera == "overview":
-        return write_plan_video(path, scenario, snapshots, agent=agent, every=every, height=height)
+        return write_plan_video(path, scenario, snapshots, agent=agent, every=every, height=height, progress=progress)
     from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
 
     snaps = np.asarray(snapshots, dtype=np.float64)
@@ -141,17 +147,18 @@ def write_rollout_video(path, scenario: "Scenario | str", snapshots, camera: str
                 env.set_snapshot(s)
                 yield env.render()
 
-        return write_video(path, frames(), fps=VIDEO_FPS / max(1, int(every)), total=len(shown))
+        return write_video(path, frames(), fps=VIDEO_FPS / max(1, int(every)), total=len(shown), progress=progress)
     finally:
         env.close()
 
 
 def write_actions_video(path, scenario: "Scenario | str", actions, camera: str = "overview", every: int = 1,
-                        width: int = 480, height: int = 480) -> Path:
+                        width: int = 480, height: int = 480, *, progress: bool | None = None) -> Path:
     """Replay ``actions`` (T, 8) from the scenario's start in a fresh environment and write the video."""
     from ditree_gym.envs.planning import replay
 
-    return write_rollout_video(path, scenario, replay(scenario, actions).snapshots, camera, every, width, height)
+    return write_rollout_video(path, scenario, replay(scenario, actions).snapshots, camera, every, width, height,
+                               progress=progress)
 
 
 def plot_maze(ax, scenario: Scenario, show_cells: bool = False) -> None:
@@ -668,12 +675,12 @@ def plan_frames(scenario, snapshots, agent: str | None = None, every: int = VIDE
 
 
 def write_plan_video(path, scenario, snapshots, agent: str | None = None, every: int = VIDEO_EVERY,
-                     height: int = VIDEO_HEIGHT, follow: bool = True) -> Path:
+                     height: int = VIDEO_HEIGHT, follow: bool = True, *, progress: bool | None = None) -> Path:
     """The video of one trajectory (``snapshots`` (T, S)) at ``path`` (.mp4 or .gif): whole maze with
     the growing trail beside the follow view, title with scenario, ``agent``, time and length.
-    Plays ``every`` x real time."""
+    Plays ``every`` x real time. ``progress``: the progress bar, as :func:`write_video`'s."""
     return write_video(path, plan_frames(scenario, snapshots, agent, every, height, follow),
-                       fps=VIDEO_FPS, total=len(_frame_indices(len(snapshots), every)))
+                       fps=VIDEO_FPS, total=len(_frame_indices(len(snapshots), every)), progress=progress)
 
 
 def bridge_steps(route) -> list[int]:
@@ -722,10 +729,11 @@ def hybrid_frames(scenario, result, candidates=(), agent: str = "H-Graph", every
 
 
 def write_hybrid_video(path, scenario, result, candidates=(), agent: str = "H-Graph", every: int = VIDEO_EVERY,
-                       height: int = VIDEO_HEIGHT, follow: bool = True) -> Path:
-    """The H-Graph video of ``result`` (a HybridResult) at ``path`` (.mp4 or .gif); see :func:`hybrid_frames`."""
+                       height: int = VIDEO_HEIGHT, follow: bool = True, *, progress: bool | None = None) -> Path:
+    """The H-Graph video of ``result`` (a HybridResult) at ``path`` (.mp4 or .gif); see :func:`hybrid_frames`.
+    ``progress``: the progress bar, as :func:`write_video`'s."""
     return write_video(path, hybrid_frames(scenario, result, candidates, agent, every, height, follow), fps=VIDEO_FPS,
-                       total=len(_frame_indices(len(result.snapshots), every)))
+                       total=len(_frame_indices(len(result.snapshots), every)), progress=progress)
 
 
 def comparison_frames(scenario, trajectories: Mapping[str, np.ndarray], every: int = VIDEO_EVERY,
@@ -763,7 +771,10 @@ def comparison_frames(scenario, trajectories: Mapping[str, np.ndarray], every: i
 
 
 def write_comparison_video(path, scenario, trajectories: Mapping[str, np.ndarray], every: int = VIDEO_EVERY,
-                           height: int = COMPARE_HEIGHT, columns: int | None = None) -> Path:
-    """The comparison video (see :func:`comparison_frames`) at ``path`` (.mp4 or .gif)."""
+                           height: int = COMPARE_HEIGHT, columns: int | None = None, *,
+                           progress: bool | None = None) -> Path:
+    """The comparison video (see :func:`comparison_frames`) at ``path`` (.mp4 or .gif). ``progress``:
+    the progress bar, as :func:`write_video`'s."""
     return write_video(path, comparison_frames(scenario, trajectories, every, height, columns), fps=VIDEO_FPS,
-                       total=len(_frame_indices(max((len(v) for v in trajectories.values()), default=1), every)))
+                       total=len(_frame_indices(max((len(v) for v in trajectories.values()), default=1), every)),
+                       progress=progress)

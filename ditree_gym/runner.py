@@ -8,12 +8,13 @@ as a benchmark row) and its JSON sidecar.
 
 :func:`run` yields a :class:`Done` for every job: first those already saved and reusable (read from
 disk, nothing started for them), then each new one as it finishes. The **driver alone writes the
-output folder**: a worker encodes its product (the npz bytes, :func:`npz_bytes`) and sends it back,
-and the driver writes ``<out>/<key>.npz`` and ``<out>/<key>.json`` atomically as a pair
-(:func:`write_product`) before it yields. A worker never needs to see the output folder, so a Ray
-cluster needs no shared storage, and every backend writes the same bytes: the npz is encoded
-deterministically (fixed zip timestamps), so equal arrays give equal files and equal checksums,
-whatever the backend, the number of workers or the hour. A run stopped at any moment (Ctrl-C,
+output folder**: a worker encodes its product (the npz bytes and the sidecar,
+:func:`ditree_gym.store.encode`) and sends it back, and the driver writes ``<out>/<key>.npz`` and
+``<out>/<key>.json`` atomically as a pair (:func:`ditree_gym.store.write_encoded`) before it
+yields. A worker never needs to see the output folder, so a Ray cluster needs no shared storage,
+and every backend writes the same bytes: the npz is encoded deterministically (fixed zip
+timestamps), so equal arrays give equal files and equal checksums, whatever the backend, the number
+of workers or the hour. A run stopped at any moment (Ctrl-C,
 SIGTERM, a killed worker or node) loses at most the jobs in flight; a rerun resumes.
 
 Backends:
@@ -36,23 +37,25 @@ node fetches each once), or handed once to each local worker process; a job read
 :func:`shared`, which caches per process by SHA-256 (and by loader), so each worker process loads
 a blob once however many jobs it runs.
 
-Resume, one rule for every saved product (:func:`saved`): a job is done when its sidecar loads as
-strict JSON, its recorded content checksum holds (a sidecar without one, written before sidecars
-had it, is accepted), the npz it records is there with the recorded SHA-256, and the sidecar
-matches the job's ``identity`` (a nested subset: every key the identity names has that value in
-the sidecar; a ``None`` also matches an absent key). A damaged product is named in a warning and
-made again; a product of another identity is refused (:class:`ProductClash`, before anything runs)
-with ``stale="refuse"`` (results: never overwrite another run's), or made again with
-``stale="redo"`` (derived rows whose identity records their inputs). A caller with a stricter rule
-passes ``reuse=``. Before anything runs, every job's state is decided, the output folder is checked
-writable and the temporaries of killed writes are removed.
+Resume: the store's one reuse rule (:func:`ditree_gym.store.reuse`) decides every job before anything
+runs. A job is done when its product is saved intact (the sidecar strict JSON with its content
+checksum, the npz it records there with that SHA-256 and those shapes) and its sidecar matches the
+job's ``identity`` (a nested subset: every key the identity names has that value in the sidecar; a
+``None`` also matches an absent key; ``exact``: see :func:`~ditree_gym.store.mismatch`). A damaged
+product is named in a warning and made again; a product of another identity is refused
+(:class:`~ditree_gym.store.ProductClash`, before anything runs) with ``stale="refuse"`` (results:
+never overwrite another run's), or made again with ``stale="redo"`` (derived rows whose identity
+records their inputs). A caller with a stricter rule passes ``reuse=``. Before anything runs, every
+job's state is decided, the output folder is checked writable and the temporaries of killed writes
+are removed. The runner schedules; what a saved product is, and how it is written and read, is the
+store's (:mod:`ditree_gym.store`).
 
 Progress: a tqdm bar (``progress``: True, False, or None for "only on a terminal") and one line per
 finished job appended to ``<out>/progress.jsonl`` (time, key, wall seconds, worker, and what
 ``describe(job, sidecar)`` adds).
 
-This module imports only the standard library, numpy and ``ditree_gym._io`` (tqdm, ray and torch
-lazily), so every floor of the package can use it; it knows nothing of agents or planners.
+This module imports only the standard library, ``ditree_gym._io`` and ``ditree_gym.store`` (tqdm, ray
+and torch lazily), so every floor of the package can use it; it knows nothing of agents or planners.
 """
 
 from __future__ import annotations
@@ -72,10 +75,9 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import NamedTuple
 
-import numpy as np
-
-from ditree_gym._io import (SIDECAR_SHA256, check_out_folder, content_check, content_sha256, json_safe, npz_bytes,
-                            read_json_object, remove_temp_files, sha256_file, with_extension, write_pair)
+from ditree_gym import store
+from ditree_gym._io import SIDECAR_SHA256, check_out_folder, content_sha256, json_safe, remove_temp_files
+from ditree_gym.store import Encoded, ProductClash  # noqa: F401  (ProductClash: runner.ProductClash, as before the store)
 
 BACKENDS = ("local", "ray")
 #: How many times a local pool whose worker died (SIGKILL, the out-of-memory killer) is replaced by a
@@ -93,10 +95,6 @@ class RunnerError(ValueError):
     """Jobs that cannot run as asked (bad settings, an unreachable cluster) or that could not be finished."""
 
 
-class ProductClash(RunnerError):
-    """An output folder holding, under a job's key, the product of another job (another identity)."""
-
-
 @dataclass(frozen=True)
 class Job:
     """One product to make: plain values, so that it pickles to any worker.
@@ -104,7 +102,7 @@ class Job:
     ``key``: the product's stem relative to the output folder (POSIX, no ``..``, no part starting
     with a dot, which marks temporaries); ``fn``: ``"module:function"`` called as ``fn(**kwargs)``
     in a worker, returning a :class:`Product`; ``identity``: what the saved sidecar must hold for
-    the product to be reused (see :func:`saved`), and what the new product's sidecar must hold too.
+    the product to be reused (:func:`ditree_gym.store.reuse`), and what the new product's sidecar must hold too.
     """
 
     key: str
@@ -116,9 +114,9 @@ class Job:
 class Product(NamedTuple):
     """What a job makes: ``arrays`` (the npz's content; None for a JSON-only product) and ``sidecar``.
 
-    The sidecar's ``"arrays"`` entry belongs to the writer: it records the npz's ``file``, ``sha256``
-    and ``shapes`` (a product may put its own keys there too, e.g. ``compact``), and the content
-    checksum (:data:`~ditree_gym._io.SIDECAR_SHA256`) is added on writing.
+    The sidecar's ``"arrays"`` entry belongs to the writer (:func:`ditree_gym.store.encode`): it
+    records the npz's ``file``, ``sha256`` and ``shapes`` (a product may put its own keys there too,
+    e.g. ``compact``), and the content checksum (:data:`~ditree_gym._io.SIDECAR_SHA256`) is added on writing.
     """
 
     arrays: dict | None
@@ -137,125 +135,14 @@ class Done:
     info: dict = field(default_factory=dict)
 
 
-# ----- writing a product ----------------------------------------------------------------------------
+# ----- encoding a product -----------------------------------------------------------------------------
 
-class _Encoded(NamedTuple):
-    """A product ready to write: the npz's bytes (None: JSON only) and the sidecar, JSON-safe."""
-
-    data: bytes | None
-    sidecar: dict
-
-
-def _encode(product, stem_name: str) -> _Encoded:
+def _encode(product, stem_name: str) -> Encoded:
+    """A job's product checked and encoded for the driver to write (:func:`ditree_gym.store.encode`)."""
     if not (isinstance(product, tuple) and len(product) == 2 and isinstance(product[1], dict)
             and (product[0] is None or isinstance(product[0], dict))):
         raise TypeError(f"a job must return a Product(arrays: dict | None, sidecar: dict), got {type(product).__name__}")
-    arrays, sidecar = product
-    sidecar = json_safe(dict(sidecar))
-    sidecar.pop(SIDECAR_SHA256, None)
-    if arrays is None:
-        return _Encoded(None, sidecar)
-    data = npz_bytes(arrays)
-    own = sidecar.get("arrays", {})
-    if not isinstance(own, dict):
-        raise TypeError(f"a product's sidecar 'arrays' entry is the writer's record of its npz, got {own!r}")
-    sidecar["arrays"] = {**own, "file": stem_name + ".npz", "sha256": hashlib.sha256(data).hexdigest(),
-                         "shapes": {k: list(np.shape(v)) for k, v in arrays.items()}}
-    return _Encoded(data, sidecar)
-
-
-def _write_encoded(stem: Path, enc: _Encoded) -> tuple[Path | None, Path]:
-    """The project's one pair writer (:func:`~ditree_gym._io.write_pair`), from the bytes a worker encoded."""
-    return write_pair(with_extension(stem, ".npz"), enc.data, with_extension(stem, ".json"), lambda _sha: enc.sidecar)
-
-
-def write_product(stem, product: Product) -> tuple[Path | None, Path]:
-    """Write ``product`` to ``stem.npz`` (unless it is JSON-only) and ``stem.json``, atomically, as a pair.
-
-    The same bytes whoever calls it: the npz by :func:`npz_bytes`, the sidecar as indented strict
-    JSON with the npz's record and its content checksum. A failure leaves the previous pair as it was
-    (a :class:`~ditree_gym._io.SaveError`). Returns ``(npz or None, json)``.
-    """
-    stem = Path(stem)
-    return _write_encoded(stem, _encode(product, stem.name))
-
-
-# ----- the reuse rule --------------------------------------------------------------------------------
-
-def _plain(value):
-    return json.loads(json.dumps(json_safe(value)))
-
-
-def identity_mismatch(identity: dict, sidecar: dict, prefix: str = "", *, exact: bool = False) -> dict:
-    """``{dotted key: (saved, wanted)}`` wherever ``sidecar`` does not hold what ``identity`` names.
-
-    A nested subset match, on values as JSON stores them: a dict in ``identity`` is matched key by
-    key, a ``None`` also matches a key the sidecar lacks, any other value must be equal. With
-    ``exact``, a value under one of the identity's keys must be equal whole, a dict included (a row
-    made from the checksums of more inputs than asked is then another row)."""
-    wanted, saved = _plain(identity), sidecar if isinstance(sidecar, dict) else {}
-    differ = {}
-    for k, v in wanted.items():
-        name = f"{prefix}{k}"
-        have = saved.get(k)
-        if isinstance(v, dict) and isinstance(have, dict) and not exact:
-            differ.update(identity_mismatch(v, have, name + "."))
-        elif v != have:
-            differ[name] = (have, v)
-    return differ
-
-
-def _describe(differ: dict) -> str:
-    def short(v):
-        text = repr(v)
-        return text if len(text) <= 60 else text[:57] + "..."
-
-    return "; ".join(f"{k}: saved {short(a)}, now {short(b)}" for k, (a, b) in differ.items())
-
-
-def saved(stem, job: "Job | dict", *, stale: str = "refuse", exact: bool = False) -> dict | None:
-    """The sidecar saved at ``stem`` when it is ``job``'s product (or has the ``identity`` dict given
-    instead of a job), intact; else None (make it).
-
-    Intact: the sidecar is strict JSON, its content checksum holds (none recorded: accepted, written
-    before sidecars had one), the npz its ``arrays`` entry records is there with that SHA-256. A
-    damaged product is named in a warning (None: it is made again). Of another identity
-    (:func:`identity_mismatch`): a :class:`ProductClash` with ``stale="refuse"``, None with
-    ``stale="redo"``; ``exact``: see :func:`identity_mismatch`. The one reuse rule of the runner;
-    reading only the sidecar and hashing the npz.
-    """
-    stem = Path(stem)
-    npz, js = with_extension(stem, ".npz"), with_extension(stem, ".json")
-    if not js.is_file():
-        if npz.is_file():
-            warnings.warn(f"{npz} has no {js.name} beside it: an interrupted save (the sidecar is written last); "
-                          f"it will be made again", stacklevel=2)
-        return None
-    try:
-        meta = read_json_object(js, "product sidecar")
-    except ValueError as err:
-        warnings.warn(f"{err}; it will be made again", stacklevel=2)
-        return None
-    if content_check(meta) is False:
-        warnings.warn(f"{js}: edited after it was saved (its content checksum differs); it will be made again",
-                      stacklevel=2)
-        return None
-    record = meta.get("arrays")
-    if isinstance(record, dict) and isinstance(record.get("sha256"), str):
-        if not npz.is_file():
-            warnings.warn(f"{js} records {npz.name}, which is missing; it will be made again", stacklevel=2)
-            return None
-        if sha256_file(npz) != record["sha256"]:
-            warnings.warn(f"{npz} is not the array file {js.name} was saved with (checksum differs); it will be "
-                          f"made again", stacklevel=2)
-            return None
-    differ = identity_mismatch(job.identity if isinstance(job, Job) else job, meta, exact=exact)
-    if differ:
-        if stale == "redo":
-            return None
-        raise ProductClash(f"{js} is another job's product ({_describe(differ)}); use another output folder or "
-                           f"remove it")
-    return meta
+    return store.encode(product[0], product[1], stem_name)
 
 
 # ----- shared blobs and the worker side ---------------------------------------------------------------
@@ -339,7 +226,7 @@ def _one_thread_env() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
-def _execute(job: Job, sources: dict | None = None) -> tuple[_Encoded, dict]:
+def _execute(job: Job, sources: dict | None = None) -> tuple[Encoded, dict]:
     """Run one job in this process: its encoded product and where it ran. (Workers and in-process.)"""
     if sources is not None:
         _SOURCES.clear()
@@ -375,7 +262,7 @@ def _worker_init(sources: dict) -> None:
     _SOURCES.update(sources)
 
 
-def _ray_execute(job: Job, sources: dict) -> tuple[_Encoded, dict]:
+def _ray_execute(job: Job, sources: dict) -> tuple[Encoded, dict]:
     _one_thread_env()
     return _execute(job, sources)
 
@@ -399,7 +286,7 @@ def _stop_workers(pool) -> None:
             proc.terminate()
 
 
-def _run_local(jobs: list[Job], workers: int, sources: dict) -> Iterator[tuple[Job, _Encoded, dict]]:
+def _run_local(jobs: list[Job], workers: int, sources: dict) -> Iterator[tuple[Job, Encoded, dict]]:
     if not jobs:
         return
     if workers == 1:
@@ -546,7 +433,7 @@ def check_ray(address: str | None, timeout: float = 5.0) -> None:
 
 
 def _run_ray(jobs: list[Job], workers: int, address: str | None,
-             sources: dict) -> Iterator[tuple[Job, _Encoded, dict]]:
+             sources: dict) -> Iterator[tuple[Job, Encoded, dict]]:
     import ray
     from ray.exceptions import RayError, RayTaskError
 
@@ -638,7 +525,7 @@ def check_settings(jobs: list[Job], workers, backend: str, address) -> None:
 
 def run(jobs: Iterable[Job], out, *, workers: int = 1, backend: str = "local", address: str | None = None,
         shared: dict | None = None, reuse: Callable[[Path, Job], dict | None] | None = None,
-        stale: str = "refuse", progress: bool | None = True, desc: str = "jobs",
+        stale: str = "refuse", exact: int = 0, progress: bool | None = True, desc: str = "jobs",
         log: str | None = PROGRESS_LOG, describe: Callable[[Job, dict], dict] | None = None) -> Iterator[Done]:
     """Make every job's product under ``out`` (unless it is saved and reusable); yield a :class:`Done` for each.
 
@@ -647,7 +534,7 @@ def run(jobs: Iterable[Job], out, *, workers: int = 1, backend: str = "local", a
     (``local``) or the CPUs of a local Ray instance; ``backend``: ``"local"`` or ``"ray"``
     (``address``: a running cluster). ``shared``: name -> bytes or file path, read with
     :func:`shared` in the jobs. ``reuse(stem, job)``: the saved sidecar when reusable, else None
-    (default :func:`saved` with ``stale``). ``progress``: the tqdm bar (None: only on a terminal);
+    (default: the store's rule, :func:`ditree_gym.store.reuse`, with ``stale`` and ``exact``). ``progress``: the tqdm bar (None: only on a terminal);
     ``log``: the progress log's name in ``out`` (None: none); ``describe(job, sidecar)``: fields
     added to its line and the bar.
 
@@ -666,13 +553,18 @@ def run(jobs: Iterable[Job], out, *, workers: int = 1, backend: str = "local", a
         raise RunnerError(str(err)) from None
     for parent in sorted({(folder / job.key).parent for job in jobs}):
         remove_temp_files(parent)  # one writer per folder at a time: a killed write's leftovers
-    rule = reuse if reuse is not None else (lambda stem, job: saved(stem, job, stale=stale))
+    rule = reuse if reuse is not None else (lambda stem, job: _saved_sidecar(stem, job, stale, exact))
     before, todo = [], []
     for job in jobs:
         meta = rule(folder / job.key, job)
         (todo.append(job) if meta is None else before.append(Done(job, meta, True)))
     sources = _read_shared(shared)
     return _stream(folder, before, todo, workers, backend, address, sources, progress, desc, log, describe)
+
+
+def _saved_sidecar(stem: Path, job: Job, stale: str, exact: int) -> dict | None:
+    saved = store.reuse(stem, job.identity, stale=stale, exact=exact)
+    return None if saved is None else saved.sidecar
 
 
 def _stream(folder, before, todo, workers, backend, address, sources, progress, desc, log, describe):
@@ -687,11 +579,11 @@ def _stream(folder, before, todo, workers, backend, address, sources, progress, 
                disable=(None if progress is None else not progress), smoothing=0.05)
     try:
         for job, enc, info in stream:
-            differ = identity_mismatch(job.identity, enc.sidecar)
+            differ = store.mismatch(job.identity, enc.sidecar)
             if differ:
                 raise RunnerError(f"job {job.key!r} ({job.fn}) made a product that does not record its identity "
-                                  f"({_describe(differ)}): it would never be reused; fix the job function")
-            _write_encoded(folder / job.key, enc)
+                                  f"({store.describe(differ)}): it would never be reused; fix the job function")
+            store.write_encoded(folder / job.key, enc)
             extra = json_safe(describe(job, enc.sidecar)) if describe is not None else {}
             if log:
                 line = {"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "key": job.key, "wall_s": info["wall_s"],

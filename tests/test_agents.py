@@ -233,7 +233,8 @@ def test_plan_command_pool_and_errors(tmp_path, capsys):
 def test_the_planner_revision_is_an_agent_setting_and_part_of_each_runs_identity(tmp_path):
     """Revision 2 (one edge at a time, planners/params.py) is opt-in: an agent records it, its runs
     are other runs than revision 1's (never reused for them), and OMPL agents' jobs ignore it."""
-    from ditree_gym.agents.registry import plan_job
+    from ditree_gym.agents.registry import plan_job, plan_job_of
+    from ditree_gym.envs import get_scenario
     from ditree_gym.planners import Budget
 
     tiny = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
@@ -249,5 +250,48 @@ def test_the_planner_revision_is_an_agent_setting_and_part_of_each_runs_identity
     with pytest.raises(ValueError, match="revision must be one of"):
         make_agent("baseline", revision=3)
     agent = make_agent("ompl-rrt")
-    kwargs = agent.job_kwargs("Narrow", agent.candidates()[0], Budget(None, 5, "cpu"))
-    assert kwargs["revision"] == 1 and plan_job(**kwargs)[1]["params"]["agent"] == "ompl-rrt"
+    job = plan_job_of(agent, get_scenario("Narrow"), agent.candidates()[0], Budget(None, 5, "cpu"), "Narrow/x")
+    assert job.identity["params"]["planner_revision"] is None and plan_job(**job.kwargs)[1]["params"]["agent"] == "ompl-rrt"
+
+
+@pytest.mark.parametrize("name, overrides, attribute, value", [
+    ("ompl-syclop-rrt", {"decomposition": "single"}, "decomposition", "single"),
+    ("ompl-kpiece", {}, "planner", "KPIECE1"),
+    ("policy-mpc", {"timeout_steps": 77, "proposer": "uniform"}, "timeout_steps", 77),
+    ("baseline", {"physics_threads": 2, "proposer": "uniform"}, "physics_threads", 2),
+    ("factorial", {"revision": 2, "edge_steps": 40, "proposer": "uniform", "seeds": (1,), "dgbs": (0.5,)},
+     "edge_steps", 40),
+    ("guided", {"proposer": "uniform"}, "guided", True),
+])
+def test_every_agent_setting_reaches_the_worker(name, overrides, attribute, value):
+    """A study job carries the run's RunConfig: the worker builds the planner from the value the driver
+    built (pickled, as a process or Ray worker receives it), every setting included."""
+    import pickle
+
+    from ditree_gym.agents.registry import plan_job_of
+    from ditree_gym.envs import get_scenario
+    from ditree_gym.planners import Budget
+
+    agent = make_agent(name, **overrides)
+    job = plan_job_of(agent, get_scenario("Narrow"), agent.candidates()[0], Budget(iterations=2), "Narrow/x")
+    config = pickle.loads(pickle.dumps(job.kwargs))["config"]
+    worker = config.build()  # what plan_job builds in the worker
+    driver = agent.run_config(get_scenario("Narrow"), agent.candidates()[0]).build()
+    assert getattr(worker, attribute) == getattr(driver, attribute) == value
+    assert worker.params(Budget(iterations=2))["agent"] == name
+
+
+def test_a_worker_refuses_a_planner_that_is_not_the_drivers_run():
+    """The worker states its planner's identity before any work: a config that lost a setting on the
+    way is an error naming what differs, never a run of something else saved under the run's name."""
+    from dataclasses import replace
+
+    from ditree_gym.agents.registry import plan_job, plan_job_of
+    from ditree_gym.envs import get_scenario
+    from ditree_gym.planners import Budget
+
+    agent = make_agent("baseline", proposer="uniform", revision=2)
+    job = plan_job_of(agent, get_scenario("Narrow"), agent.candidates()[0], Budget(iterations=2), "Narrow/x")
+    lost = replace(job.kwargs["config"], settings=(("revision", 1),))
+    with pytest.raises(RuntimeError, match="not the run the driver asked for.*planner_revision"):
+        plan_job(**dict(job.kwargs, config=lost))

@@ -199,7 +199,7 @@ def saved(tmp_path):
 
 @pytest.fixture
 def nothing_loaded_or_rendered(monkeypatch):
-    import ditree_gym.agents.saved as saved
+    import ditree_gym.cli.saved as saved
     import ditree_gym.render as render
 
     def refuse(*args, **kwargs):

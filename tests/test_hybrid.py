@@ -7,15 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from ditree_gym.envs.dynamics import AntDynamics, ant_layout
+from ditree_gym.envs.dynamics import ant_layout
 from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import make_scenario
-from ditree_gym.envs.validity import StateValidity
 from ditree_gym.hybrid import (ExpertTracker, HGraph, HybridResult, KinodynamicVerifier, PoolError, PoolTrajectory,
                                Verdict, align, gain_pct, hybridize, hybridize_xy, load_trajectories, prepare_pool,
                                save_pool)
 from ditree_gym.hybrid.params import DELTA
 from ditree_gym.metrics import path_length
+from ditree_gym.robots import as_robot
 
 
 def polyline(points, step=0.05):
@@ -163,19 +163,20 @@ def real_pool():
     straight, then loops up; B loops down, then runs straight along A's first stretch; C crosses both
     diagonally. A's first half plus B's second half is about 25 % shorter than either."""
     scenario = make_scenario(OPEN_ROOM, (2, 1), (2, 5), name="OpenRoom")
-    dyn, validity, layout = AntDynamics(), StateValidity(scenario.maze, scenario.goal_xy), ant_layout()
+    robot = as_robot(scenario)
+    layout = robot.layout
     policy = ExpertTracker().policy
     routes = {"A": [(-4, 0), (2, 0), (4, 4), (6.5, 4)], "B": [(-5, -4), (-2, -4), (-1, 0), (2, 0), (5, 0)],
               "C": [(-3, 3), (3, -3)]}
     pool = []
     for label, waypoints in routes.items():
         targets = [np.array(w, float) for w in waypoints] + [scenario.goal_xy]
-        s, states, actions, k = dyn.initial_snapshot(scenario.start_xy), [], [], 0
+        s, states, actions, k = robot.start_state(), [], [], 0
         states.append(s)
         for _ in range(600):
             while k < len(targets) - 1 and np.linalg.norm(layout.xy(s) - targets[k]) < 0.6:
                 k += 1
-            prop = dyn.propagate(s, policy.act(s[layout.qpos], s[layout.qvel], targets[k])[None], validity)
+            prop = robot.propagate(s, policy.act(s[layout.qpos], s[layout.qvel], targets[k])[None])
             s = prop.snapshots[-1]
             states.append(s)
             actions.append(prop.actions[-1])
@@ -213,7 +214,7 @@ def test_real_pool_fuses_and_the_output_replays_to_the_goal(real_pool, fused, tm
     # Save / load round trip (npz + json sidecar).
     path = result.save(tmp_path / "fused")
     meta = json.loads(path.read_text())
-    assert meta["arrays"] == "fused.npz" and meta["length"] == result.length and meta["n_states"] == result.n_states
+    assert meta["arrays"]["file"] == "fused.npz" and meta["length"] == result.length and meta["n_states"] == result.n_states
     back = HybridResult.load(tmp_path / "fused")
     assert np.array_equal(back.actions, result.actions) and back.summary() == result.summary()
     dotted = result.save(tmp_path / "hgraph-dgb0.15")  # a dot in the stem is part of the name, not a suffix
@@ -274,7 +275,7 @@ def test_pool_errors_are_clear(real_pool):
 def test_verifier_caches_prefixes(real_pool):
     scenario, pool = real_pool
     graph = HGraph([c.xy for c in pool])
-    verifier = KinodynamicVerifier(pool, StateValidity(scenario.maze, scenario.goal_xy), bridge_steps=7)
+    verifier = KinodynamicVerifier(pool, as_robot(scenario), bridge_steps=7)
     route = graph.shortest_route()
     assert route.bridges
     first = verifier(route)

@@ -196,15 +196,16 @@ def test_the_flow_proposer_records_its_numerics():
     assert "numerics" not in proposer_identity(torch_)
     assert {k: v for k, v in proposer_identity(portable).items() if k != "numerics"} == proposer_identity(torch_)
     # every plan says where it was made, outside its identity
+    from ditree_gym.budget import Budget
     from ditree_gym.planners.results import IDENTITY_KEYS
-    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+    from ditree_gym.planners.rrt import KinodynamicRRT
 
     params = KinodynamicRRT("Narrow", portable).params(Budget(iterations=1))
     assert params["platform"]["machine"] and "cpu" in params["platform"] and "libc" in params["platform"]
     assert "platform" not in IDENTITY_KEYS
 
 
-_PLAN = ("import hashlib, numpy as np; from ditree_gym.planners.rrt import KinodynamicRRT, Budget; "
+_PLAN = ("import hashlib, numpy as np; from ditree_gym.planners.rrt import KinodynamicRRT; from ditree_gym.budget import Budget; "
          "from ditree_gym.planners.proposer import proposer_factory; {setup}"
          "r = KinodynamicRRT('Narrow', proposer_factory('flow')[1](0.5), dgb=0.85, seed=7).plan(Budget(iterations=20)); "
          "print('DIGEST', hashlib.sha256(np.ascontiguousarray(r.actions).tobytes()).hexdigest())")
@@ -233,8 +234,8 @@ def test_the_committed_study_is_not_resumed_with_other_numerics(tmp_path):
     before anything is planned, and the message says why and how to read the results."""
     import shutil
 
-    from ditree_gym.planners.rrt import Budget
-    from ditree_gym.study.runner import StudyError, open_study_folder, study_agent
+    from ditree_gym.budget import Budget
+    from ditree_gym.study.planning import StudyError, open_study_folder, study_agent
 
     (tmp_path / "factorial").mkdir()
     shutil.copy(ROOT / "results" / "study" / "factorial" / "study.json", tmp_path / "factorial" / "study.json")

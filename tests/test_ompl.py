@@ -22,6 +22,8 @@ from ditree_gym.planners import PlanResult
 from ditree_gym.planners import ompl as ompl_planners
 from ditree_gym.planners.ompl import OMPLPlanner, OMPLUnavailable, import_ompl, planner_class_name, probe_planners
 from ditree_gym.planners.params import REPLAY_ATOL
+from ditree_gym.robots import as_robot
+from ditree_gym.robots.ant import AntRobot
 
 from conftest import SMALL_MAP
 
@@ -128,7 +130,7 @@ def test_a_missing_ompl_names_the_extra(monkeypatch):
 @needs_ompl
 def test_ompl_propagation_is_ant_dynamics_propagate():
     ob, oc, ou = import_ompl()
-    prob = ompl_planners._AntProblem(TINY, ob, oc)
+    prob = ompl_planners._ControlProblem(as_robot(TINY), ob, oc)
     dyn, validity = AntDynamics(), StateValidity(TINY.maze, TINY.goal_xy)
     root = dyn.initial_snapshot(TINY.start_xy)
     action = smooth_random_actions(np.random.default_rng(0), 1)[0]
@@ -203,6 +205,9 @@ def test_a_seed_and_an_iteration_budget_fix_the_run_bit_for_bit():
         res = OMPLPlanner(TINY, "rrt", seed=seed).plan(120, iterations=60)
         runs.setdefault(seed, []).append(_digest(res))
     assert runs[3][0] == runs[3][1] != runs[7][0]
+    # A live robot is planned for as its scenario is (the Ant records no robot key).
+    res = OMPLPlanner(as_robot(TINY), "rrt", seed=3).plan(120, iterations=60)
+    assert _digest(res) == runs[3][0] and "robot" not in res.params
     # A fresh process (where OMPL's generators start from scratch) gives the same run.
     here = Path(__file__).resolve().parent
     code = (f"import sys; sys.path.insert(0, {str(here)!r}); from test_ompl import TINY, _digest; "
@@ -215,12 +220,12 @@ def test_a_seed_and_an_iteration_budget_fix_the_run_bit_for_bit():
 
 @needs_ompl
 def test_a_replay_mismatch_is_reported_not_hidden(monkeypatch):
-    def drifting_replay(scenario, actions, seed=0):
-        rep = replay(scenario, actions, seed)
+    def drifting_replay(robot, actions):
+        rep = replay(robot.scenario, actions)
         rep.snapshots[1:] += 1e-6  # as if the env diverged from OMPL's states
         return rep
 
-    monkeypatch.setattr(ompl_planners, "replay", drifting_replay)
+    monkeypatch.setattr(AntRobot, "replay", drifting_replay)  # the robot's replay is the planner's check
     seed, iterations = SOLVING["rrt"]
     with pytest.warns(UserWarning, match="replay_mismatch"):
         res = OMPLPlanner(TINY, "rrt", seed=seed).plan(120, iterations=iterations)
@@ -299,7 +304,7 @@ def test_the_cell_decomposition_maps_xy_to_its_maze_cell_and_keeps_walls_out(sce
     no valid sample, so every A* lead (an edge costs ~ 1/free volume^4 of each end) stays in free cells."""
     ob, oc, ou = import_ompl()
     ou.RNG.setSeed(11)
-    prob = ompl_planners._AntProblem(ompl_planners.get_scenario(scenario), ob, oc, "cells")
+    prob = ompl_planners._ControlProblem(as_robot(scenario), ob, oc, "cells")
     grid, maze = prob.grid, prob.scenario.maze
     assert grid.cell == maze.scale / ompl_planners.SYCLOP_CELL_SPLIT and grid.regions == grid.length ** 2
     rng = np.random.default_rng(0)

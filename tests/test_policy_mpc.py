@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import SMALL_MAP, counting_factory
 
-from ditree_gym.agents import AGENTS, Baseline, PolicyMPCAgent, ResultClash, RunSpec, make_agent
-from ditree_gym.agents.registry import plan_job
+from ditree_gym.agents import AGENTS, Baseline, PolicyMPCAgent, ResultClash, RunConfig, RunSpec, make_agent
+from ditree_gym.agents.registry import plan_job, plan_job_of
 from ditree_gym.cli import main
 from ditree_gym.envs.dynamics import AntDynamics
 from ditree_gym.envs.planning import replay
@@ -18,6 +18,7 @@ from ditree_gym.planners import Budget, PlanResult, PresetError, proposer_factor
 from ditree_gym.planners.mpc import PolicyMPC
 from ditree_gym.planners.params import MPC_TIMEOUT_STEPS
 from ditree_gym.planners.results import IDENTITY_KEYS, identity_mismatch
+from ditree_gym.robots import as_robot
 
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")  # the goal one cell along the corridor
 WALL = make_scenario(SMALL_MAP, (1, 1), (3, 1), name="Wall")  # the goal straight behind a wall
@@ -63,6 +64,12 @@ def test_a_success_is_deterministic_and_replays_from_the_start(flow):
     assert s["env_steps"] >= len(a.actions) and a.tree_size == 1 + s["attempts"] and a.time_to_solution is not None
     assert s["cpu_time_to_solution"] <= s["cpu_time"] and s["nearest_goal_distance"] == 0.0
     assert not np.array_equal(PolicyMPC(TINY, flow, seed=43).plan(iterations=200).actions, a.actions)
+    # A live robot is planned for as its scenario is: the same run, the same params (the Ant records no robot key).
+    robot = as_robot(TINY)
+    c = PolicyMPC(robot, flow, seed=42).plan(iterations=200)
+    assert np.array_equal(c.actions, a.actions) and np.array_equal(c.snapshots, a.snapshots)
+    assert identity_mismatch(c.params, a.params) == {} and "robot" not in c.params
+    assert PolicyMPC(robot, flow, robot="ant").robot is robot
 
 
 def test_a_collision_restarts_from_the_start_state(flow):
@@ -101,6 +108,7 @@ def test_a_time_budget_stops_on_its_clock(flow):
     (lambda p: PolicyMPC(TINY, p, timeout_steps=2.5), "timeout_steps must be a positive integer"),
     (lambda p: PolicyMPC(TINY, p, timeout_steps=1), "at least the proposer's action horizon"),
     (lambda p: PolicyMPC(TINY, p, seed=-1), "seed must be a non-negative integer"),
+    (lambda p: PolicyMPC(TINY, p, robot={"name": "ant", "revision": 2}), "the Ant has revision 1 only"),
     (lambda p: PolicyMPC(TINY, p).plan(iterations=0), "iteration budget must be a positive integer"),
     (lambda p: PolicyMPC(TINY, object()), "not an ActionProposer"),
     (lambda p: PolicyMPCAgent(revision=2), "no planner revision or physics threads \\(revision must be 1"),
@@ -108,7 +116,7 @@ def test_a_time_budget_stops_on_its_clock(flow):
     (lambda p: PolicyMPCAgent(timeout_steps=-3), "timeout_steps must be a positive integer"),
     (lambda p: PolicyMPCAgent(rs=1.5), "RS must be a number in \\[0, 1\\]"),
     (lambda p: make_agent("policy-mpc", dgb=0.5), "bad parameters"),
-    (lambda p: PolicyMPCAgent.job_planner(TINY, RunSpec(42, 0.85, 1.0), agent="policy-mpc", proposer="uniform"),
+    (lambda p: RunConfig("policy-mpc", "policy-mpc", TINY, RunSpec(42, 0.85, 1.0), "uniform", "ant").build(),
      "steers every query to the goal \\(DGB 1\\)"),
 ])
 def test_bad_input_is_named(flow, make, message):
@@ -145,7 +153,7 @@ def test_saves_resumes_and_acts_like_a_single_run_agent(tmp_path):
         again.plan(TINY, iterations=200, out=tmp_path)
     resumed = PolicyMPCAgent(seed=42).plan(TINY, iterations=200, out=tmp_path)
     assert np.array_equal(resumed.actions, res.actions) and resumed.wall_time == res.wall_time  # loaded, not replanned
-    assert PlanResult.load(tmp_path / "Tiny" / "seed42-dgb1-rs1").stats == res.stats and not calls
+    assert PlanResult.load(tmp_path / "Tiny" / "seed42-dgb1-rs1", scenario=TINY).stats == res.stats and not calls
     env = Monitor(gym.make("DiTreeAntMaze-Custom", maze_map=SMALL_MAP, start_cell=(1, 1), goal_cell=(1, 2)))
     rewards, lengths = evaluate_policy(agent, env, n_eval_episodes=1, return_episode_rewards=True)
     assert rewards == [1.0] and lengths == [len(res.actions)]
@@ -172,8 +180,8 @@ def test_its_identity_is_never_a_ditree_runs(tmp_path):
 def test_a_runner_job_plans_the_agents_run_with_its_timeout():
     agent = PolicyMPCAgent(proposer="uniform", timeout_steps=64)
     cand, budget = agent.candidates()[0], Budget(iterations=3)
-    kwargs = agent.job_kwargs("Narrow", cand, budget)
-    product = plan_job(**kwargs)
+    job = plan_job_of(agent, get_scenario("Narrow"), cand, budget, "Narrow/x")
+    product = plan_job(**job.kwargs)
     params = product.sidecar["params"]
     assert params["timeout_steps"] == 64 and params["agent"] == "policy-mpc"
     assert identity_mismatch(params, agent.run_params(get_scenario("Narrow"), cand, budget)) == {}

@@ -14,7 +14,8 @@ from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import make_scenario
 from ditree_gym.agents import Baseline, DGBOnly, ResultClash, SeedOnly, make_agent
 from ditree_gym.planners import PlanResult, PoolResult, ResultLoadError
-from ditree_gym.planners.results import candidate_label, exact_number, result_paths
+from ditree_gym.planners.results import candidate_label, exact_number
+from ditree_gym.store import Stem
 
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
 
@@ -135,7 +136,7 @@ def test_a_pair_mixed_by_an_interrupted_save_is_refused(tmp_path):
     b, _ = _planned(tmp_path / "other", seed=2)
     # A kill between the two swaps of save(): b's arrays are in place, a's sidecar is still there.
     b.save(tmp_path / "b")
-    os.replace(result_paths(tmp_path / "b")[0], result_paths(stem)[0])
+    os.replace(Stem.of(tmp_path / "b").npz, Stem.of(stem).npz)
     with pytest.raises(ResultLoadError, match="not the array file"):
         PlanResult.load(stem)
 
@@ -143,7 +144,7 @@ def test_a_pair_mixed_by_an_interrupted_save_is_refused(tmp_path):
 def test_arrays_cut_short_are_refused(tmp_path):
     res, stem = _planned(tmp_path, iterations=40)
     assert res.steps > 3
-    npz = result_paths(stem)[0]
+    npz = Stem.of(stem).npz
     with np.load(npz) as data:
         arrays = {k: data[k] for k in data.files}
     arrays["actions"] = arrays["actions"][:3]
@@ -159,7 +160,7 @@ def test_damaged_files_are_named_and_a_pool_replans_only_them(tmp_path, damage):
     agent = SeedOnly(proposer=counting(log), seeds=[1, 2, 3])
     pool = agent.plan(TINY, iterations=3, out=tmp_path)
     stem = tmp_path / "Tiny" / pool.candidates[1].label
-    npz, js = result_paths(stem)
+    npz, js = Stem.of(stem).npz, Stem.of(stem).json
     meta = json.loads(js.read_text())
     if damage == "empty_npz":
         npz.write_bytes(b"")
@@ -228,7 +229,7 @@ def test_a_compact_result_rebuilds_its_states_by_replay_and_refuses_edited_actio
     # Without replay there are no states: a compact file holds the actions only.
     assert light.snapshots is None and light.xy is None and np.array_equal(light.actions, res.actions)
     # Edited actions with a re-computed checksum still fail: the replay no longer reproduces the states.
-    npz, js = result_paths(tmp_path / "c")
+    npz, js = Stem.of(tmp_path / "c").npz, Stem.of(tmp_path / "c").json
     with np.load(npz) as data:
         assert set(data.files) == {"actions"}
         actions = data["actions"].copy()
@@ -251,7 +252,7 @@ def test_a_result_that_no_longer_replays_names_the_mujoco_versions(tmp_path):
     res = Baseline(proposer="uniform", seed=1).plan(TINY, iterations=40)
     assert res.params["mujoco"] == mujoco.__version__  # recorded with every run (provenance, not identity)
     res.save(tmp_path / "c", compact=True)
-    npz, js = result_paths(tmp_path / "c")
+    js = Stem.of(tmp_path / "c").json
     meta = json.loads(js.read_text())
     meta["length"] += 1.0  # as if the arithmetic had changed: the replay no longer gives the saved length
     meta["params"]["mujoco"] = "0.0.1"
@@ -277,7 +278,7 @@ def test_a_compact_failure_keeps_its_summary_but_no_trajectory(tmp_path):
     res = Baseline(proposer="uniform", seed=1).plan(TINY, iterations=8)  # ends on a node one edge out
     assert not res.success and len(res.actions) > 0
     res.save(tmp_path / "f", compact=True)
-    npz, js = result_paths(tmp_path / "f")
+    npz, js = Stem.of(tmp_path / "f").npz, Stem.of(tmp_path / "f").json
     with np.load(npz) as data:
         assert data["actions"].shape == (0, 8)
     back = PlanResult.load(tmp_path / "f", scenario=TINY)

@@ -185,21 +185,21 @@ def test_the_path_is_the_concatenation_of_edges_along_the_parent_chain(solved):
 
 
 def test_a_replay_mismatch_is_an_error(monkeypatch):
-    import ditree_gym.planners.rrt as rrt
+    from ditree_gym.robots.ant import AntRobot
 
-    def broken(scenario, actions, seed=0):
-        rep = replay(scenario, actions)
+    def broken(robot, actions):
+        rep = replay(robot.scenario, actions)
         return Replay(rep.snapshots, rep.actions, "collision", rep.length)
 
-    monkeypatch.setattr(rrt, "replay", broken)
+    monkeypatch.setattr(AntRobot, "replay", broken)
     with pytest.raises(ReplayMismatch, match="replays with status 'collision'"):
         plan_rrt(TINY, UniformControlProposer(), iterations=200, seed=SOLVING_SEED)
 
-    def shifted(scenario, actions, seed=0):
-        rep = replay(scenario, actions)
+    def shifted(robot, actions):
+        rep = replay(robot.scenario, actions)
         return Replay(rep.snapshots + 1e-6, rep.actions, rep.status, rep.length)
 
-    monkeypatch.setattr(rrt, "replay", shifted)
+    monkeypatch.setattr(AntRobot, "replay", shifted)
     with pytest.raises(ReplayMismatch, match="differ from the planner's"):
         plan_rrt(TINY, UniformControlProposer(), iterations=200, seed=SOLVING_SEED)
 
@@ -217,7 +217,7 @@ def test_a_failure_returns_the_path_nearest_the_goal():
 def test_result_save_load_round_trip(solved, tmp_path):
     npz, js = solved.save(tmp_path / "run")
     assert npz.name == "run.npz" and js.name == "run.json"
-    back = PlanResult.load(tmp_path / "run")
+    back = PlanResult.load(tmp_path / "run", scenario=TINY)  # a full success is checked at its goal
     for field in ("snapshots", "actions", "tree_xy", "tree_parent", "tree_edge_xy", "tree_edge_offsets"):
         assert np.array_equal(getattr(back, field), getattr(solved, field)), field
     assert back.summary() == solved.summary()

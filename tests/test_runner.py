@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ditree_gym import runner
+from ditree_gym import runner, store
 from ditree_gym._io import content_check, npz_bytes, sha256_file
 from ditree_gym.runner import Job
 
@@ -125,14 +125,14 @@ def test_another_identity_is_refused_before_anything_runs_or_redone_when_stale(t
 
 def test_identity_is_a_nested_subset_and_none_matches_absent():
     sc = {"params": {"seed": 1, "rs": None, "x": [1, 2]}, "f": 2}
-    assert runner.identity_mismatch({"params": {"seed": 1, "x": (1, 2), "anytime": None}}, sc) == {}
-    assert runner.identity_mismatch({"params": {"seed": 2}, "g": None}, sc) == {"params.seed": (1, 2)}
+    assert store.mismatch({"params": {"seed": 1, "x": (1, 2), "anytime": None}}, sc) == {}
+    assert store.mismatch({"params": {"seed": 2}, "g": None}, sc) == {"params.seed": (1, 2)}
     # exact: a dict under an identity key must be equal whole (a saved row of more inputs is another row)
     inputs = {"inputs": {"a": "1"}}
-    assert runner.identity_mismatch(inputs, {"inputs": {"a": "1", "b": "2"}}) == {}
-    assert runner.identity_mismatch(inputs, {"inputs": {"a": "1", "b": "2"}}, exact=True) == {
+    assert store.mismatch(inputs, {"inputs": {"a": "1", "b": "2"}}) == {}
+    assert store.mismatch(inputs, {"inputs": {"a": "1", "b": "2"}}, exact=True) == {
         "inputs": ({"a": "1", "b": "2"}, {"a": "1"})}
-    assert runner.identity_mismatch(inputs, {"inputs": {"a": "1"}, "row": 3}, exact=True) == {}
+    assert store.mismatch(inputs, {"inputs": {"a": "1"}, "row": 3}, exact=True) == {}
 
 
 def test_a_product_without_its_jobs_identity_is_refused(tmp_path):

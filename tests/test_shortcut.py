@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ditree_gym.cli import _post_shortcut, main
+from ditree_gym.cli import main
+from ditree_gym.cli.plan import _post_shortcut
 from ditree_gym.envs.dynamics import Propagation
 from ditree_gym.envs.planning import replay
 from ditree_gym.envs.scenarios import get_scenario
@@ -60,8 +61,8 @@ def test_shortcutting_is_deterministic_under_its_seed(best, shortened):
 class _FailingTracker:
     """A tracker whose every execution collides at once: no shortcut can be kept."""
 
-    def track(self, snapshot, route_xy, dynamics, validity, max_steps, rng, *, stop_index=None, max_deviation=None):
-        prop = dynamics.propagate(snapshot, np.zeros((1, 8)), validity)
+    def track(self, state, route_xy, robot, max_steps, rng, *, stop_index=None, max_deviation=None):
+        prop = robot.propagate(state, np.zeros((1, robot.action_dim)))
         return Propagation(prop.snapshots, prop.actions, "collision", 0, prop.layout)
 
 
@@ -141,19 +142,18 @@ def test_the_tracker_falls_back_to_a_carrot_held_off_the_walls():
     """RaceTrack's shortest committed candidate grazes the walls: tracking its own route with the
     carrot on it collides within a few units; the default attempts (route, then 0.45 and 0.6 off the
     walls) reach the goal, within 3% of the candidate's length (measured 1.3%)."""
-    from ditree_gym.envs.validity import StateValidity
-    from ditree_gym.hybrid import track_route
-    from ditree_gym.hybrid.bridges import ExpertTracker
+    from ditree_gym.hybrid import ExpertTracker, track_route
     from ditree_gym.metrics import path_length
+    from ditree_gym.robots import as_robot
 
     scen = get_scenario("RaceTrack")
     cand = PlanResult.load(NARROW.parent / "RaceTrack" / "seed242-dgb0.15-rs1", scenario=scen)
     route = np.vstack([cand.xy, scen.goal_xy])
-    validity = StateValidity(scen.maze, scen.goal_xy)
+    robot = as_robot(scen)
     on_route = ExpertTracker(wall_margins=(None,))
-    assert track_route(cand.snapshots[0], route, validity, tracker=on_route).status == "collision"
+    assert track_route(cand.snapshots[0], route, robot, tracker=on_route).status == "collision"
     tracker = ExpertTracker()
-    got = track_route(cand.snapshots[0], route, validity, tracker=tracker)
+    got = track_route(cand.snapshots[0], route, robot, tracker=tracker)
     assert got.status == "goal" and tracker.attempts >= 2
     assert path_length(np.vstack([cand.xy[:1], got.xy])) <= 1.03 * cand.length
     rep = replay(scen, got.actions)  # the attempt kept is an execution from the start, as any other
@@ -161,21 +161,21 @@ def test_the_tracker_falls_back_to_a_carrot_held_off_the_walls():
 
 
 def test_a_carrot_near_a_wall_is_moved_to_the_clearance_asked_for():
-    from ditree_gym.envs.validity import StateValidity
-    from ditree_gym.hybrid.bridges import ExpertTracker
+    from ditree_gym.hybrid import ExpertTracker
+    from ditree_gym.robots import as_robot
 
     scen = get_scenario("RaceTrack")
-    validity = StateValidity(scen.maze, scen.goal_xy)
+    robot = as_robot(scen)
     near = np.array([-19.19, 4.64])  # where the on-route attempt above hits the wall
     before = scen.maze.disk_clearance(near[None], 5.0)[0]
-    moved = ExpertTracker.off_walls(near, validity, 0.45)
+    moved = ExpertTracker.off_walls(near, robot, 0.45)
     assert before < 1.2 + 0.45 and scen.maze.disk_clearance(moved[None], 5.0)[0] >= 1.2 + 0.45 - 1e-6
-    assert np.array_equal(ExpertTracker.off_walls(near, validity, None), near)
+    assert np.array_equal(ExpertTracker.off_walls(near, robot, None), near)
 
 
 @pytest.mark.parametrize("bad", [(), (-0.1,), ("x",), (True,), (float("inf"),)])
 def test_bad_wall_margins_are_refused(bad):
-    from ditree_gym.hybrid.bridges import ExpertTracker
+    from ditree_gym.hybrid import ExpertTracker
 
     with pytest.raises(ValueError, match="wall_margins"):
         ExpertTracker(wall_margins=bad)

@@ -177,10 +177,11 @@ def test_a_plan_is_the_same_under_one_and_two_caller_threads_which_come_back_aft
 
 # ----- revisions -----------------------------------------------------------------------------------
 def test_planner_revisions_are_part_of_a_runs_identity_and_old_results_are_revision_1():
+    from ditree_gym.budget import Budget
     from ditree_gym.planners.params import EDGE_BATCH
     from ditree_gym.planners.proposer import UniformControlProposer
     from ditree_gym.planners.results import identity_mismatch, read_sidecar
-    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+    from ditree_gym.planners.rrt import KinodynamicRRT
 
     budget = Budget(iterations=4)
     one = KinodynamicRRT("Narrow", UniformControlProposer()).params(budget)
@@ -203,8 +204,9 @@ def test_planner_revisions_are_part_of_a_runs_identity_and_old_results_are_revis
 
 
 def test_revision_2_is_seeded_and_replays_exactly():
+    from ditree_gym.budget import Budget
     from ditree_gym.planners.proposer import proposer_factory
-    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+    from ditree_gym.planners.rrt import KinodynamicRRT
 
     proposer = proposer_factory("flow")[1](1.0)
     a, b = (KinodynamicRRT("Narrow", proposer, revision=2, seed=42).plan(Budget(iterations=6)) for _ in range(2))
@@ -218,10 +220,11 @@ def test_revision_2_retires_a_node_whose_edges_keep_failing(monkeypatch):
     """The classical uniform proposer fails often (Narrow, 40 edges: about 25 collide or flip): in
     revision 2 a node is retired at its third failed edge and never chosen again; revision 1
     retires nothing."""
+    from ditree_gym.budget import Budget
     from ditree_gym.planners.nearest import GridNearest
     from ditree_gym.planners.params import RETIRE_AFTER_FAILURES
     from ditree_gym.planners.proposer import UniformControlProposer
-    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+    from ditree_gym.planners.rrt import KinodynamicRRT
 
     events = []
     nearest, retire = GridNearest.nearest, GridNearest.retire
@@ -244,8 +247,9 @@ def test_revision_2_retires_a_node_whose_edges_keep_failing(monkeypatch):
 
 
 def test_physics_threads_change_nothing_but_the_elapsed_time():
+    from ditree_gym.budget import Budget
     from ditree_gym.planners.proposer import UniformControlProposer
-    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+    from ditree_gym.planners.rrt import KinodynamicRRT
 
     runs = [KinodynamicRRT("Shapes2", UniformControlProposer(), seed=5, physics_threads=t).plan(Budget(iterations=40))
             for t in (1, 2)]

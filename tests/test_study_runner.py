@@ -1,4 +1,4 @@
-"""The study runner (ditree_gym.study.runner): local and Ray backends plan the same candidates bit for
+"""The study's planning (ditree_gym.study.planning): local and Ray backends plan the same candidates bit for
 bit, a rerun plans nothing, a damaged candidate alone is replanned, and bad settings are refused
 before anything is planned.
 

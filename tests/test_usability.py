@@ -105,10 +105,10 @@ def test_version(capsys):
 
 def test_help_names_every_subcommand_agent_choice_and_default(capsys):
     from ditree_gym.agents import agent_names
-    from ditree_gym.planners.rrt import CLOCKS
+    from ditree_gym.budget import CLOCKS
+    from ditree_gym.cli.parser import BACKEND_CHOICES, CLOCK_CHOICES, build_parser
     from ditree_gym.render import VIDEO_EVERY
-    from ditree_gym.study.runner import BACKENDS
-    from ditree_gym.cli import BACKEND_CHOICES, CLOCK_CHOICES, build_parser
+    from ditree_gym.study.planning import BACKENDS
 
     assert main(["--help"]) == 0
     top = capsys.readouterr().out
@@ -164,7 +164,7 @@ def test_plan_budget_counts_cpu_seconds_by_default_and_wall_on_request(tmp_path,
 
 
 def test_plan_preset_budget_is_counted_on_the_clock_given():
-    from ditree_gym.cli import build_parser
+    from ditree_gym.cli.parser import build_parser
 
     args = build_parser().parse_args(["plan", "--agent", "baseline"])
     assert args.clock == "cpu" and args.budget is None  # the preset's 120 s, counted in CPU seconds
@@ -278,7 +278,7 @@ def test_a_result_that_does_not_replay_under_another_mujoco_names_both_versions(
     of them). Simulated here: the version reads 4.1.0 and the replay's arithmetic differs."""
     import mujoco
 
-    import ditree_gym.envs.planning as planning
+    import ditree_gym.robots.ant as ant  # the Ant's replay, which a saved result is checked with
     from ditree_gym.planners.results import PlanResult, ResultLoadError
 
     stem = _committed_result()
@@ -288,13 +288,13 @@ def test_a_result_that_does_not_replay_under_another_mujoco_names_both_versions(
     saved = json.loads(_file(stem, ".json").read_text())["params"]["mujoco"]
     assert PlanResult.load(copy).success  # under the recorded version: verified by its replay
 
-    real_replay = planning.replay
+    real_replay = ant.replay
 
     def other_arithmetic(scenario, actions, *args, **kwargs):  # another integrator: the ant ends elsewhere
         return real_replay(scenario, np.asarray(actions)[: len(actions) // 2], *args, **kwargs)
 
     monkeypatch.setattr(mujoco, "__version__", "4.1.0")
-    monkeypatch.setattr(planning, "replay", other_arithmetic)
+    monkeypatch.setattr(ant, "replay", other_arithmetic)
     with pytest.raises(ResultLoadError) as err:
         PlanResult.load(copy)
     message = str(err.value)

@@ -11,13 +11,14 @@ from pathlib import Path
 import pytest
 from conftest import SMALL_MAP
 
+from ditree_gym import store
 from ditree_gym._io import SIDECAR_SHA256, SaveError
 from ditree_gym.cli import main
 from ditree_gym.envs.scenarios import get_scenario, make_scenario
 from ditree_gym.hybrid.result import HybridResult, HybridResultError
 from ditree_gym.agents import Baseline, ResultClash
 from ditree_gym.planners import PlanResult, ResultLoadError
-from ditree_gym.planners.results import result_paths
+from ditree_gym.store import Stem
 from ditree_gym.study import analysis
 
 RESULTS = Path(__file__).resolve().parent.parent / "results" / "study"
@@ -55,7 +56,7 @@ def test_w2_an_edited_committed_length_is_refused_even_without_a_replay(shapes2)
     """Before: PlanResult.load(replay=False) returned the sidecar's 35.0."""
     stem = shapes2 / "factorial" / "Shapes2" / REF
     assert PlanResult.load(stem, replay=False).length == pytest.approx(41.635, abs=1e-3)
-    _edit(result_paths(stem)[1], length=35.0)
+    _edit(Stem.of(stem).json, length=35.0)
     with pytest.raises(ResultLoadError, match=rf"{REF}\.json.*length"):
         PlanResult.load(stem, replay=False)
     with pytest.raises(ResultLoadError, match=rf"{REF}\.json.*length"):
@@ -64,7 +65,7 @@ def test_w2_an_edited_committed_length_is_refused_even_without_a_replay(shapes2)
 
 def test_w2_an_edited_length_never_reaches_the_ablation(shapes2, capsys):
     """Before: `study ablation --from` showed Best ind. and Baseline 35.0 (below the bound 39.4), exit 0."""
-    _edit(result_paths(shapes2 / "factorial" / "Shapes2" / REF)[1], length=35.0)
+    _edit(Stem.of(shapes2 / "factorial" / "Shapes2" / REF).json, length=35.0)
     with pytest.warns(UserWarning, match=rf"{REF}\.json.*left out"):
         code = main(["study", "ablation", "--from", str(shapes2), "--scenarios", "Shapes2", "--no-progress"])
     assert code == 0
@@ -78,7 +79,7 @@ def test_w2_an_edited_length_never_reaches_the_ablation(shapes2, capsys):
 def test_w2_a_new_sidecar_records_its_content_checksum_and_an_edit_is_refused(tmp_path):
     """Before: nothing checksummed a sidecar; replay=False returned an edited length as it was."""
     res, stem = _tiny(tmp_path)
-    js = result_paths(stem)[1]
+    js = Stem.of(stem).json
     assert isinstance(json.loads(js.read_text())[SIDECAR_SHA256], str)
     assert PlanResult.load(stem, replay=False).length == res.length  # no replay needed: the checksum holds
     js.write_text(json.dumps(json.loads(js.read_text())))  # another layout, the same content: still good
@@ -96,23 +97,23 @@ def test_w2_a_new_sidecar_records_its_content_checksum_and_an_edit_is_refused(tm
 def test_w2_a_full_file_length_is_recomputed_from_its_states(tmp_path):
     """Before: a full (non-compact) file's length was the sidecar's, never compared with its states."""
     res, stem = _tiny(tmp_path, compact=False)
-    assert PlanResult.load(stem).length == res.length
-    meta = json.loads(result_paths(stem)[1].read_text())
+    assert PlanResult.load(stem, scenario=TINY).length == res.length  # a full success is checked at its goal
+    meta = json.loads(Stem.of(stem).json.read_text())
     meta["length"] = 1.0
     meta.pop(SIDECAR_SHA256)  # as an older sidecar: only the recomputation can tell
-    result_paths(stem)[1].write_text(json.dumps(meta))
+    Stem.of(stem).json.write_text(json.dumps(meta))
     with pytest.raises(ResultLoadError, match="its states have length"):
-        PlanResult.load(stem)
+        PlanResult.load(stem, scenario=TINY)
 
 
 @pytest.mark.parametrize("changes", [{"success": False}, {"status": "time"}, {"length": -1.0}, {"steps": 2.5}])
 def test_a_summary_that_contradicts_itself_is_refused(tmp_path, changes):
     """Before: a success with status "time", a negative length or a fractional step count loaded."""
     _, stem = _tiny(tmp_path)
-    meta = json.loads(result_paths(stem)[1].read_text())
+    meta = json.loads(Stem.of(stem).json.read_text())
     meta.update(changes)
     meta.pop(SIDECAR_SHA256)
-    result_paths(stem)[1].write_text(json.dumps(meta))
+    Stem.of(stem).json.write_text(json.dumps(meta))
     with pytest.raises(ResultLoadError, match="(contradicts itself|do not match)"):
         PlanResult.load(stem, replay=False, verify=False)
 
@@ -126,7 +127,7 @@ def test_w1_an_edited_fused_result_is_refused_on_load(tmp_path):
                          fallback=False, fallback_reason="", source="hgraph", scenario="Tiny", candidate_bridges=5)
     side = fused.save(tmp_path / "hg", compact=True)
     assert HybridResult.load(side, scenario=TINY).candidate_bridges == 5
-    assert HybridResult.sidecar_verifiable(side)
+    assert store.read(side).content is True  # its content checksum is recorded and holds
     good = side.read_text()
     _edit(side, length=res.length - 1.0)
     with pytest.raises(HybridResultError, match="length"):
@@ -266,7 +267,7 @@ def test_a_full_disk_while_saving_leaves_the_previous_pair_intact_and_no_lone_np
 
 def test_a_lone_npz_is_named_as_an_interrupted_save(tmp_path):
     _, stem = _tiny(tmp_path)
-    result_paths(stem)[1].unlink()
+    Stem.of(stem).json.unlink()
     with pytest.raises(ResultLoadError, match=r"c\.npz has no c\.json beside it: an interrupted save"):
         PlanResult.load(stem)
 
@@ -275,7 +276,7 @@ def test_a_lone_npz_is_named_as_an_interrupted_save(tmp_path):
 def test_sidecars_with_nan_or_infinity_tokens_are_refused(tmp_path, token):
     """Before: json.loads accepted them, so a wall time of NaN loaded (write_json never writes them)."""
     _, stem = _tiny(tmp_path)
-    js = result_paths(stem)[1]
+    js = Stem.of(stem).json
     text = js.read_text()
     key = '"wall_time": '
     start = text.index(key) + len(key)

@@ -11,13 +11,11 @@
   :class:`OMPLSyclopRRT`, :class:`OMPLSyclopEST`);
 * :mod:`~ditree_gym.agents.mpc`: :class:`PolicyMPCAgent`, the learned policy alone in closed loop (no tree);
 * :mod:`~ditree_gym.agents.hgraph`: :class:`HGraphAgent`, a pool fused by H-Graph hybridization;
-* :mod:`~ditree_gym.agents.registry`: :func:`make_agent`, :func:`agent_names`, :data:`AGENTS`;
-* :mod:`~ditree_gym.agents.artifacts`: the figures, videos and summaries of ``ditree-gym plan``;
-* :mod:`~ditree_gym.agents.saved`: saved results read back by name (``ditree-gym video``).
+* :mod:`~ditree_gym.agents.registry`: :func:`make_agent`, :func:`agent_names`, :data:`AGENTS`.
 """
 
-from ditree_gym.agents.base import (PAPER_DGBS, PAPER_RS, PAPER_SEEDS, Agent, ResultClash, RunSpec, plan_or_resume,
-                                    plan_run, resolve_problem, saved_result)
+from ditree_gym.agents.base import (PAPER_DGBS, PAPER_RS, PAPER_SEEDS, Agent, ResultClash, RunConfig, RunSpec,
+                                    plan_or_resume, plan_run, register_planner, resolve_problem, saved_result)
 from ditree_gym.agents.ditree import Baseline, ClassicalRRT, DGBOnly, Factorial, Guided, GuidedSeeds, RSSweep, SeedOnly
 from ditree_gym.agents.hgraph import HGraphAgent, make_hgraph_agent
 from ditree_gym.agents.mpc import PolicyMPCAgent
@@ -28,6 +26,6 @@ __all__ = [
     "AGENTS", "HGRAPH_PREFIX", "OMPLEST", "OMPLKPIECE", "OMPLRRT", "OMPLSyclopEST", "OMPLSyclopRRT", "PAPER_DGBS",
     "PAPER_RS", "PAPER_SEEDS", "Agent", "Baseline", "ClassicalRRT", "DGBOnly", "Factorial", "Guided", "GuidedSeeds",
     "HGraphAgent", "OMPLPeer", "PolicyMPCAgent", "RSSweep",
-    "ResultClash", "RunSpec", "SeedOnly", "agent_names", "hgraph_names", "make_agent", "make_hgraph_agent",
-    "plan_or_resume", "plan_run", "resolve_problem", "saved_result",
+    "ResultClash", "RunConfig", "RunSpec", "SeedOnly", "agent_names", "hgraph_names", "make_agent", "make_hgraph_agent",
+    "plan_or_resume", "plan_run", "register_planner", "resolve_problem", "saved_result",
 ]

@@ -15,9 +15,11 @@ stable-baselines3 model: :meth:`Agent.predict` returns the planned actions in or
 shortest successful candidate), so ``stable_baselines3.common.evaluation.evaluate_policy(agent, env)``
 replays the plan.
 
-The unit of work of agents and studies alike is :func:`plan_run` (one run, or its saved result:
-:func:`saved_result`, the one resume rule, and :func:`plan_or_resume`). :func:`agent_from_preset`
-builds an agent class with the parameters of its preset (the registry, :mod:`ditree_gym.agents.registry`,
+Each run becomes a :class:`RunConfig`, one frozen value that builds its planner (through the
+planner kind's builder, :func:`register_planner`), states its identity before any work and is
+what a study job carries to its worker. The unit of work of agents and studies alike is
+:func:`plan_run` (one run, or its saved result: :func:`saved_result`, the store's one reuse rule
+for a run, and :func:`plan_or_resume`). :func:`agent_from_preset` builds an agent class with the parameters of its preset (the registry, :mod:`ditree_gym.agents.registry`,
 knows which class a name is).
 """
 from __future__ import annotations
@@ -25,8 +27,8 @@ from __future__ import annotations
 import warnings
 from abc import ABC, abstractmethod
 from collections import Counter
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
@@ -34,17 +36,19 @@ import gymnasium as gym
 import numpy as np
 
 from ditree_gym._io import check_out_folder, read_json_object, remove_temp_files, write_json
+from ditree_gym.budget import Budget
+from ditree_gym.checks import check_positive_int, check_seed, check_unit_interval
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, SUCCESS_RADIUS
-from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, EDGE_STEPS, GUIDED_EULER_STEPS
+from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, GUIDED_EULER_STEPS
 from ditree_gym.planners.presets import PresetError, load_preset
-from ditree_gym.planners.proposer import (DEFAULT_PROPOSER, ProposerFactory, check_proposer, proposer_factory,
-                                         with_euler_steps)
+from ditree_gym.planners.proposer import (DEFAULT_PROPOSER, FLOW, FLOW_TORCH, ProposerFactory, check_proposer,
+                                          proposer_factory, with_euler_steps)
 from ditree_gym.planners.results import (PlanResult, PoolResult, ResultLoadError, candidate_label, describe_mismatch,
-                                         identity_mismatch, identity_of, read_sidecar, result_paths)
-from ditree_gym.planners.rrt import (Budget, KinodynamicRRT, check_batch, check_positive_int, check_revision, check_seed,
-                                      check_unit_interval)
-from ditree_gym.runner import ProductClash, saved
+                                         identity_of)
+from ditree_gym.planners.rrt import KinodynamicRRT, check_batch, check_revision
+from ditree_gym.robots.base import RobotSpec, robot_spec
+from ditree_gym.store import ProductClash, Saved, Stem, reuse
 
 #: The paper's values (Experimental Design).
 PAPER_SEEDS = (42, 142, 242, 342, 442)
@@ -106,19 +110,109 @@ def check_distinct(cands: list[RunSpec]) -> list[RunSpec]:
     return cands
 
 
-def make_planner(scenario: Scenario, cand: RunSpec, make_proposer: ProposerFactory, agent: str, proposer_name: str,
-                 edge_steps: int = EDGE_STEPS, batch: int | None = None, revision: int = DEFAULT_PLANNER_REVISION,
-                 physics_threads: int = 1, guided: bool = False) -> KinodynamicRRT:
-    """The :class:`KinodynamicRRT` that plans the run ``cand`` (its proposer built at the run's RS);
-    ``batch`` None: the planner ``revision``'s own (``planners/params.py``); ``guided``: workspace
-    guidance, whose sampler integrates with ``GUIDED_EULER_STEPS`` (``planners/params.py``)."""
-    proposer = make_proposer(1.0 if cand.rs is None else cand.rs)
-    check_proposer(proposer)
+#: How each planner kind is built from a :class:`RunConfig`: ``"rrt"`` (this module's
+#: :func:`build_rrt`), and those the agent modules register (``"policy-mpc"``, ``"ompl"``).
+PLANNERS: dict[str, Callable[["RunConfig"], object]] = {}
+
+
+def register_planner(kind: str, build: Callable[["RunConfig"], object]) -> None:
+    """Make planner ``kind`` buildable: ``build(config)`` returns a planner with ``params(budget)``
+    and ``plan(budget)`` (an agent module registers its own when imported)."""
+    PLANNERS[kind] = build
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One planner run, built once: a frozen, picklable value that builds the planner and is what a
+    study job carries, so that the driver and the worker build the same planner from the same value.
+
+    ``agent``: the agent's registry name (recorded); ``planner``: the planner kind
+    (:data:`PLANNERS`); ``scenario``; ``run``: the :class:`RunSpec` (seed, DGB, RS); ``proposer``: the
+    proposer's name (recorded; a registered name is built by :func:`proposer_factory` unless
+    ``factory``, a user's own ``rs -> ActionProposer``, is given); ``robot``: the
+    :class:`~ditree_gym.robots.base.RobotSpec`; ``settings``: every other setting the agent adds,
+    as sorted ``(name, value)`` pairs (the RRT's ``edge_steps``, ``batch``, ``revision``,
+    ``physics_threads``, ``guided``; the MPC's ``timeout_steps``; OMPL's planner and
+    ``decomposition``), read with :meth:`setting`.
+    """
+
+    agent: str
+    planner: str
+    scenario: Scenario
+    run: RunSpec
+    proposer: str
+    robot: RobotSpec
+    settings: tuple = ()
+    factory: ProposerFactory | None = field(default=None, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "scenario", get_scenario(self.scenario))
+        object.__setattr__(self, "robot", robot_spec(self.robot))
+        object.__setattr__(self, "settings", tuple(sorted(dict(self.settings).items())))
+        if self.planner not in PLANNERS:
+            raise ValueError(f"unknown planner kind {self.planner!r}; known: {', '.join(sorted(PLANNERS))}")
+
+    def setting(self, name: str, default=None):
+        return dict(self.settings).get(name, default)
+
+    def make_proposer(self):
+        """The run's proposer, built at its RS (1 for a run without RS)."""
+        factory = self.factory if self.factory is not None else proposer_factory(self.proposer)[1]
+        proposer = factory(1.0 if self.run.rs is None else self.run.rs)
+        check_proposer(proposer)
+        return proposer
+
+    def build(self):
+        """The planner of this run (its ``params(budget)`` is the run's identity, before any work)."""
+        return PLANNERS[self.planner](self)
+
+    def robot_of(self):
+        """The live robot of this run's scenario."""
+        return self.robot.build(self.scenario)
+
+
+def build_rrt(config: RunConfig) -> KinodynamicRRT:
+    """The :class:`KinodynamicRRT` of ``config`` (its proposer built at the run's RS); a guided run's
+    sampler integrates with ``GUIDED_EULER_STEPS`` (``planners/params.py``)."""
+    proposer = config.make_proposer()
+    guided = bool(config.setting("guided", False))
     if guided:
         proposer = with_euler_steps(proposer, GUIDED_EULER_STEPS)
-    return KinodynamicRRT(scenario, proposer, dgb=cand.dgb, seed=cand.seed, edge_steps=edge_steps, batch=batch,
-                          revision=revision, physics_threads=physics_threads, guided=guided,
-                          record={"agent": agent, "rs": cand.rs, "proposer": proposer_name})
+    run = config.run
+    return KinodynamicRRT(config.robot_of(), proposer, dgb=run.dgb, seed=run.seed,
+                          edge_steps=config.setting("edge_steps"), batch=config.setting("batch"),
+                          revision=config.setting("revision", DEFAULT_PLANNER_REVISION),
+                          physics_threads=config.setting("physics_threads", 1), guided=guided,
+                          record={"agent": config.agent, "rs": run.rs, "proposer": config.proposer})
+
+
+register_planner("rrt", build_rrt)
+
+
+def reusable(stem, wanted: dict) -> Saved | None:
+    """The pair saved at ``stem`` (read and verified once, :func:`ditree_gym.store.reuse`) when it is
+    the run ``wanted`` (a planner's ``params``) describes: each of its
+    :data:`~ditree_gym.planners.results.IDENTITY_KEYS` equal. None when nothing is saved there or
+    the files are damaged (named in a warning: the caller plans the run again); a saved result of
+    another run raises :class:`ResultClash` naming what differs."""
+    try:
+        return reuse(stem, {"params": identity_of(wanted)}, exact=2, what="result")
+    except ProductClash as clash:
+        differ = {key.removeprefix("params."): values for key, values in clash.differ.items()}
+        raise ResultClash(f"{Stem.of(stem).json} is another run ({describe_mismatch(differ)}); use another output "
+                          f"folder or remove it", differ) from None
+
+
+def result_of(saved: Saved, scenario: Scenario | None = None, *, replay: bool = True,
+              verify: bool = True) -> PlanResult | None:
+    """The result of a pair :func:`reusable` returned, after a plan's own checks
+    (:meth:`PlanResult.from_saved`: format, summary against arrays, with ``replay`` the replay from
+    the start); None, named in a warning, when they fail (the caller plans the run again)."""
+    try:
+        return PlanResult.from_saved(saved, scenario=scenario, replay=replay, verify=verify)
+    except ResultLoadError as err:
+        warnings.warn(f"{err}; it will be planned again", stacklevel=3)
+        return None
 
 
 def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay: bool = True,
@@ -129,51 +223,36 @@ def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay
     the caller plans the run again). A saved result of another run raises :class:`ResultClash`
     naming what differs. ``replay=False`` checks the sidecar, checksum and shapes only (enough to
     decide what to plan); otherwise the result is replayed as :meth:`PlanResult.load` does. The one
-    resume rule of agents and studies. ``verify=False`` (with ``replay=False``): an older sidecar's
-    numbers are not verified by a replay either (:meth:`PlanResult.load`), for a caller that only
-    decides what to plan and shows none of them.
+    resume rule of agents and studies: :func:`reusable`, then :func:`result_of`, so each file is
+    read and hashed once. ``verify=False`` (with ``replay=False``): an older sidecar's numbers are
+    not verified by a replay either (:meth:`PlanResult.from_saved`), for a caller that only decides
+    what to plan and shows none of them.
     """
-    # The runner's reuse rule first (files intact, the same identity), then the result's own checks
-    # (format, summary against arrays, and with ``replay`` the replay from the start).
-    try:
-        if saved(stem, {"params": identity_of(wanted)}) is None:
-            return None
-    except ProductClash:
-        differ = identity_mismatch(read_json_object(result_paths(stem)[1], "result sidecar").get("params") or {},
-                                   wanted)
-        raise ResultClash(f"{stem}.json is another run ({describe_mismatch(differ)}); use another output folder or "
-                          f"remove it") from None
-    try:
-        return PlanResult.load(stem, scenario=scenario, replay=replay, verify=verify)
-    except ResultLoadError as err:
-        warnings.warn(f"{err}; it will be planned again", stacklevel=3)
-        return None
+    saved = reusable(stem, wanted)
+    return None if saved is None else result_of(saved, scenario, replay=replay, verify=verify)
 
 
-def plan_run(scenario: Scenario, cand: RunSpec, budget: Budget, make_proposer: ProposerFactory, *,
-             agent: str, proposer_name: str, edge_steps: int = EDGE_STEPS, batch: int | None = None,
-             revision: int = DEFAULT_PLANNER_REVISION, physics_threads: int = 1, stem=None,
-             compact: bool = False, guided: bool = False) -> PlanResult:
-    """Plan one run, or load it from ``stem`` when a result of the same run is saved there.
+def plan_run(config: RunConfig, budget: Budget, *, stem=None, compact: bool = False) -> PlanResult:
+    """Plan the run ``config``, or load it from ``stem`` when a result of the same run is saved there.
 
     A saved result is reused only when its identity matches (a mismatch raises :class:`ResultClash`);
     a damaged one is named in a warning and planned again. With ``stem`` the new result is saved
     there (``compact``: actions and xy only, see :meth:`PlanResult.save`). The unit of work of
-    agents and studies alike.
+    agents and studies alike; the planner is built once.
     """
-    planner = make_planner(scenario, cand, make_proposer, agent, proposer_name, edge_steps, batch, revision,
-                           physics_threads, guided)
-    return plan_or_resume(planner, budget, stem, scenario, compact=compact)
+    return plan_or_resume(config.build(), budget, stem, config.scenario, compact=compact)
 
 
 def plan_or_resume(planner, budget: Budget, stem, scenario: Scenario, *, compact: bool = False) -> PlanResult:
     """``planner``'s result under ``budget`` (anything with ``params(budget)`` and ``plan(budget)``):
     the one saved at ``stem`` when it is the same run (:func:`saved_result`), else planned now and
     saved there (``compact``: see :meth:`PlanResult.save`); ``stem`` None plans without files."""
-    if stem is not None:
-        done = saved_result(stem, planner.params(budget), scenario=scenario)
-        if done is not None:
-            return done
+    done = None if stem is None else saved_result(stem, planner.params(budget), scenario=scenario)
+    return done if done is not None else plan_and_save(planner, budget, stem, compact=compact)
+
+
+def plan_and_save(planner, budget: Budget, stem, *, compact: bool = False) -> PlanResult:
+    """``planner``'s result under ``budget``, planned now and saved at ``stem`` (None: not saved)."""
     result = planner.plan(budget)
     if stem is not None:
         result.save(stem, compact=compact)
@@ -185,12 +264,17 @@ class Agent(ABC):
 
     Common arguments: ``proposer`` (``"flow"``: the learned sampler, ``"uniform"``: uniform controls,
     or a factory ``make_proposer(rs) -> ActionProposer``); ``budget`` (seconds per candidate) and/or
-    ``iterations`` (edges per candidate), the default budget of :meth:`plan`; ``edge_steps``,
+    ``iterations`` (edges per candidate), the default budget of :meth:`plan`; ``robot`` (a
+    :class:`~ditree_gym.robots.base.RobotSpec` or a robot name; None: the Ant; part of every run's
+    identity when it is not the Ant); ``edge_steps`` (None: the robot's own),
     ``batch`` (None: the revision's own), ``revision`` (the planner revision: 1, the paper's and the
     committed study's, by default; 2 grows the tree one edge at a time and retires nodes whose edges
     keep failing, ``planners/params.py``; part of every run's identity) and ``physics_threads``
     (threads stepping a round's edges; same result) (see :class:`~ditree_gym.planners.rrt.KinodynamicRRT`);
     ``progress`` (tqdm bars: True, False, or None for "when stderr is a terminal").
+
+    A subclass says which runs it makes (:meth:`candidates`) and, for another planner kind than the
+    RRT, its :attr:`planner_kind` and :meth:`settings`; each run becomes a :class:`RunConfig`.
     """
 
     #: Registry name, as the command line and the preset file spell it.
@@ -200,14 +284,25 @@ class Agent(ABC):
     default_proposer: ClassVar[str] = DEFAULT_PROPOSER
     #: Whether the agent's runs are workspace-guided (``KinodynamicRRT(guided=True)``; beyond the paper).
     guided: ClassVar[bool] = False
+    #: The planner kind of this agent's runs (:data:`PLANNERS`): how its :class:`RunConfig` builds them.
+    planner_kind: ClassVar[str] = "rrt"
 
     def __init__(self, *, proposer: "str | ProposerFactory | None" = None, budget: "Budget | float | None" = None,
-                 iterations: int | None = None, edge_steps: int = EDGE_STEPS, batch: int | None = None,
-                 revision: int = DEFAULT_PLANNER_REVISION, physics_threads: int = 1, progress: bool | None = None):
-        self.proposer_name, self.make_proposer = proposer_factory(self.default_proposer if proposer is None else proposer)
+                 iterations: int | None = None, edge_steps: int | None = None, batch: int | None = None,
+                 revision: int = DEFAULT_PLANNER_REVISION, physics_threads: int = 1, robot: "RobotSpec | str | None" = None,
+                 progress: bool | None = None):
+        self._proposer_arg = self.default_proposer if proposer is None else proposer
+        self.proposer_name, self.make_proposer = proposer_factory(self._proposer_arg)
         self.budget = None if budget is None and iterations is None else Budget.of(budget, iterations)
+        self.robot = robot_spec(robot)
+        if self.proposer_name in (FLOW, FLOW_TORCH) and self.robot.sampler != FLOW:
+            # The shipped flow sampler was trained on the Ant's states and actions: another robot's
+            # queries would not fit it (a shape error deep in the first plan, or worse, none).
+            raise ValueError(f"agent {self.name!r}: proposer {self.proposer_name!r} is the Ant's learned sampler, and "
+                             f"robot {self.robot.name!r} has no shipped sampler (RobotSpec.sampler); give proposer= "
+                             f"one of its own (a registered name or a factory rs -> ActionProposer)")
         self.revision = check_revision(revision)
-        self.edge_steps = check_positive_int("edge_steps", edge_steps)
+        self.edge_steps = check_positive_int("edge_steps", self.robot.edge_steps if edge_steps is None else edge_steps)
         self.batch = check_batch(self.revision, batch)
         self.physics_threads = check_positive_int("physics_threads", physics_threads)
         self.progress = progress
@@ -233,7 +328,8 @@ class Agent(ABC):
                 "budget": None if self.budget is None else self.budget.as_dict(),
                 "edge_steps": self.edge_steps, "batch": self.batch,
                 **({"planner_revision": self.revision} if self.revision != 1 else {}),
-                **({"guided": True} if self.guided else {})}
+                **({"guided": True} if self.guided else {}),
+                **({"robot": self.robot.identity()} if self.robot != robot_spec() else {})}
 
     # ----- planning --------------------------------------------------------------------------------
     def plan(self, problem, budget: "Budget | float | None" = None, *, iterations: int | None = None,
@@ -255,7 +351,7 @@ class Agent(ABC):
         scenario = resolve_problem(problem)
         budget = self._budget(budget, iterations)
         cands = self.candidates()
-        folder = None if out is None else self._prepare_folder(scenario, cands, budget, out)
+        folder, reusable_runs = (None, {}) if out is None else self._prepare_folder(scenario, cands, budget, out)
         show = self.progress if progress is None else progress
         results, interrupted = [], False
         bar = tqdm(cands, desc=f"{self.name} {scenario.name}", unit="run", disable=(None if show is None else not show),
@@ -263,7 +359,7 @@ class Agent(ABC):
         try:
             for cand in bar:
                 bar.set_postfix_str(cand.label)
-                results.append(self._plan_run(scenario, cand, budget, folder))
+                results.append(self._plan_run(scenario, cand, budget, folder, reusable_runs.get(cand.label)))
         except KeyboardInterrupt:
             if not self.pool:
                 raise
@@ -279,30 +375,26 @@ class Agent(ABC):
         self._cursor = None
         return self.result
 
-    @classmethod
-    def job_planner(cls, scenario: Scenario, cand: RunSpec, *, agent: str, proposer: str,
-                    edge_steps: int = EDGE_STEPS, batch: int | None = None, revision: int = DEFAULT_PLANNER_REVISION,
-                    physics_threads: int = 1):
-        """The planner of run ``cand`` from plain values (a runner job's kwargs, :meth:`job_kwargs`):
-        a :class:`KinodynamicRRT` with the registered proposer ``proposer``; OMPL peers override it."""
-        return make_planner(scenario, cand, proposer_factory(proposer)[1], agent, proposer, edge_steps, batch,
-                            revision, physics_threads, cls.guided)
+    def settings(self) -> dict:
+        """The planner settings this agent adds to each run (what :class:`RunConfig` carries)."""
+        return {"edge_steps": self.edge_steps, "batch": self.batch, "revision": self.revision,
+                "physics_threads": self.physics_threads, "guided": self.guided}
 
-    def job_kwargs(self, scenario: str, cand: RunSpec, budget: Budget, *, compact: bool = True) -> dict:
-        """The kwargs of the plan job (:func:`~ditree_gym.agents.registry.plan_job`) of run ``cand`` on
-        ``scenario`` under ``budget``: plain values, the budget as :meth:`Budget.as_dict` (its clock with it)."""
-        return {"scenario": scenario, "seed": cand.seed, "dgb": cand.dgb, "rs": cand.rs, "budget": budget.as_dict(),
-                "agent": self.name, "proposer": self.proposer_name, "edge_steps": self.edge_steps,
-                "batch": self.batch, "revision": self.revision, "physics_threads": self.physics_threads,
-                "compact": compact}
+    def run_config(self, scenario: Scenario, cand: RunSpec) -> RunConfig:
+        """The :class:`RunConfig` of run ``cand`` on ``scenario``: built once, it builds the planner
+        here and in a study's worker alike."""
+        registered = isinstance(self._proposer_arg, str)
+        return RunConfig(self.name, self.planner_kind, scenario, cand, self.proposer_name, self.robot,
+                         tuple(self.settings().items()), factory=None if registered else self.make_proposer)
 
     def run_params(self, scenario: Scenario, cand: RunSpec, budget: Budget) -> dict:
         """The ``params`` a run of ``cand`` on ``scenario`` will record (its identity included), without planning."""
-        return make_planner(scenario, cand, self.make_proposer, self.name, self.proposer_name, self.edge_steps,
-                            self.batch, self.revision, self.physics_threads, self.guided).params(budget)
+        return self.run_config(scenario, cand).build().params(budget)
 
-    def _prepare_folder(self, scenario: Scenario, cands: list[RunSpec], budget: Budget, out) -> Path:
-        """Check everything about ``out/<scenario>`` that can be checked before planning (see :meth:`plan`)."""
+    def _prepare_folder(self, scenario: Scenario, cands: list[RunSpec], budget: Budget, out) -> tuple[Path, dict]:
+        """Check everything about ``out/<scenario>`` that can be checked before planning (see :meth:`plan`):
+        the folder, and for each candidate the store's reuse rule (:func:`reusable`). Returns the
+        folder and, by label, the verified pair of each candidate saved there as the same run."""
         folder = check_out_folder(out) / scenario.name
         check_out_folder(folder)
         remove_temp_files(folder)  # a killed save's leftovers; never results
@@ -315,23 +407,22 @@ class Agent(ABC):
             if other is not None and other != self.name:
                 raise ResultClash(f"{summary} is the pool summary of agent {other!r}; plan {self.name!r} into another "
                                   f"output folder (candidates are shared by identity, summaries are per agent)")
-        clashes = []
+        clashes, found = [], {}
         for cand in cands:
-            stem = folder / cand.label
-            if not result_paths(stem)[1].is_file():
-                continue  # nothing, or arrays without a sidecar: an interrupted save, replanned
+            stem = Stem(folder / cand.label)
+            if not (stem.json.is_file() or stem.npz.is_file()):
+                continue  # nothing saved: the run's identity (which builds its proposer) is not needed yet
             try:
-                saved = read_sidecar(stem)["params"]
-            except ResultLoadError as err:
-                warnings.warn(f"{err}; it will be planned again", stacklevel=3)
+                saved = reusable(stem, self.run_params(scenario, cand, budget))
+            except ResultClash as clash:
+                clashes.append(f"{cand.label}: {describe_mismatch(clash.differ)}")
                 continue
-            differ = identity_mismatch(saved, self.run_params(scenario, cand, budget))
-            if differ:
-                clashes.append(f"{stem.name}: {describe_mismatch(differ)}")
+            if saved is not None:
+                found[cand.label] = saved
         if clashes:
             raise ResultClash(f"{folder} holds {len(clashes)} result(s) of other runs under the names this run writes; "
                               f"use another output folder or remove them:\n  " + "\n  ".join(clashes))
-        return folder
+        return folder, found
 
     def study(self, scenarios: Iterable, out=None, budget: "Budget | float | None" = None, *,
               iterations: int | None = None, progress: bool | None = None) -> dict:
@@ -365,11 +456,15 @@ class Agent(ABC):
             return self.budget
         return Budget.of(budget, iterations)
 
-    def _plan_run(self, scenario: Scenario, cand: RunSpec, budget: Budget, folder: Path | None) -> PlanResult:
-        return plan_run(scenario, cand, budget, self.make_proposer, agent=self.name, proposer_name=self.proposer_name,
-                        edge_steps=self.edge_steps, batch=self.batch, revision=self.revision,
-                        physics_threads=self.physics_threads, stem=None if folder is None else folder / cand.label,
-                        guided=self.guided)
+    def _plan_run(self, scenario: Scenario, cand: RunSpec, budget: Budget, folder: Path | None,
+                  saved: Saved | None) -> PlanResult:
+        """Run ``cand``: the result of ``saved`` (the pair :meth:`_prepare_folder` found) when it passes a
+        plan's checks, else planned now and saved in ``folder`` (None: not saved)."""
+        done = None if saved is None else result_of(saved, scenario)
+        if done is not None:
+            return done
+        return plan_and_save(self.run_config(scenario, cand).build(), budget,
+                             None if folder is None else folder / cand.label)
 
     # ----- acting (stable-baselines3 style) ----------------------------------------------------------
     @property

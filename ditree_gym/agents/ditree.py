@@ -14,8 +14,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from ditree_gym.agents.base import PAPER_DGBS, PAPER_RS, PAPER_SEEDS, Agent, RunSpec
+from ditree_gym.checks import check_unit_interval
 from ditree_gym.planners.proposer import UNIFORM
-from ditree_gym.planners.rrt import check_unit_interval
 
 
 def _as_tuple(label: str, values) -> tuple:

@@ -28,12 +28,12 @@ import numpy as np
 from ditree_gym._io import sha256_file
 from ditree_gym.agents.base import Agent, agent_from_preset, resolve_problem
 from ditree_gym.agents.ditree import POOL_AGENTS
-from ditree_gym.envs.dynamics import AntDynamics
 from ditree_gym.hybrid.core import HybridConfig, hybridize, made_with
 from ditree_gym.hybrid.pool import PoolError
 from ditree_gym.hybrid.result import HybridResult, saved_hybrid
-from ditree_gym.planners.results import result_paths
 from ditree_gym.planners.presets import PresetError, load_preset
+from ditree_gym.robots.base import as_robot
+from ditree_gym.store import Stem
 
 
 class HGraphAgent(Agent):
@@ -42,8 +42,9 @@ class HGraphAgent(Agent):
     ``pool_agent``: a pool agent instance, or the name of its preset (then ``pool_overrides`` are
     its constructor arguments: ``proposer``, ``budget``, ``seeds``, ...); ``hgraph``: a
     :class:`HybridConfig` or a dict of its fields (``edge_steps`` defaults to the pool agent's);
-    ``tracker``: the re-tracking controller (default: the shipped expert); ``name``: the agent's
-    name (default ``hgraph-<pool agent>``).
+    ``tracker``: the re-tracking controller (default: the robot's, for the Ant the shipped expert);
+    ``name``: the agent's name (default ``hgraph-<pool agent>``). The robot is the pool agent's
+    (``robot``): it plans the pool, executes the fused route and replays it.
 
     :meth:`plan` returns a :class:`HybridResult`. When the pool has no successful candidate there is
     nothing to fuse: the result then has ``status="no_pool"``, no actions and a NaN length. The
@@ -77,9 +78,9 @@ class HGraphAgent(Agent):
             cfg = HybridConfig(**{"edge_steps": inner.edge_steps, **given})
         self.inner, self.hybrid_config, self.tracker = inner, cfg, tracker
         self.name = name or f"hgraph-{inner.name}"
-        # Proposer, budget, edge length, batch and progress are the pool agent's (planning is delegated to it).
+        # Proposer, budget, edge length, batch, robot and progress are the pool agent's (planning is delegated to it).
         super().__init__(proposer=inner.make_proposer, budget=inner.budget, edge_steps=inner.edge_steps, batch=inner.batch,
-                         revision=inner.revision, physics_threads=inner.physics_threads,
+                         revision=inner.revision, physics_threads=inner.physics_threads, robot=inner.robot,
                          progress=inner.progress)
         self.proposer_name = inner.proposer_name
         self.pool_result = None
@@ -112,9 +113,9 @@ class HGraphAgent(Agent):
         if result is None:
             try:
                 result = hybridize(pool.candidates, scenario, self.hybrid_config, baseline_length=baseline,
-                                   tracker=self.tracker)
+                                   tracker=self.tracker, robot=self.robot)
             except PoolError as err:
-                result = _no_pool(scenario, pool, self.hybrid_config, baseline, str(err))
+                result = _no_pool(as_robot(scenario, self.robot), pool, self.hybrid_config, baseline, str(err))
             if stem is not None:
                 result.save(stem, extra=identity)
         self.result = result
@@ -130,19 +131,22 @@ class HGraphAgent(Agent):
         if self.tracker is not None:
             return None
         ok = [c for c in pool.candidates if c.success]
-        npz = [result_paths(folder / c.label)[0] for c in ok]
+        npz = [Stem(folder / c.label).npz for c in ok]
         if not ok or not all(p.is_file() for p in npz):  # nothing fused (no_pool) costs nothing to make again
             return None
         inputs = {c.label: sha256_file(p) for c, p in zip(ok, npz)}
         return {"inputs": inputs, "made_with": made_with(self.hybrid_config)}
 
 
-def _no_pool(scenario, pool, cfg: HybridConfig, baseline, reason: str) -> HybridResult:
-    start = AntDynamics().initial_snapshot(scenario.start_xy)
-    return HybridResult(actions=np.zeros((0, 8)), snapshots=start[None], length=math.nan, status="no_pool",
-                        fallback=True, fallback_reason=reason, source="", scenario=scenario.name, strategy=cfg.strategy,
-                        delta=cfg.delta_for(scenario), bridge_steps=cfg.bridge_steps, n_candidates=len(pool.candidates),
-                        labels=[c.label for c in pool.candidates], baseline_length=baseline)
+def _no_pool(robot, pool, cfg: HybridConfig, baseline, reason: str) -> HybridResult:
+    """The result of a pool with nothing to fuse (``robot``: the live robot of its scenario): no
+    actions, the robot's start state, a NaN length."""
+    scenario = robot.scenario
+    return HybridResult(actions=np.zeros((0, robot.action_dim)), snapshots=robot.start_state()[None], length=math.nan,
+                        status="no_pool", fallback=True, fallback_reason=reason, source="", scenario=scenario.name,
+                        strategy=cfg.strategy, delta=cfg.delta_for(scenario), bridge_steps=cfg.bridge_steps, n_candidates=len(pool.candidates),
+                        labels=[c.label for c in pool.candidates], baseline_length=baseline,
+                        robot=robot.record().get("robot"))
 
 
 def pool_agent_from_preset(name: str, preset_folder=None, **overrides) -> Agent:

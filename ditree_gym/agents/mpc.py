@@ -12,15 +12,10 @@ The planner, and why it is the baseline DiTree's paper argues against, is
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from ditree_gym.agents.base import Agent, RunSpec, plan_or_resume
-from ditree_gym.envs.scenarios import Scenario
+from ditree_gym.agents.base import Agent, RunConfig, RunSpec, register_planner
+from ditree_gym.checks import check_positive_int
 from ditree_gym.planners.mpc import PolicyMPC
 from ditree_gym.planners.params import MPC_TIMEOUT_STEPS
-from ditree_gym.planners.proposer import check_proposer, proposer_factory
-from ditree_gym.planners.results import PlanResult
-from ditree_gym.planners.rrt import Budget, check_positive_int
 
 
 class PolicyMPCAgent(Agent):
@@ -62,8 +57,7 @@ class PolicyMPCAgent(Agent):
                                  f"planner revision or physics threads ({label} must be 1 or left out, got {value!r})")
         self.seed, self.rs = seed, rs
         self.timeout_steps = check_positive_int("timeout_steps", timeout_steps)
-        # The timeout travels as the run's edge length (``job_kwargs``' ``edge_steps``): the longest
-        # stretch executed from one start, what ``params["edge_steps"]`` records.
+        # ``edge_steps`` is the longest stretch executed from one start: what ``params["edge_steps"]`` records.
         super().__init__(edge_steps=self.timeout_steps, batch=1, **kwargs)
 
     def candidates(self) -> list[RunSpec]:
@@ -75,35 +69,23 @@ class PolicyMPCAgent(Agent):
     def config(self) -> dict:
         return dict(super().config(), planner="policy-mpc", timeout_steps=self.timeout_steps)
 
-    def make_planner(self, scenario: Scenario, cand: RunSpec) -> PolicyMPC:
-        """The planner of run ``cand`` with this agent's proposer factory."""
-        return _planner(scenario, cand, self.make_proposer, self.name, self.proposer_name, self.timeout_steps)
+    planner_kind = "policy-mpc"
 
-    @classmethod
-    def job_planner(cls, scenario: Scenario, cand: RunSpec, *, agent: str, proposer: str,
-                    edge_steps: int = MPC_TIMEOUT_STEPS, batch: int | None = 1, revision: int = 1,
-                    physics_threads: int = 1) -> PolicyMPC:
-        """The planner of run ``cand`` from a runner job's kwargs: ``edge_steps`` is the timeout (see
-        ``__init__``); ``batch``, ``revision`` and ``physics_threads`` are the RRT's, unused."""
-        del batch, revision, physics_threads
-        return _planner(scenario, cand, proposer_factory(proposer)[1], agent, proposer, edge_steps)
-
-    def run_params(self, scenario: Scenario, cand: RunSpec, budget: Budget) -> dict:
-        return self.make_planner(scenario, cand).params(budget)
-
-    def _plan_run(self, scenario: Scenario, cand: RunSpec, budget: Budget, folder: Path | None) -> PlanResult:
-        stem = None if folder is None else folder / cand.label
-        return plan_or_resume(self.make_planner(scenario, cand), budget, stem, scenario)
+    def settings(self) -> dict:
+        return {"timeout_steps": self.timeout_steps}
 
 
-def _planner(scenario: Scenario, cand: RunSpec, make_proposer, agent: str, proposer_name: str,
-             timeout_steps: int) -> PolicyMPC:
-    if cand.dgb != 1.0:
-        raise ValueError(f"agent {agent!r} steers every query to the goal (DGB 1), got a run with DGB {cand.dgb!r}")
-    proposer = make_proposer(1.0 if cand.rs is None else cand.rs)
-    check_proposer(proposer)
-    return PolicyMPC(scenario, proposer, seed=cand.seed, timeout_steps=timeout_steps,
-                     record={"agent": agent, "rs": cand.rs, "proposer": proposer_name})
+def build_mpc(config: RunConfig) -> PolicyMPC:
+    """The :class:`PolicyMPC` of ``config`` (registered as planner kind ``"policy-mpc"``)."""
+    run = config.run
+    if run.dgb != 1.0:
+        raise ValueError(f"agent {config.agent!r} steers every query to the goal (DGB 1), got a run with DGB {run.dgb!r}")
+    return PolicyMPC(config.robot_of(), config.make_proposer(), seed=run.seed,
+                     timeout_steps=config.setting("timeout_steps", MPC_TIMEOUT_STEPS),
+                     record={"agent": config.agent, "rs": run.rs, "proposer": config.proposer})
+
+
+register_planner("policy-mpc", build_mpc)
 
 
 #: The agents of this module, by registry name (:data:`ditree_gym.agents.registry.AGENTS` takes them in).

@@ -13,16 +13,12 @@ of them plans::
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import ClassVar
 
-from ditree_gym.agents.base import Agent, RunSpec, plan_or_resume
-from ditree_gym.envs.scenarios import Scenario
+from ditree_gym.agents.base import Agent, RunConfig, RunSpec, register_planner
 from ditree_gym.planners.ompl import (DECOMPOSITIONS, MAX_DURATION_STEPS, OMPL_GOAL_BIAS, OMPLPlanner, check_goal_bias,
                                       check_ompl_seed, planner_class_name)
 from ditree_gym.planners.proposer import UNIFORM
-from ditree_gym.planners.results import PlanResult
-from ditree_gym.planners.rrt import Budget
 
 
 class OMPLPeer(Agent):
@@ -37,14 +33,14 @@ class OMPLPeer(Agent):
     default_proposer = UNIFORM
 
     def __init__(self, seed: int = 42, dgb: float = OMPL_GOAL_BIAS, *, proposer=None, budget: float | None = None,
-                 iterations: int | None = None, progress: bool | None = None):
+                 iterations: int | None = None, robot=None, progress: bool | None = None):
         if proposer not in (None, UNIFORM):
             raise ValueError(f"agent {self.name!r}: OMPL samples its own controls (uniform in [-1, 1]^8); proposer "
                              f"must be {UNIFORM!r} or left out, got {proposer!r}")
         self.ompl_planner = planner_class_name(self.planner)
         self.seed, self.dgb = check_ompl_seed(seed), check_goal_bias(self.ompl_planner, dgb)
         super().__init__(proposer=UNIFORM, budget=budget, iterations=iterations, edge_steps=MAX_DURATION_STEPS, batch=1,
-                         progress=progress)
+                         robot=robot, progress=progress)
         self.proposer_name = f"ompl-{self.ompl_planner}"
 
     def candidates(self) -> list[RunSpec]:
@@ -53,25 +49,22 @@ class OMPLPeer(Agent):
     def reference(self) -> str | None:
         return self.candidates()[0].label
 
-    def make_planner(self, scenario: Scenario, cand: RunSpec) -> OMPLPlanner:
-        return self.job_planner(scenario, cand, agent=self.name, proposer=self.proposer_name)
+    planner_kind = "ompl"
 
-    @classmethod
-    def job_planner(cls, scenario: Scenario, cand: RunSpec, *, agent: str, proposer: str, edge_steps: int = 0,
-                    batch: int = 1, revision: int = 1, physics_threads: int = 1) -> OMPLPlanner:
-        """The OMPL planner of run ``cand`` (``proposer``, ``edge_steps``, ``batch``, ``revision`` and
-        ``physics_threads`` are the DiTree planner's: unused, OMPL has its own)."""
-        del proposer, edge_steps, batch, revision, physics_threads
-        return OMPLPlanner(scenario, planner_class_name(cls.planner), seed=check_ompl_seed(cand.seed),
-                           goal_bias=check_goal_bias(planner_class_name(cls.planner), cand.dgb),
-                           record={"agent": agent})
+    def settings(self) -> dict:
+        return {"ompl_planner": self.ompl_planner}
 
-    def run_params(self, scenario: Scenario, cand: RunSpec, budget: Budget) -> dict:
-        return self.make_planner(scenario, cand).params(budget)
 
-    def _plan_run(self, scenario: Scenario, cand: RunSpec, budget: Budget, folder: Path | None) -> PlanResult:
-        stem = None if folder is None else folder / cand.label
-        return plan_or_resume(self.make_planner(scenario, cand), budget, stem, scenario)
+def build_ompl(config: RunConfig) -> OMPLPlanner:
+    """The :class:`OMPLPlanner` of ``config`` (registered as planner kind ``"ompl"``): its OMPL planner
+    and, for Syclop, its ``decomposition`` come from the config's settings."""
+    kind = config.setting("ompl_planner")
+    extra = {} if config.setting("decomposition") is None else {"decomposition": config.setting("decomposition")}
+    return OMPLPlanner(config.robot_of(), kind, seed=check_ompl_seed(config.run.seed),
+                       goal_bias=check_goal_bias(kind, config.run.dgb), record={"agent": config.agent}, **extra)
+
+
+register_planner("ompl", build_ompl)
 
 
 class OMPLRRT(OMPLPeer):
@@ -101,17 +94,16 @@ class OMPLSyclopPeer(OMPLPeer):
     :class:`OMPLPeer`'s arguments. ``dgb`` is recorded as OMPL's 0.05 and used by no Syclop planner."""
 
     def __init__(self, seed: int = 42, dgb: float = OMPL_GOAL_BIAS, *, decomposition: str = "auto", proposer=None,
-                 budget: float | None = None, iterations: int | None = None, progress: bool | None = None):
+                 budget: float | None = None, iterations: int | None = None, robot=None, progress: bool | None = None):
         if decomposition not in DECOMPOSITIONS:
             raise ValueError(f"agent {self.name!r}: decomposition must be one of {', '.join(DECOMPOSITIONS)}, "
                              f"got {decomposition!r}")
         self.decomposition = decomposition
-        super().__init__(seed, dgb, proposer=proposer, budget=budget, iterations=iterations, progress=progress)
+        super().__init__(seed, dgb, proposer=proposer, budget=budget, iterations=iterations, robot=robot,
+                         progress=progress)
 
-    def make_planner(self, scenario: Scenario, cand: RunSpec) -> OMPLPlanner:
-        planner = super().make_planner(scenario, cand)
-        planner.decomposition = self.decomposition
-        return planner
+    def settings(self) -> dict:
+        return dict(super().settings(), decomposition=self.decomposition)
 
 
 class OMPLSyclopRRT(OMPLSyclopPeer):

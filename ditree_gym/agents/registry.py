@@ -11,16 +11,15 @@
 
 from __future__ import annotations
 
-from ditree_gym.agents.base import Agent, RunSpec, agent_from_preset, saved_result
+from ditree_gym.agents.base import Agent, RunConfig, RunSpec, agent_from_preset, saved_result
 from ditree_gym.agents.ditree import DITREE_AGENTS
 from ditree_gym.agents.hgraph import make_hgraph_agent
 from ditree_gym.agents.mpc import MPC_AGENTS
 from ditree_gym.agents.ompl import OMPL_AGENTS
-from ditree_gym.envs.scenarios import Scenario, get_scenario
-from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, EDGE_STEPS
+from ditree_gym.budget import Budget
+from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.planners.presets import list_presets
-from ditree_gym.planners.results import identity_of
-from ditree_gym.planners.rrt import Budget
+from ditree_gym.planners.results import describe_mismatch, identity_mismatch, identity_of
 from ditree_gym.runner import Job
 
 #: Agent classes by registry name (the name of their preset, ``planners/<name>.toml``).
@@ -62,33 +61,39 @@ def make_agent(name: str, *, preset_folder=None, **overrides) -> Agent:
 PLAN_JOB = "ditree_gym.agents.registry:plan_job"
 
 
-def plan_job(*, scenario: str, seed: int, dgb: float, rs: float | None, budget: dict, agent: str, proposer: str,
-             edge_steps: int = EDGE_STEPS, batch: int | None = None, revision: int = DEFAULT_PLANNER_REVISION,
-             physics_threads: int = 1, compact: bool = True):
-    """A runner job function (:data:`PLAN_JOB`, kwargs from :meth:`Agent.job_kwargs`): plan one run and
-    return it as a :class:`~ditree_gym.runner.Product` (:meth:`~ditree_gym.planners.results.PlanResult.product`),
-    writing nothing: the driver writes it where the job's key says.
-
-    ``budget``: :meth:`~ditree_gym.planners.rrt.Budget.as_dict`, the one budget the command line made,
-    clock included. ``agent``: a registry name (its class builds the planner: an OMPL peer its OMPL
-    planner; another name plans a :class:`~ditree_gym.planners.rrt.KinodynamicRRT` recording it).
+def plan_job(*, config: RunConfig, budget: dict, identity: dict | None = None, compact: bool = True):
+    """A runner job function (:data:`PLAN_JOB`): plan the run ``config`` (a
+    :class:`~ditree_gym.agents.base.RunConfig`, the value the driver built) under ``budget``
+    (:meth:`~ditree_gym.budget.Budget.as_dict`, the one budget the command line made, clock
+    included) and return it as a :class:`~ditree_gym.runner.Product`
+    (:meth:`~ditree_gym.planners.results.PlanResult.product`), writing nothing: the driver writes it
+    where the job's key says. ``identity``: the run's identity as the driver stated it; the planner
+    built here must state the same one before any work (a setting lost on the way is an error,
+    never a run of something else).
     """
-    cls = AGENTS.get(agent, Agent)
-    planner = cls.job_planner(get_scenario(scenario), RunSpec(seed, dgb, rs), agent=agent, proposer=proposer,
-                              edge_steps=edge_steps, batch=batch, revision=revision, physics_threads=physics_threads)
-    return planner.plan(Budget(**budget)).product(compact=compact)
+    budget = Budget.of(budget)
+    planner = config.build()
+    if identity is not None:
+        differ = identity_mismatch(planner.params(budget), identity)
+        if differ:
+            raise RuntimeError(f"the worker's planner of {config.scenario.name}/{config.run.label} is not the run the "
+                               f"driver asked for ({describe_mismatch(differ)})")
+    return planner.plan(budget).product(compact=compact)
 
 
 def plan_job_of(agent: Agent, scenario: Scenario, cand: RunSpec, budget: Budget, key: str, *,
                 compact: bool = True) -> Job:
     """The runner job planning ``agent``'s run ``cand`` on ``scenario`` under ``budget`` into ``<out>/<key>``.
 
-    Its identity is the run's :data:`~ditree_gym.planners.results.IDENTITY_KEYS` (problem, proposer
-    and checkpoint, seed, DGB, RS, budget with its clock, ...) under ``params``, as its sidecar
-    records them; reuse it with :func:`reuse_plan`.
+    It carries the run's :class:`~ditree_gym.agents.base.RunConfig`; its identity is the run's
+    :data:`~ditree_gym.planners.results.IDENTITY_KEYS` (problem, proposer and checkpoint, seed, DGB,
+    RS, budget with its clock, ...) under ``params``, as its sidecar records them, stated here
+    before any work; reuse it with :func:`reuse_plan`.
     """
-    return Job(key, PLAN_JOB, agent.job_kwargs(scenario.name, cand, budget, compact=compact),
-               {"params": identity_of(agent.run_params(scenario, cand, budget))})
+    config = agent.run_config(scenario, cand)
+    identity = identity_of(config.build().params(budget))
+    return Job(key, PLAN_JOB, {"config": config, "budget": budget.as_dict(), "identity": identity, "compact": compact},
+               {"params": identity})
 
 
 def reuse_plan(stem, job: Job) -> dict | None:

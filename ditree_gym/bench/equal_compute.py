@@ -39,6 +39,8 @@ import sys
 import time
 from pathlib import Path
 
+from ditree_gym.study.catalogue import POOLS
+
 SCENARIOS = ["RaceTrack", "RandXLarge3", "RandLarge3", "RandXLargeEasy", "Shapes", "Boxes3"]
 #: Pool prefixes fused by H-Graph (the full pool last).
 HGRAPH_PREFIXES = (5, 10, 15)
@@ -67,8 +69,8 @@ def long_run_planner(scenario, seed: int):
 
 def long_run_job(*, scenario: str, seed: int, budget: dict):
     """A runner job: the long run on ``scenario`` under ``budget`` (:meth:`Budget.as_dict`), compact."""
+    from ditree_gym.budget import Budget
     from ditree_gym.envs.scenarios import get_scenario
-    from ditree_gym.planners.rrt import Budget
 
     return long_run_planner(get_scenario(scenario), seed).plan(Budget(**budget)).product(compact=True)
 
@@ -83,17 +85,18 @@ def pool_cpu_s(cpu_times) -> list[float]:
 def long_run_of(name: str, study: str, seed: int, key: str):
     """The plan job of the long run on ``name``: its budget the factorial pool's CPU, read from the pool's
     sidecars (a ValueError when the pool is incomplete)."""
+    from ditree_gym.budget import Budget
     from ditree_gym.envs.scenarios import get_scenario
-    from ditree_gym.planners.results import identity_of, read_sidecar, result_paths
-    from ditree_gym.planners.rrt import Budget
+    from ditree_gym.planners.results import identity_of, read_sidecar
     from ditree_gym.runner import Job
+    from ditree_gym.store import Stem
     from ditree_gym.study import analysis
 
     scen = get_scenario(name)
-    folder_name, _, preset, _ = analysis.POOLS["factorial"]
-    labels, _ = analysis.pool_labels(preset)
-    stems = [Path(study) / folder_name / name / label for label in labels]
-    missing = [s.name for s in stems if not result_paths(s)[1].is_file()]
+    pool = POOLS["factorial"]
+    labels, _ = analysis.pool_labels(pool.preset)
+    stems = [Path(study) / pool.study / name / label for label in labels]
+    missing = [s.name for s in stems if not Stem.of(s).json.is_file()]
     if missing:
         raise ValueError(f"{name}: the factorial pool under {study} is incomplete (missing {', '.join(missing)})")
     budget = Budget(round(pool_cpu_s([read_sidecar(s)["stats"]["cpu_time"] for s in stems])[-1], 1), None, "cpu")
@@ -267,14 +270,14 @@ def main(argv=None) -> int:
             get_scenario(s)
     except KeyError as err:
         parser.error(str(err.args[0] if err.args else err))
-    if not (Path(args.study) / "factorial").is_dir():
+    if not (Path(args.study) / POOLS["factorial"].study).is_dir():
         parser.error(f"--study {args.study}: no factorial study there (run `ditree-gym study factorial` first)")
     rounds = SHORTCUT_ROUNDS if args.rounds is None else args.rounds
     if rounds < 1:
         parser.error("--rounds must be at least 1")
 
     out = Path(args.out)
-    from ditree_gym import runner
+    from ditree_gym import runner, store
     from ditree_gym.agents.registry import reuse_plan
     from ditree_gym.hybrid.core import code_identity
 
@@ -282,7 +285,7 @@ def main(argv=None) -> int:
     config = {"study": args.study, "seed": args.seed, "rounds": rounds, "hgraph_prefixes": list(HGRAPH_PREFIXES),
               "clock": "cpu", "torch_threads": 1, **code_identity()}
     identity = {"config": config}
-    todo = [s for s in args.scenarios if runner.saved(out / "rows" / s, identity, stale="redo") is None]
+    todo = [s for s in args.scenarios if store.reuse(out / "rows" / s, identity, stale="redo") is None]
     print(f"equal compute: {len(args.scenarios) - len(todo)} scenarios done in {out}, {len(todo)} to run",
           file=sys.stderr)
     try:

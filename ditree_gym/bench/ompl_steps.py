@@ -31,7 +31,7 @@ def row_job(*, planner: str, scenario: str, seed: int, budget: float):
     """A runner job: one OMPL run for ``budget`` CPU seconds, its row of env steps served and simulated,
     as a JSON-only product ``{"config": the kwargs, "row": ...}``."""
     from ditree_gym.planners.ompl import OMPLPlanner
-    from ditree_gym.planners.rrt import Budget
+    from ditree_gym.budget import Budget
     from ditree_gym.runner import Product
 
     res = OMPLPlanner(scenario, planner, seed=seed).plan(Budget(budget, None, "cpu"))

@@ -42,33 +42,27 @@ ROW_FORMAT = 3
 def pool_job(peers: Path, planner: str, scenario: str) -> Job | None:
     """The runner job of one planner's pool on one scenario (None with fewer than two successes).
 
-    Its identity: the row format, the successful runs' array checksums (read here, on the driver) and
-    the fusion code (:func:`~ditree_gym.hybrid.core.made_with`). The job reads the runs from ``peers``
-    on disk: run it on the local backend (a Ray cluster's nodes would need that folder too).
+    Its identity: the row format, the successful runs' array checksums (each run read and verified
+    here once, on the driver, :func:`ditree_gym.store.read`) and the fusion code
+    (:func:`~ditree_gym.hybrid.core.made_with`). The job reads the runs from ``peers`` on disk: run it
+    on the local backend (a Ray cluster's nodes would need that folder too).
     """
-    from ditree_gym._io import sha256_file
+    from ditree_gym import store
     from ditree_gym.hybrid import HybridConfig
     from ditree_gym.hybrid.core import made_with
-    from ditree_gym.planners.results import read_sidecar, result_paths
+    from ditree_gym.planners.results import ResultLoadError, checked_sidecar
 
     folder = peers / "runs" / planner / scenario
     stems = sorted(p.with_suffix("") for p in folder.glob("*.json"))
-    ok = [s for s in stems if read_sidecar(s)["success"]]
+    runs = [store.read(s, "result", ResultLoadError) for s in stems]
+    ok = [saved for saved in runs if checked_sidecar(saved)["success"]]
     if len(ok) < 2:
         return None
-    identity = {"format": ROW_FORMAT, "inputs": {s.name: sha256_file(result_paths(s)[0]) for s in ok},
+    identity = {"format": ROW_FORMAT, "inputs": {saved.stem.name: saved.sha256 for saved in ok},
                 "made_with": made_with(HybridConfig())}
     return Job(f"rows/{planner}-{scenario}", "ditree_gym.bench.peer_pools:row_job",
-               {"runs": [str(s.resolve()) for s in ok], "planner": planner, "scenario": scenario,
+               {"runs": [str(saved.stem.path.resolve()) for saved in ok], "planner": planner, "scenario": scenario,
                 "identity": identity}, identity)
-
-
-def reuse_current(stem, job) -> dict | None:
-    """The runner's ``reuse=`` of the rows: the one reuse rule with the saved identity exactly the
-    job's (a pool that lost a run is fused again, although its other runs' checksums still match)."""
-    from ditree_gym.runner import saved
-
-    return saved(stem, job, stale="redo", exact=True)
 
 
 def row_job(*, runs: list[str], planner: str, scenario: str, identity: dict):
@@ -177,8 +171,10 @@ def main(argv=None) -> int:
         print(f"  {row['planner']} {row['scenario']}: {row['candidates']} candidates, gain vs best "
               f"{row['gain_vs_best_pct']:.1f}%", file=sys.stderr)
 
-    # The local backend, one process: the jobs read the peers' runs from disk (see pool_job).
-    res = runner.run_all(jobs, out, reuse=reuse_current, on_done=show, progress=False, desc="peer pools")
+    # The local backend, one process: the jobs read the peers' runs from disk (see pool_job). A row is
+    # reused only when its saved inputs are exactly the job's (exact): a pool that lost a run is fused
+    # again, although its other runs' checksums still match.
+    res = runner.run_all(jobs, out, stale="redo", exact=True, on_done=show, progress=False, desc="peer pools")
     rows = [d.sidecar["row"] for d in sorted(res["done"], key=lambda d: jobs.index(d.job))]
     write_csv(out / "peer_pools.csv", rows, COLUMNS)
     text = markdown(rows, args.planners)

@@ -126,7 +126,7 @@ def pool_jobs(k: int, pool_budget: float) -> list:
 
     The maze is generated, not registered: each job carries the scenario itself."""
     from ditree_gym.agents.registry import plan_job_of
-    from ditree_gym.planners.rrt import Budget
+    from ditree_gym.budget import Budget
     from ditree_gym.runner import Job
 
     agent, scen = pool_agent(), unseen_scenario(k)
@@ -144,10 +144,10 @@ def row_job(*, problem: str, study: str, pool: list[str], pool_budget: float, ro
     torch.set_num_threads(1)
     import numpy as np
 
-    from ditree_gym.envs.validity import StateValidity
     from ditree_gym.hybrid import HybridConfig, hybridize, shortcut, track_route
     from ditree_gym.metrics import path_length
     from ditree_gym.planners.results import PlanResult
+    from ditree_gym.robots.base import as_robot
     from ditree_gym.runner import Product
     from ditree_gym.study import analysis
 
@@ -177,7 +177,7 @@ def row_job(*, problem: str, study: str, pool: list[str], pool_budget: float, ro
                hgraph_s=hg.time_s, hgraph_tried=hg.bridges_verified, hgraph_fallback=hg.fallback)
     # Tracking overhead: the tracker executing the best candidate's own xy route from the start,
     # executed length / the candidate's (what re-tracking alone costs or saves, before any shortcut).
-    own = track_route(best.snapshots[0], np.vstack([best.xy, scen.goal_xy]), StateValidity(scen.maze, scen.goal_xy))
+    own = track_route(best.snapshots[0], np.vstack([best.xy, scen.goal_xy]), as_robot(scen))
     row.update(tracking_status=own.status,
                tracking_overhead=path_length(np.vstack([best.xy[:1], own.xy])) / best.length if len(own.actions) else None)
     row.update(_shortcut_row("shortcut", shortcut(best, scen, rounds=rounds), bound))
@@ -262,14 +262,14 @@ def main(argv=None) -> int:
     config = {"rounds": rounds, "suffix_attempts": defaults.suffix_attempts, "margins": list(defaults.margins),
               "pool_budget_cpu_s": args.pool_budget, **code_identity()}
     out = Path(args.out)
-    from ditree_gym import runner
+    from ditree_gym import runner, store
     from ditree_gym.agents.registry import reuse_plan
     from ditree_gym.bench import table_scenarios
 
     scenarios = table_scenarios() if args.scenarios is None else list(args.scenarios)
     problems = scenarios + [f"Unseen{k}" for k in range(args.unseen)]
     identity = {"config": config}
-    todo = [p for p in problems if runner.saved(out / "rows" / p, identity, stale="redo") is None]
+    todo = [p for p in problems if store.reuse(out / "rows" / p, identity, stale="redo") is None]
     print(f"{len(problems) - len(todo)} problems done, {len(todo)} to run", file=sys.stderr, flush=True)
     # The unseen pools whose rows are made first (plan jobs), then the rows, which read the pools (and
     # the study) from disk: the local backend, this machine's processes.

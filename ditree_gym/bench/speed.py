@@ -38,7 +38,7 @@ solved), env steps per CPU-s of search and per solution.
 The worker side (:func:`run_one`) imports, for the ``old`` arm, only ``ditree_gym.planners.proposer``
 and ``ditree_gym.planners.rrt``, which every checkout has, because that arm runs this file as a
 script on another checkout's package; the guided arms plan with the agents' own planner builder
-(:func:`ditree_gym.agents.base.make_planner`) and the unseen mazes come from this checkout's bench.
+(:class:`ditree_gym.agents.base.RunConfig`) and the unseen mazes come from this checkout's bench.
 """
 
 from __future__ import annotations
@@ -85,8 +85,9 @@ def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physi
     """One plan in this process (the subprocess of :func:`speed_job`); returns its row."""
     import time
 
+    from ditree_gym.budget import Budget
     from ditree_gym.planners.proposer import proposer_factory
-    from ditree_gym.planners.rrt import Budget, KinodynamicRRT
+    from ditree_gym.planners.rrt import KinodynamicRRT
 
     kwargs = {} if arm == "old" else dict(ARMS[arm])
     name = kwargs.pop("proposer", "flow")
@@ -95,11 +96,11 @@ def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physi
     if kwargs.get("guided"):
         # The guided agents' own planner builder, so that the arm is what the agent plans (its
         # sampler's Euler steps included, GUIDED_EULER_STEPS).
-        from ditree_gym.agents.base import RunSpec, make_planner
+        from ditree_gym.agents.base import RunConfig, RunSpec
+        from ditree_gym.robots import robot_spec
 
-        kwargs.pop("guided")
-        planner = make_planner(problem_scenario(scenario), RunSpec(seed, dgb, 1.0), proposer_factory(name)[1], "guided",
-                               name, guided=True, **kwargs)
+        planner = RunConfig("guided", "rrt", problem_scenario(scenario), RunSpec(seed, dgb, 1.0), name, robot_spec(),
+                            tuple(kwargs.items())).build()
     else:
         # Only this checkout generates the unseen mazes (the old arm never plans them: see main).
         planner = KinodynamicRRT(scenario if arm == "old" else problem_scenario(scenario), proposer_factory(name)[1](1.0),
@@ -121,9 +122,8 @@ def speed_job(*, scenario: str, seed: int, arm: str, budget: float, dgb: float, 
               old_tree: str | None = None):
     """A runner job: :func:`run_one` in a fresh process (on ``old_tree``'s package for the ``old`` arm),
     as a JSON-only product ``{"config": the kwargs, "row": ...}``."""
-    from ditree_gym.runner import Product
-
     import ditree_gym
+    from ditree_gym.runner import Product
 
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     # The old arm runs the old tree's package; the others the package this process runs (a frozen

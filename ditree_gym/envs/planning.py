@@ -17,8 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
-from ditree_gym.envs.dynamics import (CHECK_CHUNK, AntDynamics, Propagation, check_finite, first_event, run_actions,
-                                      snapshot_xy, step_codes)
+from ditree_gym.envs.dynamics import (CHECK_CHUNK, AntDynamics, Propagation, StateLayout, check_finite, first_event,
+                                      run_actions, snapshot_xy, step_codes)
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.envs.validity import StateValidity, torso_yaw
 from ditree_gym.metrics import path_length
@@ -121,13 +121,14 @@ class Replay:
     ``snapshots``: (n + 1, S) states, the start included; ``actions``: (n, 8) the actions executed
     (the replay stops when the episode terminates); ``status``: ``"goal"``, ``"collision"``,
     ``"flip"`` or ``"running"`` (all actions executed, goal not reached); ``length``: xy path length
-    of the executed states, maze units.
+    of the executed states, maze units; ``layout``: where xy sits in a state (None: the Ant's).
     """
 
     snapshots: np.ndarray
     actions: np.ndarray
     status: str
     length: float
+    layout: StateLayout | None = None
 
     @property
     def success(self) -> bool:
@@ -135,8 +136,8 @@ class Replay:
 
     @property
     def xy(self) -> np.ndarray:
-        """(n + 1, 2) torso centre of the executed states, maze units, world."""
-        return snapshot_xy(self.snapshots)
+        """(n + 1, 2) position (the Ant's torso centre) of the executed states, maze units, world."""
+        return snapshot_xy(self.snapshots) if self.layout is None else self.layout.xy(self.snapshots)
 
 
 def replay(scenario: "Scenario | str", actions, seed: int = 0) -> Replay:

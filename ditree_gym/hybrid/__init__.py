@@ -8,7 +8,8 @@
 Modules: :mod:`~ditree_gym.hybrid.pool` (the input protocol, cleaning, pool files),
 :mod:`~ditree_gym.hybrid.graph` (the H-Graph, bridge candidates by radius or by DP alignment, the
 lazy shortest-route search, the geometric :func:`hybridize_xy`), :mod:`~ditree_gym.hybrid.bridges`
-(kinodynamic verification: replay, re-tracking, the pluggable tracker), :mod:`~ditree_gym.hybrid.core`
+(kinodynamic verification: replay, re-tracking with the robot's pluggable tracker,
+:mod:`ditree_gym.robots.tracking`), :mod:`~ditree_gym.hybrid.core`
 (:func:`hybridize`, :class:`HybridConfig`), :mod:`~ditree_gym.hybrid.shortcut` (kinodynamic
 shortcutting of one trajectory, alone or after H-Graph), :mod:`~ditree_gym.hybrid.result` (:class:`HybridResult`),
 :mod:`~ditree_gym.hybrid.params` (tuning constants), :mod:`~ditree_gym.hybrid.plots` (the
@@ -17,7 +18,7 @@ which plan a pool and fuse it, are one floor up: :mod:`ditree_gym.agents.hgraph`
 (``ditree_gym.agents.make_agent("hgraph-rs")``).
 """
 
-from ditree_gym.hybrid.bridges import ExecutedRoute, ExpertTracker, KinodynamicVerifier, RouteFollower, Tracker
+from ditree_gym.hybrid.bridges import ExecutedRoute, KinodynamicVerifier
 from ditree_gym.hybrid.core import HybridConfig, hybridize
 from ditree_gym.hybrid.graph import (STRATEGIES, Bridge, FusedRoute, GeometricResult, HGraph, RouteVerifier,
                                      SearchOutcome, Segment, Verdict, align, alignment_bridges, hybridize_xy,
@@ -26,6 +27,9 @@ from ditree_gym.hybrid.pool import (CandidateLike, PoolError, PoolTrajectory, Pr
                                     save_pool)
 from ditree_gym.hybrid.result import HybridResult, gain_pct
 from ditree_gym.hybrid.shortcut import ShortcutConfig, shortcut, track_route
+# The trackers live with the robots (ditree_gym.robots); re-exported here for the users of H-Graph.
+from ditree_gym.robots.ant import ExpertTracker
+from ditree_gym.robots.tracking import RouteFollower, Tracker
 
 __all__ = [
     "STRATEGIES", "Bridge", "CandidateLike", "ExecutedRoute", "ExpertTracker", "FusedRoute",

@@ -2,14 +2,16 @@
 
 Two states within delta in xy still differ in joint angles and velocities, so the remainder of
 candidate B cannot be replayed from a state of candidate A. :class:`KinodynamicVerifier` therefore
-*executes* the route that the H-Graph proposes, from the start, in the wall-free propagation model
-(exact for valid states, see :mod:`ditree_gym.envs.dynamics`):
+*executes* the route that the H-Graph proposes, from the start, through the robot's dynamics
+(:meth:`~ditree_gym.robots.base.Robot.propagate`; the Ant's wall-free propagation model is exact
+for valid states, see :mod:`ditree_gym.envs.dynamics`):
 
 1. on the first segment (candidate A from the start to the first bridge) it replays A's own
    actions; dynamics are deterministic, so the states are A's recorded states, bit for bit;
-2. after a bridge the state is not B's, so a closed-loop :class:`Tracker` drives the robot along
-   B's xy route from the bridge's target state to the next bridge's source (or into the goal
-   region), with a pure-pursuit look-ahead that already reaches into the next segment;
+2. after a bridge the state is not B's, so a closed-loop tracker
+   (:class:`~ditree_gym.robots.tracking.Tracker`) drives the robot along B's xy route from the
+   bridge's target state to the next bridge's source (or into the goal region), with a
+   pure-pursuit look-ahead that already reaches into the next segment;
 3. the bridge *and the tracking after it* fail when the robot collides or flips (checked at every
    physics sub-step), strays from the route by more than ``bridge_drift_tolerance`` within the
    first ``bridge_steps`` steps (the bridge local planner's budget, 10 % of an edge's) or by more
@@ -20,223 +22,25 @@ The simulated prefix of every route is cached by its sequence of segments, so a 
 keeps a verified prefix continues from where that prefix ended instead of simulating it again.
 Reaching the goal region earlier than the route's end is a success (the route is cut there).
 
-The tracker is pluggable (:class:`Tracker`); the default :class:`ExpertTracker` is the shipped
-goal-reaching expert steered to a carrot on the route, as :class:`~ditree_gym.datasets.navigator.MazeNavigator`
-does; a learned sampler can take its place.
+The tracker is pluggable (:class:`~ditree_gym.robots.tracking.Tracker`); the default is the robot's
+own (:meth:`~ditree_gym.robots.base.Robot.tracker`: for the Ant the shipped goal-reaching expert
+steered to a carrot on the route, :class:`~ditree_gym.robots.ant.ExpertTracker`, as
+:class:`~ditree_gym.datasets.navigator.MazeNavigator` does); a learned sampler can take its place.
 """
 
 from __future__ import annotations
 
-import functools
 import math
-from collections import deque
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Sequence
 
 import numpy as np
 
-from ditree_gym.envs.dynamics import ACTION_DIM, AntDynamics, Propagation
-from ditree_gym.envs.validity import StateValidity
 from ditree_gym.hybrid.graph import FusedRoute, Verdict
-from ditree_gym.hybrid.params import (BRIDGE_DRIFT_TOLERANCE, DRIFT_TOLERANCE, MIN_TRACK_SPEED, STALL_DISTANCE,
-                                      STALL_NOISE, STALL_STEPS, TRACK_GRACE_STEPS, TRACK_LOOKAHEAD, TRACK_WALL_MARGINS,
-                                      VERIFIER_WALL_MARGINS)
-from ditree_gym.params import CONTROL_DT
-
-
-class RouteFollower:
-    """Arc-length geometry of an xy polyline ``route_xy`` (K, 2): points along it and monotone projection.
-
-    Projection searches only a window around the previous progress (``back`` units behind,
-    ``ahead`` units ahead), so a route that loops back near itself is followed in order.
-    """
-
-    def __init__(self, route_xy, back: float = 0.25, ahead: float = 1.5):
-        pts = np.asarray(route_xy, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 1:
-            raise ValueError(f"route_xy must have shape (K, 2) with K >= 1, got {pts.shape}")
-        self.points = pts
-        self.seg = np.diff(pts, axis=0)
-        self.seg_len = np.linalg.norm(self.seg, axis=1)
-        self.arc = np.concatenate([[0.0], np.cumsum(self.seg_len)])
-        self.back, self.ahead = float(back), float(ahead)
-
-    @property
-    def total(self) -> float:
-        return float(self.arc[-1])
-
-    def point_at(self, s: float) -> np.ndarray:
-        """(2,) the point at arc length ``s`` (clipped to the route)."""
-        if len(self.points) == 1:
-            return self.points[0].copy()
-        s = min(max(float(s), 0.0), self.total)
-        k = int(np.clip(np.searchsorted(self.arc, s, side="right") - 1, 0, len(self.seg) - 1))
-        t = (s - self.arc[k]) / self.seg_len[k] if self.seg_len[k] > 0 else 0.0
-        return self.points[k] + min(t, 1.0) * self.seg[k]
-
-    def project(self, xy, progress: float | None = None) -> tuple[float, float]:
-        """(progress, deviation): arc length of ``xy``'s projection (never below ``progress``) and its distance to it."""
-        xy = np.asarray(xy, dtype=np.float64)
-        if len(self.points) == 1:
-            return 0.0, float(np.linalg.norm(xy - self.points[0]))
-        lo = 0.0 if progress is None else progress - self.back
-        hi = self.ahead if progress is None else progress + self.ahead
-        k0 = int(np.clip(np.searchsorted(self.arc, lo, side="right") - 1, 0, len(self.seg) - 1))
-        k1 = int(np.clip(np.searchsorted(self.arc, hi, side="left"), k0, len(self.seg) - 1))
-        a, ab, ln = self.points[k0 : k1 + 1], self.seg[k0 : k1 + 1], self.seg_len[k0 : k1 + 1]
-        t = np.clip(np.einsum("ij,ij->i", xy - a, ab) / np.maximum(ln * ln, 1e-24), 0.0, 1.0)
-        d = np.linalg.norm(a + t[:, None] * ab - xy, axis=1)
-        j = len(d) - 1 - int(np.argmin(d[::-1]))  # ties go to the later segment
-        s = float(self.arc[k0 + j] + t[j] * ln[j])
-        return (s if progress is None else max(s, progress)), float(d[j])
-
-    def trace(self, start_xy, xy_seq) -> tuple[np.ndarray, np.ndarray]:
-        """Progress and deviation of each point of ``xy_seq`` (n, 2), projected in order from ``start_xy``."""
-        progress, _ = self.project(start_xy)
-        prog, dev = np.empty(len(xy_seq)), np.empty(len(xy_seq))
-        for i, p in enumerate(np.asarray(xy_seq, dtype=np.float64)):
-            progress, dev[i] = self.project(p, progress)
-            prog[i] = progress
-        return prog, dev
-
-
-class Tracker(Protocol):
-    """A closed-loop controller that follows an xy route through the true dynamics.
-
-    ``track`` starts from ``snapshot`` (S,), follows ``route_xy`` (K, 2) (its start lies near the
-    robot), and stops at the first of: progress along the route past ``route_xy[stop_index]``
-    (the end of the route when None), the goal region, a collision or flip, ``max_steps`` steps;
-    it may also stop early once the distance to the route exceeds ``max_deviation[t]`` at step
-    ``t`` (an array of ``max_steps`` tolerances, or None). It returns a
-    :class:`~ditree_gym.envs.dynamics.Propagation` of the executed steps (``snapshots`` after each
-    action, the start excluded; ``status`` ``"running"`` unless goal/collision/flip ended it).
-    Every step must come from ``dynamics.propagate`` so that the actions replay exactly.
-    """
-
-    def track(self, snapshot, route_xy, dynamics: AntDynamics, validity: StateValidity, max_steps: int,
-              rng: np.random.Generator, *, stop_index: int | None = None,
-              max_deviation: np.ndarray | None = None) -> Propagation: ...
-
-
-@functools.lru_cache(maxsize=1)
-def _shipped_expert():
-    """The shipped expert in portable numerics (post-processing revision 3): a fused or shortcut
-    trajectory is then the same on every machine, as a portable plan is (docs/reproduction.md)."""
-    from ditree_gym.expert.policy import ExpertPolicy
-
-    return ExpertPolicy.load(numerics="portable")
-
-
-class ExpertTracker:
-    """The goal-reaching expert steered to a carrot ``lookahead`` units ahead on the route (pure pursuit).
-
-    ``policy``: anything with ``act(qpos (15,), qvel (14,), target_xy (2,)) -> action (8,)``
-    (default: the shipped :class:`~ditree_gym.expert.ExpertPolicy`, loaded on first use). The
-    expert is deterministic; when it stalls (moved less than ``stall_distance`` in ``stall_steps``
-    steps) Gaussian action noise of ``stall_noise`` is added for ``stall_steps`` steps.
-
-    ``wall_margins``: the attempts, in order. Each is a margin (units) by which a carrot closer to
-    the walls than the collision disk plus that margin is moved away from them, as far as the
-    corridor allows, or None for a carrot on the route. The first attempt that follows the route
-    to its end (or into the goal region) without a collision, a flip or straying is returned, else
-    the last; each starts from ``snapshot`` again. The default, route first and then held off the
-    walls, is explained by ``TRACK_WALL_MARGINS`` in :mod:`ditree_gym.hybrid.params`.
-    Counter: ``attempts`` (tracking attempts simulated).
-    """
-
-    def __init__(self, policy=None, lookahead: float = TRACK_LOOKAHEAD, stall_steps: int = STALL_STEPS,
-                 stall_distance: float = STALL_DISTANCE, stall_noise: float = STALL_NOISE,
-                 wall_margins: tuple = TRACK_WALL_MARGINS):
-        self._policy = policy
-        self.lookahead = float(lookahead)
-        self.stall_steps, self.stall_distance, self.stall_noise = int(stall_steps), float(stall_distance), float(stall_noise)
-        margins = tuple(wall_margins)
-        if not margins or any(m is not None and (isinstance(m, bool) or not isinstance(m, (int, float))
-                                                 or not 0 <= m < math.inf) for m in margins):
-            raise ValueError(f"wall_margins must be a non-empty sequence of non-negative numbers of units or None, "
-                             f"got {wall_margins!r}")
-        self.wall_margins = tuple(None if m is None else float(m) for m in margins)
-        self.attempts = 0
-
-    @property
-    def policy(self):
-        if self._policy is None:
-            self._policy = _shipped_expert()
-        return self._policy
-
-    @staticmethod
-    def off_walls(carrot: np.ndarray, validity: StateValidity, margin: float | None) -> np.ndarray:
-        """(2,) ``carrot`` (maze units, world) moved up the wall-clearance gradient until its clearance
-        reaches the collision radius plus ``margin``, or the gradient vanishes (a corridor's centre
-        line); at most three steps, each of the clearance still missing. ``margin`` None: unchanged."""
-        if margin is None:
-            return carrot
-        want = validity.collision_radius + margin
-        h = 0.05
-        offsets = np.array([[0.0, 0.0], [h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
-        c = np.asarray(carrot, dtype=np.float64)
-        for _ in range(3):
-            cl = validity.maze.disk_clearance(c + offsets, want + 1.0)
-            if cl[0] >= want:
-                break
-            grad = np.array([cl[1] - cl[2], cl[3] - cl[4]]) / (2 * h)
-            norm = float(np.linalg.norm(grad))
-            if norm < 1e-6:
-                break
-            c = c + (want - cl[0]) * grad / norm
-        return c
-
-    def track(self, snapshot, route_xy, dynamics: AntDynamics, validity: StateValidity, max_steps: int,
-              rng: np.random.Generator, *, stop_index: int | None = None,
-              max_deviation: np.ndarray | None = None) -> Propagation:
-        follower = RouteFollower(route_xy)
-        stop_s = follower.total if stop_index is None else float(follower.arc[stop_index])
-        s0 = dynamics.check_snapshot(snapshot)
-        for margin in self.wall_margins:
-            prop, followed = self._attempt(s0, follower, stop_s, margin, dynamics, validity, max_steps, rng, max_deviation)
-            if followed:
-                break
-        return prop
-
-    def _attempt(self, s, follower: RouteFollower, stop_s: float, margin, dynamics: AntDynamics,
-                 validity: StateValidity, max_steps: int, rng: np.random.Generator,
-                 max_deviation) -> tuple[Propagation, bool]:
-        """One tracking attempt with the carrot held ``margin`` off the walls; (its steps, whether it followed the route)."""
-        self.attempts += 1
-        layout = dynamics.layout
-        progress, _ = follower.project(layout.xy(s))
-        snaps, acts = [], []
-        status, event, strayed = "running", -1, False
-        recent: deque = deque(maxlen=self.stall_steps + 1)
-        kick = 0
-        policy = self.policy
-        for t in range(int(max_steps)):
-            if progress >= stop_s:
-                break
-            xy = layout.xy(s)
-            carrot = self.off_walls(follower.point_at(progress + self.lookahead), validity, margin)
-            action = np.asarray(policy.act(s[layout.qpos], s[layout.qvel], carrot), dtype=np.float64)
-            recent.append(np.array(xy))
-            if kick > 0:
-                kick -= 1
-            elif len(recent) > self.stall_steps and np.linalg.norm(recent[-1] - recent[0]) < self.stall_distance:
-                kick = self.stall_steps
-            if kick > 0 and self.stall_noise > 0:
-                action = np.clip(action + rng.normal(0.0, self.stall_noise, size=action.shape), -1.0, 1.0)
-            prop = dynamics.propagate(s, action[None], validity, stop_at_goal=True)
-            s = prop.snapshots[-1]
-            snaps.append(s)
-            acts.append(prop.actions[-1])
-            if prop.status != "running":
-                status, event = prop.status, len(snaps) - 1
-                break
-            progress, dev = follower.project(layout.xy(s), progress)
-            if max_deviation is not None and dev > max_deviation[t]:
-                strayed = True
-                break
-        followed = status == "goal" or (status == "running" and not strayed and progress >= stop_s)
-        return (Propagation(np.array(snaps).reshape(-1, layout.size), np.array(acts).reshape(-1, ACTION_DIM),
-                            status, event, layout), followed)
+from ditree_gym.hybrid.params import (BRIDGE_DRIFT_TOLERANCE, DRIFT_TOLERANCE, MIN_TRACK_SPEED, TRACK_GRACE_STEPS,
+                                      TRACK_LOOKAHEAD, VERIFIER_WALL_MARGINS)
+from ditree_gym.robots.base import Robot
+from ditree_gym.robots.tracking import RouteFollower, Tracker
 
 
 @dataclass
@@ -256,9 +60,10 @@ class _Executed:
 class ExecutedRoute:
     """A route executed through the true dynamics from the start into the goal region.
 
-    ``actions`` (T, 8), ``snapshots`` (T + 1, S) (start first), ``segment_steps``: steps executed on
-    each segment (the last segment may end early, in the goal region), ``segments_used``: how many
-    of the route's segments were executed before the goal was reached.
+    ``actions`` (T, A), ``snapshots`` (T + 1, S) (the robot's states, start first),
+    ``segment_steps``: steps executed on each segment (the last segment may end early, in the goal
+    region), ``segments_used``: how many of the route's segments were executed before the goal was
+    reached.
     """
 
     actions: np.ndarray
@@ -270,16 +75,17 @@ class ExecutedRoute:
 class KinodynamicVerifier:
     """Verifies H-Graph routes by executing them (see the module docstring); a :class:`~ditree_gym.hybrid.graph.RouteVerifier`.
 
-    ``candidates``: the pool's successful candidates (objects with ``actions``, ``snapshots``,
-    ``xy``), in the H-Graph's order; ``validity``: collision/flip/goal tests of the scenario;
-    ``tracker``: a :class:`Tracker` (default: an :class:`ExpertTracker` with the carrot on the route,
-    ``VERIFIER_WALL_MARGINS``); ``bridge_steps``: the bridge
-    local planner's budget in steps; tolerances and budgets as in :mod:`ditree_gym.hybrid.params`.
-    Counters: ``simulated_steps`` (env steps simulated), ``cache_hits`` (segments reused).
+    ``candidates``: the pool's successful candidates (objects with ``actions`` (T, A), ``snapshots``
+    (T + 1, S) and ``xy`` (T + 1, 2), maze units, world), in the H-Graph's order; ``robot``: the
+    live :class:`~ditree_gym.robots.base.Robot` of the scenario (its dynamics, collision/flip/goal
+    tests and goal point); ``tracker``: a :class:`~ditree_gym.robots.tracking.Tracker` (default:
+    the robot's, ``robot.tracker(wall_margins=VERIFIER_WALL_MARGINS)``: for the Ant the expert with
+    the carrot on the route); ``bridge_steps``: the bridge local planner's budget in steps;
+    tolerances and budgets as in :mod:`ditree_gym.hybrid.params`.
+    Counters: ``simulated_steps`` (steps simulated), ``cache_hits`` (segments reused).
     """
 
-    def __init__(self, candidates: Sequence, validity: StateValidity, *, bridge_steps: int,
-                 tracker: Tracker | None = None, dynamics: AntDynamics | None = None,
+    def __init__(self, candidates: Sequence, robot: Robot, *, bridge_steps: int, tracker: Tracker | None = None,
                  drift_tolerance: float = DRIFT_TOLERANCE, bridge_drift_tolerance: float = BRIDGE_DRIFT_TOLERANCE,
                  min_track_speed: float = MIN_TRACK_SPEED, grace_steps: int = TRACK_GRACE_STEPS,
                  lookahead_extension: float = 2 * TRACK_LOOKAHEAD, seed: int = 0):
@@ -291,9 +97,8 @@ class KinodynamicVerifier:
         if min_track_speed <= 0:
             raise ValueError(f"min_track_speed must be positive, got {min_track_speed}")
         self.candidates = list(candidates)
-        self.validity = validity
-        self.tracker = tracker if tracker is not None else ExpertTracker(wall_margins=VERIFIER_WALL_MARGINS)
-        self.dynamics = dynamics if dynamics is not None else AntDynamics()
+        self.robot = robot
+        self.tracker = tracker if tracker is not None else robot.tracker(wall_margins=VERIFIER_WALL_MARGINS)
         self.bridge_steps = int(bridge_steps)
         self.drift_tolerance, self.bridge_drift_tolerance = float(drift_tolerance), float(bridge_drift_tolerance)
         self.min_track_speed, self.grace_steps = float(min_track_speed), int(grace_steps)
@@ -329,7 +134,7 @@ class KinodynamicVerifier:
             raise RuntimeError("route executed to its end without reaching the goal region")
         start = np.asarray(self.candidates[route.segments[0].candidate].snapshots[0])
         executed = ExecutedRoute(
-            actions=np.concatenate([n.actions for n in done]).reshape(-1, ACTION_DIM),
+            actions=np.concatenate([n.actions for n in done]).reshape(-1, self.robot.action_dim),
             snapshots=np.concatenate([start[None]] + [n.snapshots for n in done]),
             segment_steps=[len(n.actions) for n in done],
             segments_used=len(done),
@@ -366,18 +171,19 @@ class KinodynamicVerifier:
         seg_xy = np.asarray(cand.xy)[seg.start : seg.stop + 1]
         last = k == len(route.segments) - 1
         if last:  # on into the goal region: the candidate's own last state may sit on its rim
-            route_xy, stop_index = np.vstack([seg_xy, self.validity.goal_xy]), None
+            route_xy, stop_index = np.vstack([seg_xy, self.robot.scenario.goal_xy]), None
         else:
             route_xy, stop_index = np.vstack([seg_xy, self._extension(route, k)]), len(seg_xy) - 1
         follower = RouteFollower(route_xy)
         stop_s = follower.total if stop_index is None else float(follower.arc[stop_index])
-        max_steps = self.bridge_steps + math.ceil(stop_s / (self.min_track_speed * CONTROL_DT)) + self.grace_steps
+        dt = self.robot.control_dt
+        max_steps = self.bridge_steps + math.ceil(stop_s / (self.min_track_speed * dt)) + self.grace_steps
         tol = np.full(max_steps, self.drift_tolerance)
         tol[: self.bridge_steps] = self.bridge_drift_tolerance
-        prop = self.tracker.track(state, route_xy, self.dynamics, self.validity, max_steps, self.rng,
-                                  stop_index=stop_index, max_deviation=tol)
+        prop = self.tracker.track(state, route_xy, self.robot, max_steps, self.rng, stop_index=stop_index,
+                                  max_deviation=tol)
         self.simulated_steps += len(prop.actions)
-        actions = np.asarray(prop.actions, dtype=np.float64).reshape(-1, ACTION_DIM)
+        actions = np.asarray(prop.actions, dtype=np.float64).reshape(-1, self.robot.action_dim)
         snaps = np.asarray(prop.snapshots, dtype=np.float64).reshape(len(actions), len(state))
         end = snaps[-1] if len(snaps) else state
         where = f"bridge {bridge.src} -> {bridge.dst}"
@@ -387,9 +193,9 @@ class KinodynamicVerifier:
 
         if prop.status in ("collision", "flip"):
             return failed(f"{prop.status} {prop.event_step + 1} steps after the bridge")
-        layout = self.dynamics.layout
+        xy = self.robot.xy
         if len(snaps):
-            progress, dev = follower.trace(layout.xy(state), layout.xy(snaps))
+            progress, dev = follower.trace(xy(state), xy(snaps))
             over = np.flatnonzero(dev > tol[: len(dev)])
             if over.size:
                 t = int(over[0])
@@ -397,7 +203,7 @@ class KinodynamicVerifier:
                               f"(tolerance {tol[t]:.2f})")
             reached = progress[-1] >= stop_s
         else:
-            reached = follower.project(layout.xy(state))[0] >= stop_s
+            reached = follower.project(xy(state))[0] >= stop_s
         if prop.status == "goal":
             return _Executed(actions, snaps, end, True)
         if last:

@@ -6,8 +6,9 @@
 Steps: clean the pool (:func:`~ditree_gym.hybrid.pool.prepare_pool`), build the H-Graph of the
 candidates' xy states (:class:`~ditree_gym.hybrid.graph.HGraph`), search it lazily with the
 kinodynamic verifier (:class:`~ditree_gym.hybrid.bridges.KinodynamicVerifier`: only the bridges on
-the current shortest route are simulated), replay the fused actions in a fresh full-maze
-environment and report that replay's length. The result is never worse than the best candidate:
+the current shortest route are simulated, through the robot's dynamics), replay the fused actions
+from the start (:meth:`~ditree_gym.robots.base.Robot.replay`; the Ant: a fresh full-maze
+environment) and report that replay's length. The result is never worse than the best candidate:
 when no fused route survives, when the search budget runs out, when the shortest route uses no
 bridge, or when the fused replay is not shorter, the best candidate is returned unchanged with
 ``fallback=True`` and the reason.
@@ -21,16 +22,15 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from ditree_gym.envs.dynamics import ant_layout, snapshot_xy
-from ditree_gym.envs.planning import replay
-from ditree_gym.envs.scenarios import Scenario, get_scenario
-from ditree_gym.envs.validity import StateValidity
+from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.hybrid import params as P
-from ditree_gym.hybrid.bridges import ExpertTracker, KinodynamicVerifier, Tracker
+from ditree_gym.hybrid.bridges import KinodynamicVerifier
 from ditree_gym.hybrid.graph import STRATEGIES, HGraph
 from ditree_gym.hybrid.pool import prepare_pool
 from ditree_gym.hybrid.result import HybridResult
 from ditree_gym.metrics import path_length
+from ditree_gym.robots.base import Robot, RobotSpec, as_robot
+from ditree_gym.robots.tracking import Tracker
 
 
 def check_number(owner: str, name: str, value, low: float, high: float = math.inf, low_open: bool = True,
@@ -50,17 +50,28 @@ def check_integer(owner: str, name: str, value, low: int) -> None:
         raise ValueError(f"{owner} {name} must be an integer >= {low}, got {value!r}")
 
 
-def replay_check(scenario: Scenario, actions, snapshots, verify: bool = True) -> tuple[np.ndarray, str, float, float | None]:
+def replay_check(robot: Robot, actions, snapshots, verify: bool = True) -> tuple[np.ndarray, str, float, float | None]:
     """``(states, status, length, state_error)`` of an executed trajectory as reported: with ``verify``,
-    those of ``actions`` (T, 8) replayed in a fresh full-maze environment, and the largest |qpos|
-    difference from the executed ``snapshots`` (T + 1, S) (0: reproduced exactly; inf: it stopped
-    elsewhere); without, the executed states themselves (status "goal", error None)."""
+    those of ``actions`` (T, A) replayed from the start by ``robot``
+    (:meth:`~ditree_gym.robots.base.Robot.replay`; the Ant: a fresh full-maze environment), and the
+    largest |qpos| difference from the executed ``snapshots`` (T + 1, S) (0: reproduced exactly;
+    inf: it stopped elsewhere); without, the executed states themselves (status "goal", error None)."""
     if not verify:
-        return snapshots, "goal", path_length(snapshot_xy(snapshots)), None
-    rep = replay(scenario, actions)
-    q = ant_layout().qpos
+        return snapshots, "goal", path_length(robot.xy(snapshots)), None
+    rep = robot.replay(actions)
+    q = robot.layout.qpos
     err = float(np.abs(rep.snapshots[:, q] - snapshots[:, q]).max()) if rep.snapshots.shape == snapshots.shape else float("inf")
     return rep.snapshots, rep.status, rep.length, err
+
+
+def timed_warm_up(tracker) -> float:
+    """Seconds ``tracker.warm_up()`` took (loading its model once per process: a one-off cost that
+    post-processing times leave out); 0 for a tracker without that method."""
+    if not callable(getattr(tracker, "warm_up", None)):
+        return 0.0
+    t0 = time.perf_counter()
+    tracker.warm_up()
+    return time.perf_counter() - t0
 
 
 @dataclass(frozen=True)
@@ -144,7 +155,7 @@ def made_with(config) -> dict:
 
 def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = None, *,
               baseline_length: float | None = None, tracker: Tracker | None = None,
-              validity: StateValidity | None = None, **overrides) -> HybridResult:
+              robot: Robot | RobotSpec | str | None = None, **overrides) -> HybridResult:
     """H-Graph hybridization of ``pool`` in ``scenario``; see the module docstring.
 
     Args:
@@ -153,9 +164,12 @@ def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = No
         scenario: a :class:`Scenario` or a benchmark scenario name.
         config: :class:`HybridConfig`; keyword ``overrides`` replace its fields (``strategy="alignment"``).
         baseline_length: the baseline run's length, for ``gain_vs_baseline_pct`` (None: undefined).
-        tracker: the :class:`~ditree_gym.hybrid.bridges.Tracker` that re-tracks routes after a
-            bridge (default: the shipped expert with pure pursuit).
-        validity: collision/flip/goal tests (default: the scenario's, with the project's radii).
+        tracker: the :class:`~ditree_gym.robots.tracking.Tracker` that re-tracks routes after a
+            bridge (default: the robot's, ``robot.tracker(wall_margins=VERIFIER_WALL_MARGINS)``;
+            the Ant: the shipped expert with pure pursuit, the carrot on the route).
+        robot: the robot that executes the candidates: a live :class:`~ditree_gym.robots.base.Robot`
+            of ``scenario``, a :class:`~ditree_gym.robots.base.RobotSpec` or a robot name (default:
+            the Ant); its dynamics, collision/flip/goal tests and replay (:func:`~ditree_gym.robots.base.as_robot`).
 
     Raises:
         PoolError: empty pool, no successful candidate, malformed candidates, different starts.
@@ -164,9 +178,9 @@ def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = No
     cfg = config or HybridConfig()
     if overrides:
         cfg = replace(cfg, **overrides)
-    scen = get_scenario(scenario)
-    validity = validity or StateValidity(scen.maze, scen.goal_xy)
-    prepared = prepare_pool(pool, validity)
+    rob = as_robot(scenario, robot)
+    scen = rob.scenario
+    prepared = prepare_pool(pool, rob)
     cands = prepared.candidates
     lengths = prepared.lengths
     best = prepared.best_index
@@ -175,14 +189,15 @@ def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = No
                 n_candidates=prepared.n_input, n_successful=len(cands),
                 dropped=[list(d) for d in prepared.dropped], candidate_lengths=[float(x) for x in lengths],
                 labels=[c.label for c in cands], best_individual=float(lengths[best]),
-                pool_mean=float(lengths.mean()), baseline_length=None if baseline_length is None else float(baseline_length))
+                pool_mean=float(lengths.mean()), baseline_length=None if baseline_length is None else float(baseline_length),
+                robot=rob.record().get("robot"))
 
-    excluded = [0.0]  # seconds spent loading the tracker's model: a one-off cost, not hybridization time
+    excluded = [0.0]  # seconds of the tracker's warm_up (loading its model): a one-off cost, not hybridization time
 
     def finish(actions, snapshots, fallback_reason: str, source: str, route: list, stats: dict) -> HybridResult:
         t_search = time.perf_counter() - t0 - excluded[0]
         t1 = time.perf_counter()
-        snaps, status, length, err = replay_check(scen, actions, snapshots, cfg.verify_replay)
+        snaps, status, length, err = replay_check(rob, actions, snapshots, cfg.verify_replay)
         return HybridResult(actions=np.asarray(actions, dtype=np.float64), snapshots=snaps, length=float(length),
                             status=status, fallback=bool(fallback_reason), fallback_reason=fallback_reason,
                             source=source, route=route, time_s=t_search, replay_time_s=time.perf_counter() - t1,
@@ -203,12 +218,9 @@ def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = No
     if graph.n_candidate_bridges == 0:
         return best_candidate(f"no two candidates come within delta = {delta:g} of each other", stats)
 
-    tracker = tracker if tracker is not None else ExpertTracker(wall_margins=P.VERIFIER_WALL_MARGINS)
-    if isinstance(tracker, ExpertTracker):
-        t_load = time.perf_counter()
-        tracker.policy  # noqa: B018  (loads the shipped expert once per process)
-        excluded[0] = time.perf_counter() - t_load
-    verifier = KinodynamicVerifier(cands, validity, bridge_steps=cfg.bridge_steps, tracker=tracker,
+    tracker = tracker if tracker is not None else rob.tracker(wall_margins=P.VERIFIER_WALL_MARGINS)
+    excluded[0] = timed_warm_up(tracker)
+    verifier = KinodynamicVerifier(cands, rob, bridge_steps=cfg.bridge_steps, tracker=tracker,
                                    drift_tolerance=cfg.drift_tolerance, bridge_drift_tolerance=cfg.bridge_drift_tolerance,
                                    min_track_speed=cfg.min_track_speed, grace_steps=cfg.grace_steps, seed=cfg.seed)
     outcome = graph.search(verifier, max_rounds=cfg.max_rounds, reject_window=cfg.reject_window)

@@ -7,6 +7,8 @@ Every one of them is a field of :class:`ditree_gym.hybrid.HybridConfig`, so a st
 from __future__ import annotations
 
 from ditree_gym.params import MAZE_SCALE
+# The Ant's tracker constants live with the Ant (ditree_gym/params.py); re-exported for HybridConfig's defaults.
+from ditree_gym.params import STALL_DISTANCE, STALL_NOISE, STALL_STEPS, TRACK_LOOKAHEAD, TRACK_WALL_MARGINS  # noqa: F401
 from ditree_gym.planners.params import EDGE_STEPS  # noqa: F401  (re-exported: HybridConfig's default)
 
 #: Revision of the post-processing code's behaviour (H-Graph fusion and shortcutting). Bump it with
@@ -44,22 +46,6 @@ DRIFT_TOLERANCE: float = 0.8
 #: 1.2 = 1.5 x the steady tolerance; a bridge that needs more than that is not a local connection.
 BRIDGE_DRIFT_TOLERANCE: float = 1.2
 
-#: Pure-pursuit look-ahead of the re-tracking controller, units: the maze navigator's measured
-#: best (0.8: on 30 random-maze navigations 0.5 / 0.8 / 2.5 reached 22 / 25 / 11 goals).
-TRACK_LOOKAHEAD: float = 0.8
-
-#: The tracker's attempts: first the carrot on the route, then held 0.45, then 0.6 units beyond the
-#: collision disk off the walls (a carrot closer is moved up the clearance gradient, as far as the
-#: corridor allows); the first attempt that follows the route is kept. Candidates' routes graze the
-#: walls (their disk clears by 0.05-0.1 units in the corridor mazes) and pure pursuit cuts the
-#: inside of every turn: tracking each of the 15 factorial best candidates' own route from its
-#: start reached the goal 6 times with the carrot on the route (mean tracked / own length 1.001),
-#: 14 times with a margin of 0.45 (1.011; 1 of the 4 hardest at 0.3) and 14 with 0.6 (1.015; a
-#: 4-unit corridor leaves at most 0.8), the misses differing; with the three in turn, 15 of 15
-#: (1.010). A margin costs length where the route alone works, so it is the fallback, not the rule.
-#: The shortcutter uses them (it keeps an execution only if it is shorter).
-TRACK_WALL_MARGINS: tuple = (None, 0.45, 0.6)
-
 #: The bridge verifier's tracker keeps the carrot on the route (no fallback). H-Graph executes the
 #: geometrically shortest fused route and keeps the first that verifies; with the fallback the first
 #: one verified more often (0 bridges rejected instead of 10-18 on RaceTrack, Boxes3, RandXLarge3)
@@ -73,13 +59,6 @@ VERIFIER_WALL_MARGINS: tuple = (None,)
 #: following the route, slower means it is stuck (turning on the spot, wedged against the route).
 MIN_TRACK_SPEED: float = 0.4
 TRACK_GRACE_STEPS: int = 20
-
-#: The expert has rest points (the navigator measured 2 of 100 noise-free runs frozen beside their
-#: carrot): when the torso moved less than ``STALL_DISTANCE`` in ``STALL_STEPS`` steps, Gaussian
-#: action noise of ``STALL_NOISE`` is added for ``STALL_STEPS`` steps (the navigator's values).
-STALL_STEPS: int = 20
-STALL_DISTANCE: float = 0.05
-STALL_NOISE: float = 0.1
 
 #: Added to the weight of every bridge edge: a bridge must save at least this much length to be
 #: taken. Geometrically a bridge is free, kinodynamically it is not: it hands the rest of the route

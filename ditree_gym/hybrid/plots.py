@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import with_extension
+from ditree_gym.store import Stem
 
 from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.hybrid.pool import _label
@@ -113,16 +113,16 @@ def write_hybrid_artifacts(scenario: Scenario, result: HybridResult, pool, out, 
     from ditree_gym.render import write_hybrid_video
 
     folder = Path(out) / scenario.name
-    stem = folder / name
-    sidecar = with_extension(stem, ".json")
+    stem = Stem(folder / name)
+    sidecar = stem.json
     if not sidecar.is_file():
         result.save(stem)
-    written = [with_extension(stem, ".npz"), sidecar]
-    fig = plot_hybrid(scenario, result, pool, path=with_extension(stem, ".png"), name=name)
+    written = [stem.npz, sidecar]
+    fig = plot_hybrid(scenario, result, pool, path=stem.file(".png"), name=name)
     plt.close(fig)
-    written.append(with_extension(stem, ".png"))
+    written.append(stem.file(".png"))
     if video and len(result.actions):
-        mp4 = with_extension(stem, ".mp4")
+        mp4 = stem.file(".mp4")
         if not (mp4.is_file() and mp4.stat().st_mtime >= sidecar.stat().st_mtime):
             cands = {label: xy for label, xy in zip(result.labels, _kept_paths(result, pool)) if xy is not None}
             write_hybrid_video(mp4, scenario, result, cands, agent=name, every=video_every)

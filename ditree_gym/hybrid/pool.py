@@ -2,10 +2,10 @@
 
 A candidate is any object with
 
-* ``actions``: (T, 8) the torques executed, in order, from the start;
-* ``snapshots``: (T + 1, S) the state after each action, the start state first
-  (``mjSTATE_INTEGRATION`` vectors, see :mod:`ditree_gym.envs.dynamics`);
-* ``xy``: (T + 1, 2) torso xy of those states, maze units, world;
+* ``actions``: (T, A) the actions executed, in order, from the start (the Ant: 8 torques);
+* ``snapshots``: (T + 1, S) the robot's state after each action, the start state first (the Ant:
+  ``mjSTATE_INTEGRATION`` vectors, see :mod:`ditree_gym.envs.dynamics`);
+* ``xy``: (T + 1, 2) the workspace positions of those states (the Ant: torso xy), maze units, world;
 * ``success``: whether the trajectory reached the goal without collision;
 * optionally ``label`` (a string naming it, e.g. ``"seed=42 dgb=0.85"``).
 
@@ -14,25 +14,25 @@ implementation (tests, pools read from disk). The H-Graph never asks where a can
 
 Pools are cleaned by :func:`prepare_pool`: unsuccessful candidates are dropped (and listed, with the
 reason, in the result), so are candidates marked successful whose last state is not in the goal
-region of the scenario. An empty pool, or one with nothing successful left, raises
+region of the robot's scenario. An empty pool, or one with nothing successful left, raises
 :class:`PoolError`, as does malformed data (wrong shapes, NaN, candidates that do not share the
 start state).
 """
 
 from __future__ import annotations
 
-import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Protocol, runtime_checkable
 
 import numpy as np
 
-from ditree_gym._io import is_temp_file, read_json_object, with_extension, write_json, write_pair
-from ditree_gym.envs.dynamics import ACTION_DIM, ant_layout, snapshot_xy
+from ditree_gym import store
+from ditree_gym._io import is_temp_file, write_json
+from ditree_gym.envs.dynamics import snapshot_xy
 from ditree_gym.hybrid.params import START_TOLERANCE
 from ditree_gym.metrics import path_length
+from ditree_gym.robots.base import robot_spec
 
 
 class PoolError(ValueError):
@@ -51,7 +51,8 @@ class CandidateLike(Protocol):
 
 @dataclass
 class PoolTrajectory:
-    """One candidate trajectory of a pool, held in memory or read from files. ``xy`` defaults to the torso xy of ``snapshots``.
+    """One candidate trajectory of a pool, held in memory or read from files. ``xy`` defaults to the
+    Ant's torso xy of ``snapshots`` (another robot's candidates give their own).
 
     For purely geometric use (:func:`ditree_gym.hybrid.hybridize_xy`) only ``xy`` matters; the
     kinodynamic path needs ``actions`` and ``snapshots``.
@@ -80,92 +81,60 @@ class PoolTrajectory:
     # ----- files ----------------------------------------------------------------------------
     def save(self, path) -> Path:
         """Write ``<path>.npz`` (actions, snapshots, xy) and the ``<path>.json`` sidecar, atomically, as a
-        pair (:func:`~ditree_gym._io.write_pair`, the project's one writer; the sidecar records the
-        npz's SHA-256). ``path`` may carry either suffix or none; returns the json path.
+        pair (:func:`ditree_gym.store.write`, the project's one writer; the sidecar's arrays record
+        holds the npz's SHA-256 and shapes). ``path`` may carry either suffix or none; returns the json path.
         """
-        base = _stem(path)
-        npz = with_extension(base, ".npz")
-        return write_pair(npz, {"actions": self.actions, "snapshots": self.snapshots, "xy": self.xy},
-                          with_extension(base, ".json"), lambda sha: {
-                              "kind": "ditree_gym.hybrid.PoolTrajectory", "label": self.label,
-                              "success": bool(self.success), "steps": int(len(self.actions)),
-                              "length": float(self.length), "arrays": {"file": npz.name, "sha256": sha},
-                              "meta": self.meta})[1]
+        return store.write(path, {"actions": self.actions, "snapshots": self.snapshots, "xy": self.xy}, {
+            "kind": "ditree_gym.hybrid.PoolTrajectory", "label": self.label, "success": bool(self.success),
+            "steps": int(len(self.actions)), "length": float(self.length), "arrays": {}, "meta": self.meta})[1]
 
     @classmethod
     def load(cls, path) -> "PoolTrajectory":
-        """Read a candidate written by :meth:`save` (or any npz with ``actions`` and ``snapshots``).
+        """Read a candidate written by :meth:`save` (or any npz with ``actions`` and ``snapshots``):
+        :meth:`from_saved` of the pair :func:`ditree_gym.store.read` verified; :class:`PoolError`
+        naming the file for a missing, truncated, mixed or malformed one."""
+        return cls.from_saved(store.read(path, "candidate", PoolError, bare=True))
+
+    @classmethod
+    def from_saved(cls, saved: store.Saved) -> "PoolTrajectory":
+        """The candidate of a pair the store read (its arrays the recorded ones where a sidecar records them).
 
         The json sidecar is optional: without it the label is the file stem and the candidate is
         taken as successful (:func:`prepare_pool` still checks that it ends at the goal). A sidecar
         that is there must be intact: an object with a bool ``success`` (both this class and the
         planners write one), ``label`` a string and ``meta`` / ``params`` objects where present.
-        Raises :class:`PoolError` naming the file for a missing, truncated or malformed one.
         Files written before the class was renamed say ``"kind": "ditree_gym.hybrid.Candidate"``; the
         kind is not read back, so they load alike.
         """
-        base = _stem(path)
-        npz = with_extension(base, ".npz")
-        if not npz.is_file():
-            raise PoolError(f"candidate arrays not found: {npz}")
-        side = with_extension(base, ".json")
-        info = read_sidecar(side, "candidate sidecar", PoolError) if side.is_file() else {"success": True}
+        side = saved.stem.json
+        info = {"success": True} if saved.sidecar is None else saved.sidecar
         if "success" not in info:
             raise PoolError(f"{side}: damaged candidate sidecar, it has no 'success' key")
         if not isinstance(info["success"], bool):
             raise PoolError(f"{side}: damaged candidate sidecar, 'success' must be true or false, got {info['success']!r}")
-        label = info.get("label", base.name)
+        label = info.get("label", saved.stem.name)
         if not isinstance(label, str):
             raise PoolError(f"{side}: damaged candidate sidecar, 'label' must be a string, got {label!r}")
         for key in ("meta", "params"):
             if key in info and not isinstance(info[key], dict):
                 raise PoolError(f"{side}: damaged candidate sidecar, {key!r} must be an object, got {info[key]!r}")
-        arrays = read_arrays(npz, ("actions", "snapshots"), ("xy",), PoolError)
+        arrays = float_arrays(saved, ("actions", "snapshots"), ("xy",), PoolError)
         meta = info.get("meta") or ({"params": info["params"]} if "params" in info else {})  # a planner's sidecar
+        saved.check_content(PoolError)
         return cls(arrays["actions"], arrays["snapshots"], arrays.get("xy"), info["success"], label, dict(meta))
 
 
-def _stem(path) -> Path:
-    p = Path(path)
-    return p.with_suffix("") if p.suffix in (".npz", ".json") else p
-
-
-def read_sidecar(path: Path, what: str, error: type[ValueError]) -> dict:
-    """The JSON object in ``path``, else ``error`` naming the file (missing, not UTF-8, truncated, not an object)."""
-    try:
-        return read_json_object(path, what)
-    except ValueError as err:
-        raise error(str(err)) from None
-
-
-def read_arrays(npz: Path, required: Iterable[str], optional: Iterable[str], error: type[ValueError]) -> dict:
-    """The named arrays of ``npz`` as 2-D float64 arrays, else ``error`` naming the file.
-
-    A killed or interrupted copy leaves an empty or truncated zip, which numpy reports as
-    BadZipFile, EOFError or zlib.error without the file's name; a file that is no zip at all
-    comes back as a refused pickle (ValueError).
-    """
+def float_arrays(saved: store.Saved, required: Iterable[str], optional: Iterable[str],
+                 error: type[ValueError]) -> dict:
+    """The arrays ``required`` (and those of ``optional`` it holds) of a product the store read, as
+    2-D float64 arrays; else ``error`` naming the file."""
     required, optional = tuple(required), tuple(optional)
-    try:
-        data = np.load(npz, allow_pickle=False)
-        if not isinstance(data, np.lib.npyio.NpzFile):
-            raise error(f"{npz}: damaged arrays file, a bare array instead of an npz archive")
-        with data:
-            raw = {k: data[k] for k in required + optional if k in data.files}
-            files = list(data.files)
-    except FileNotFoundError:
-        raise error(f"{npz}: arrays file not found") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
-        if isinstance(err, error):
-            raise
-        raise error(f"{npz}: damaged arrays file, not a readable npz ({type(err).__name__}: {err})") from None
-    missing = set(required) - set(files)
-    if missing:
-        raise error(f"{npz}: missing arrays {sorted(missing)} (has {files})")
+    raw = saved.require(required, error)
     arrays = {}
-    for k, v in raw.items():
+    for k in required + tuple(k for k in optional if k in raw):
+        v = raw[k]
         if v.ndim != 2 or not (np.issubdtype(v.dtype, np.integer) or np.issubdtype(v.dtype, np.floating)):
-            raise error(f"{npz}: {k} must be a 2-D array of real numbers, got {v.dtype} of shape {v.shape}")
+            raise error(f"{saved.stem.npz}: {k} must be a 2-D array of real numbers, got {v.dtype} of shape {v.shape}")
         arrays[k] = v.astype(np.float64)
     return arrays
 
@@ -193,11 +162,11 @@ def load_trajectories(folder) -> list[PoolTrajectory]:
         raise PoolError(f"pool folder not found: {folder}")
     index, summary = folder / "pool.json", folder / "summary.json"
     if index.is_file():
-        names = read_sidecar(index, "pool index", PoolError).get("candidates", [])
+        names = store.read_json(index, "pool index", PoolError).get("candidates", [])
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
             raise PoolError(f"{index}: damaged pool index, 'candidates' must be a list of names, got {names!r}")
         source = index
-    elif summary.is_file() and "results" in (meta := read_sidecar(summary, "study summary", PoolError)):
+    elif summary.is_file() and "results" in (meta := store.read_json(summary, "study summary", PoolError)):
         results = meta["results"]
         if not isinstance(results, list) or not all(isinstance(r, dict) and isinstance(r.get("label"), str) for r in results):
             raise PoolError(f"{summary}: damaged study summary, 'results' must be a list of objects with a 'label'")
@@ -219,7 +188,7 @@ def load_trajectories(folder) -> list[PoolTrajectory]:
 
 def _is_hybrid_result(sidecar: Path) -> bool:
     try:
-        return read_json_object(sidecar).get("format") == "ditree_gym.hybrid.HybridResult"
+        return store.read_json(sidecar, "sidecar").get("format") == "ditree_gym.hybrid.HybridResult"
     except ValueError:
         return False
 
@@ -231,11 +200,14 @@ def _label(obj, index: int) -> str:
     return str(label) if label not in (None, "") else f"candidate {index}"
 
 
-def as_candidate(obj, index: int = 0, geometric: bool = False) -> PoolTrajectory:
+def as_candidate(obj, index: int = 0, geometric: bool = False, robot=None) -> PoolTrajectory:
     """Check a :class:`CandidateLike` and convert it to a :class:`PoolTrajectory` (arrays as float64).
 
+    ``robot``: whose trajectory it must be, a live :class:`~ditree_gym.robots.base.Robot` or a
+    :class:`~ditree_gym.robots.base.RobotSpec` (default: the Ant): ``actions`` (T, A) and
+    ``snapshots`` (T + 1, S) of its sizes, ``xy`` its workspace positions of those states.
     ``geometric``: only ``xy`` is required and checked (``success`` defaults to True), and a bare
-    (T + 1, 2) array is accepted as an xy-only candidate.
+    (T + 1, 2) array is accepted as an xy-only candidate (no actions: (T, 0); no states: (T + 1, 0)).
     """
     label = _label(obj, index)
     if geometric and not hasattr(obj, "xy"):
@@ -251,21 +223,22 @@ def as_candidate(obj, index: int = 0, geometric: bool = False) -> PoolTrajectory
     success = bool(getattr(obj, "success", True))
     meta = dict(getattr(obj, "meta", None) or {})
     if geometric:
-        return PoolTrajectory(np.zeros((len(xy) - 1, ACTION_DIM)), np.zeros((len(xy), 0)), xy, success, label, meta)
+        return PoolTrajectory(np.zeros((len(xy) - 1, 0)), np.zeros((len(xy), 0)), xy, success, label, meta)
     actions = np.asarray(obj.actions, dtype=np.float64)
     snapshots = np.asarray(obj.snapshots, dtype=np.float64)
-    size = ant_layout().size
-    if actions.ndim != 2 or actions.shape[1] != ACTION_DIM:
-        raise PoolError(f"{label}: actions must have shape (T, {ACTION_DIM}), got {actions.shape}")
-    if snapshots.shape != (len(actions) + 1, size):
-        raise PoolError(f"{label}: snapshots must have shape (T + 1, {size}) = ({len(actions) + 1}, {size}) for "
-                        f"{len(actions)} actions, got {snapshots.shape}")
+    robot = robot_spec() if robot is None else robot
+    dim, layout = robot.action_dim, robot.layout
+    if actions.ndim != 2 or actions.shape[1] != dim:
+        raise PoolError(f"{label}: actions must have shape (T, {dim}), got {actions.shape}")
+    if snapshots.shape != (len(actions) + 1, layout.size):
+        raise PoolError(f"{label}: snapshots must have shape (T + 1, {layout.size}) = ({len(actions) + 1}, "
+                        f"{layout.size}) for {len(actions)} actions, got {snapshots.shape}")
     if xy.shape != (len(actions) + 1, 2):
         raise PoolError(f"{label}: xy must have shape ({len(actions) + 1}, 2), got {xy.shape}")
     if not (np.all(np.isfinite(actions)) and np.all(np.isfinite(snapshots))):
         raise PoolError(f"{label}: actions or snapshots contain NaN or inf")
-    if not np.allclose(xy, snapshot_xy(snapshots), atol=1e-9):
-        raise PoolError(f"{label}: xy is not the torso xy of its snapshots")
+    if not np.allclose(xy, layout.xy(snapshots), atol=1e-9):
+        raise PoolError(f"{label}: xy is not the workspace xy of its snapshots")
     return PoolTrajectory(actions, snapshots, xy, success, label, meta)
 
 
@@ -295,13 +268,15 @@ class PreparedPool:
         return self.candidates[self.best_index]
 
 
-def prepare_pool(pool, validity=None, geometric: bool = False) -> PreparedPool:
+def prepare_pool(pool, robot=None, geometric: bool = False) -> PreparedPool:
     """Validate and clean a pool (a sequence of :class:`CandidateLike`).
 
-    Drops candidates with ``success`` False (without checking their data) and, when ``validity`` (a
-    :class:`~ditree_gym.envs.validity.StateValidity`) is given, candidates whose last state is not
-    in its goal region. Raises :class:`PoolError` for an empty pool, a pool without any successful
-    candidate, malformed candidates, or (kinodynamic use) candidates that do not share the start state.
+    Drops candidates with ``success`` False (without checking their data) and, when ``robot`` (the
+    live :class:`~ditree_gym.robots.base.Robot` of the scenario) is given, candidates whose last
+    state is not in its goal region. Raises :class:`PoolError` for an empty pool, a pool without any
+    successful candidate, malformed candidates (:func:`as_candidate`, of ``robot``'s sizes; without
+    one, the Ant's), or (kinodynamic use) candidates that do not share the start state (qpos and
+    qvel within ``START_TOLERANCE``).
     """
     if pool is None:
         raise PoolError("the pool is None: hybridization needs a sequence of candidates")
@@ -313,18 +288,18 @@ def prepare_pool(pool, validity=None, geometric: bool = False) -> PreparedPool:
         if not bool(getattr(obj, "success", True)):  # dropped unread: a failed run's data is never used
             dropped.append((_label(obj, i), "not successful"))
             continue
-        cand = as_candidate(obj, i, geometric=geometric)
-        if validity is not None and not bool(validity.at_goal(cand.xy[-1])):
-            d = float(np.linalg.norm(cand.xy[-1] - validity.goal_xy))
+        cand = as_candidate(obj, i, geometric=geometric, robot=robot)
+        if robot is not None and not bool(robot.at_goal(cand.xy[-1])):
+            d = float(np.linalg.norm(cand.xy[-1] - robot.scenario.goal_xy))
             dropped.append((cand.label, f"marked successful but its last state is {d:.2f} units from the goal "
-                                        f"(success radius {validity.success_radius})"))
+                                        f"(success radius {robot.success_radius})"))
             continue
         kept.append(cand)
     if not kept:
         reasons = "; ".join(f"{label}: {why}" for label, why in dropped)
         raise PoolError(f"no successful candidate in a pool of {len(items)} ({reasons})")
     if not geometric:
-        layout = ant_layout()
+        layout = (robot_spec() if robot is None else robot).layout
         ref = kept[0].snapshots[0]
         for c in kept[1:]:
             s = c.snapshots[0]

@@ -7,12 +7,14 @@ mean** (the mean length of the successful candidates) and **baseline** (the leng
 default configuration's run, given by the caller; undefined when that run failed).
 
 Files: ``save(path)`` writes ``<path>.npz`` (actions, snapshots, xy) and a ``<path>.json`` sidecar
-with everything else, as a pair (:func:`~ditree_gym._io.write_pair`: the json renamed into place
-last, so a json on disk means a complete result). ``save(path, compact=True)`` keeps only actions
-and xy (a committed study result). The sidecar records the npz's SHA-256 and its own content's;
-loading a compact result replays its actions from the start in a fresh environment to rebuild the
-states, and refuses one whose replay does not reproduce the saved xy and length, and a sidecar
-edited after it was saved.
+with everything else, as a pair (:func:`ditree_gym.store.write`, the one writer: the json renamed
+into place last, so a json on disk means a complete result). ``save(path, compact=True)`` keeps
+only actions and xy (a committed study result). The sidecar's arrays record holds the npz's SHA-256,
+shapes and ``compact``, and the sidecar its own content's checksum (results saved before the store
+recorded ``"arrays": "<name>.npz"`` with ``arrays_sha256`` and ``compact`` beside it: read alike).
+Loading (:func:`ditree_gym.store.read`, then :meth:`HybridResult.from_saved`) replays a compact
+result's actions from the start in a fresh environment to rebuild the states, and refuses one whose
+replay does not reproduce the saved xy and length, and a sidecar edited after it was saved.
 """
 
 from __future__ import annotations
@@ -23,11 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import content_check, exact_float32, json_safe, sha256_file, with_extension, write_pair
-from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
+from ditree_gym import store
+from ditree_gym._io import exact_float32, json_safe
 from ditree_gym.metrics import path_length
 from ditree_gym.params import ENV_REVISION
-from ditree_gym.hybrid.pool import read_arrays, read_sidecar
+from ditree_gym.hybrid.pool import float_arrays
+from ditree_gym.robots.base import as_robot, robot_spec
 
 FORMAT = "ditree_gym.hybrid.HybridResult"
 FORMAT_VERSION = 1
@@ -48,8 +51,9 @@ def gain_pct(reference: float | None, length: float | None) -> float | None:
 class HybridResult:
     """What :func:`ditree_gym.hybrid.hybridize` returns.
 
-    Trajectory: ``actions`` (T, 8), ``snapshots`` (T + 1, S) (the replayed states, start first),
-    ``length`` (units, of that replay), ``status`` (the replay's: ``"goal"`` for a valid result).
+    Trajectory: ``actions`` (T, A), ``snapshots`` (T + 1, S) (the replayed states, start first),
+    ``length`` (units, of that replay), ``status`` (the replay's: ``"goal"`` for a valid result);
+    ``robot`` (the identity of the robot whose states they are; None: the Ant).
 
     Provenance: ``fallback`` (True when the result is the best input candidate unchanged) and
     ``fallback_reason``; ``source`` (``"hgraph"`` or the label of the candidate returned); ``route``
@@ -110,6 +114,9 @@ class HybridResult:
     #: ``bridges_rejected`` those that collided, flipped or lost the route.
     shortcuts_accepted: int = 0
     input_length: float | None = None
+    #: The robot that executed it: its :meth:`~ditree_gym.robots.base.RobotSpec.identity`, or None for
+    #: the Ant (whose results record nothing, as its runs' ``params`` do: every saved one is the Ant's).
+    robot: dict | None = None
 
     # ----- derived ---------------------------------------------------------------------------
     @property
@@ -118,8 +125,8 @@ class HybridResult:
 
     @property
     def xy(self) -> np.ndarray:
-        """(T + 1, 2) torso xy of the states, maze units, world."""
-        return snapshot_xy(self.snapshots)
+        """(T + 1, 2) workspace position (the Ant: torso xy) of the states, maze units, world."""
+        return robot_spec(self.robot).layout.xy(self.snapshots)
 
     @property
     def n_states(self) -> int:
@@ -139,8 +146,10 @@ class HybridResult:
         return gain_pct(self.baseline_length, self.length)
 
     def summary(self) -> dict:
-        """Every field but the arrays, plus ``n_states``, ``success`` and the three gains (JSON-ready)."""
-        out = {f.name: json_safe(getattr(self, f.name)) for f in fields(self) if f.name not in ("actions", "snapshots")}
+        """Every field but the arrays (and ``robot`` for the Ant, which records none), plus ``n_states``,
+        ``success`` and the three gains (JSON-ready)."""
+        out = {f.name: json_safe(getattr(self, f.name)) for f in fields(self) if f.name not in ("actions", "snapshots")
+               and not (f.name == "robot" and self.robot is None)}
         out.update(n_states=self.n_states, success=self.success, gain_vs_best_pct=self.gain_vs_best_pct,
                    gain_vs_pool_mean_pct=self.gain_vs_pool_mean_pct, gain_vs_baseline_pct=self.gain_vs_baseline_pct)
         return out
@@ -152,114 +161,83 @@ class HybridResult:
         ``compact``: the npz holds actions and xy only (see the module docstring). ``extra``:
         entries added to the sidecar (e.g. what the result was made from).
         """
-        base = Path(path)
-        base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
         if compact:  # float32 where exact, as in a compact PlanResult
             arrays = {"actions": exact_float32(np.asarray(self.actions, dtype=np.float64)),
                       "xy": np.asarray(self.xy, dtype=np.float32)}
         else:
             arrays = {"actions": self.actions, "xy": self.xy, "snapshots": self.snapshots}
-        npz = with_extension(base, ".npz")
-
-        def sidecar(digest):
-            return {"format": FORMAT, "format_version": FORMAT_VERSION, "env_revision": ENV_REVISION,
-                    "arrays": npz.name, "arrays_sha256": digest, "compact": bool(compact), **(extra or {}),
-                    **self.summary()}
-
-        return write_pair(npz, arrays, with_extension(base, ".json"), sidecar)[1]
+        sidecar = {"format": FORMAT, "format_version": FORMAT_VERSION, "env_revision": ENV_REVISION,
+                   "arrays": {"compact": bool(compact)}, **(extra or {}), **self.summary()}
+        return store.write(path, arrays, sidecar)[1]
 
     @classmethod
     def load(cls, path, *, scenario=None) -> "HybridResult":
-        """Read a result written by :meth:`save`.
+        """Read a result written by :meth:`save`: :meth:`from_saved` of the pair
+        :func:`ditree_gym.store.read` verified (each file read and hashed once)."""
+        return cls.from_saved(store.read(path, "HybridResult", HybridResultError), scenario=scenario)
 
-        Raises :class:`HybridResultError` (a ValueError) naming the file when either file is missing,
-        empty or truncated, or the sidecar is not a result of this format: not a JSON object, a
-        required key missing, a field of the wrong type, arrays that are not the ones it was saved
-        with. A compact result is replayed from the start of ``scenario`` (default: the registered
-        scenario it names) to rebuild its states; a replay that differs from the saved xy is refused.
+    @classmethod
+    def from_saved(cls, saved: store.Saved, *, scenario=None) -> "HybridResult":
+        """The result of a pair the store read and verified (its arrays the recorded ones).
+
+        Raises :class:`HybridResultError` (a ValueError) naming the file when the sidecar is not a
+        result of this format: a required key missing, a field of the wrong type, no arrays. A
+        compact result is replayed from the start of ``scenario`` (default: the registered scenario
+        it names) to rebuild its states; a replay that differs from the saved xy is refused, as is a
+        length that is not its states' and a sidecar edited after it was saved.
         """
-        base = Path(path)
-        base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
-        side = with_extension(base, ".json")
-        if not side.is_file():
-            raise HybridResultError(f"no saved HybridResult at {base} ({side.name} not found)")
-        meta = read_sidecar(side, "HybridResult sidecar", HybridResultError)
+        side, meta = saved.stem.json, saved.sidecar
         if meta.get("format") != FORMAT:
             raise HybridResultError(f"{side} is not a saved HybridResult (format {meta.get('format')!r})")
         if meta.get("format_version") != FORMAT_VERSION:
             raise HybridResultError(f"{side}: format_version {meta.get('format_version')} != {FORMAT_VERSION}")
-        arrays = meta.get("arrays")
-        # The arrays sit beside the sidecar; a path here would read another folder's file.
-        if not isinstance(arrays, str) or Path(arrays).name != arrays or arrays in ("", ".", ".."):
-            raise HybridResultError(f"{side}: damaged sidecar, 'arrays' must name the npz file beside it, got {arrays!r}")
         kwargs = _fields_of(side, meta)
-        npz = side.parent / arrays
-        if not npz.is_file():
-            raise HybridResultError(f"{side}: its arrays {npz.name} are not beside it, so its numbers cannot be "
-                                    f"verified; make the result again")
-        if meta.get("arrays_sha256") is not None and sha256_file(npz) != meta["arrays_sha256"]:
-            raise HybridResultError(f"{npz} is not the array file {side.name} was saved with (checksum differs); "
-                                    f"remove both files to make the result again")
-        compact = bool(meta.get("compact", False))
-        data = read_arrays(npz, ("actions", "xy") if compact else ("actions", "snapshots"), (), HybridResultError)
-        actions = data["actions"].astype(np.float64)
+        compact = bool((saved.record or {}).get("compact", False))
+        data = float_arrays(saved, ("actions", "xy") if compact else ("actions", "snapshots"), (), HybridResultError)
+        actions = data["actions"]
         if compact:
             snapshots = _replayed_states(side, kwargs, actions, data["xy"], scenario)
         else:
             snapshots = data["snapshots"]
-        if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or len(snapshots) != len(actions) + 1:
-            raise HybridResultError(f"{npz}: actions {actions.shape} and snapshots {snapshots.shape} are "
-                                    f"not a trajectory ((T, {ACTION_DIM}) and (T + 1, S))")
+        spec = _spec_of(side, kwargs)
+        if actions.ndim != 2 or actions.shape[1] != spec.action_dim or len(snapshots) != len(actions) + 1:
+            raise HybridResultError(f"{saved.stem.npz}: actions {actions.shape} and snapshots {snapshots.shape} are "
+                                    f"not a trajectory ((T, {spec.action_dim}) and (T + 1, S))")
         # The numbers the arrays fix are recomputed: the length is the executed states' (a compact
         # result's are its replay's); the others (bridges, times, ...) hold only while the sidecar's
         # content checksum does.
-        length = path_length(snapshot_xy(snapshots))
+        length = path_length(spec.layout.xy(snapshots))
         undefined = kwargs.get("status") != "goal" and not math.isfinite(kwargs["length"])  # e.g. "no_pool": NaN
         if not undefined and length != kwargs["length"]:
             raise HybridResultError(f"{side}: its trajectory has length {length!r}, not the saved {kwargs['length']!r}: "
                                     f"edited after it was saved; make the result again")
-        if content_check(meta) is False:
-            raise HybridResultError(f"{side}: edited after it was saved (its content checksum differs): its numbers "
-                                    f"are not the result's; make the result again")
+        saved.check_content(HybridResultError)
         return cls(actions=actions, snapshots=snapshots, **kwargs)
-
-    @staticmethod
-    def sidecar_verifiable(path) -> bool:
-        """Whether the sidecar at ``path`` records its content checksum (every one saved since it was
-        added): only then can :meth:`load` vouch for the numbers its arrays do not fix."""
-        from ditree_gym._io import read_json_object
-
-        base = Path(path)
-        base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
-        try:
-            return bool(content_check(read_json_object(with_extension(base, ".json"), "HybridResult sidecar")))
-        except ValueError:
-            return False
 
 
 def saved_hybrid(stem, identity: dict, *, scenario=None, candidate_lengths: dict | None = None) -> HybridResult | None:
     """The fused (or shortcut) result saved at ``stem`` when it may be reused, else None (make it again).
 
-    First the project's one reuse rule (:func:`ditree_gym.runner.saved`: the files are intact and the
+    First the project's one reuse rule (:func:`ditree_gym.store.reuse`: the files are intact and the
     sidecar records ``identity``, e.g. the inputs' checksums and :func:`~ditree_gym.hybrid.core.made_with`),
-    then what only a post-processed result needs: a sidecar that records its content checksum (its
-    bridge counts and times are not fixed by its arrays; one written before sidecars had it, or
-    edited since, is not vouched for), its length verified by replaying its arrays (:meth:`HybridResult.load`)
-    and, with ``candidate_lengths`` (label -> replayed length of each input), its inputs' lengths
-    those of the replayed candidates. Anything else is named in a warning and None is returned.
+    then what only a post-processed result needs, on the pair it returned (read once): a sidecar
+    that records its content checksum (its bridge counts and times are not fixed by its arrays; one
+    written before sidecars had it is not vouched for), its length verified by replaying its arrays
+    (:meth:`HybridResult.from_saved`) and, with ``candidate_lengths`` (label -> replayed length of
+    each input), its inputs' lengths those of the replayed candidates. Anything else is named in a
+    warning and None is returned.
     """
     import warnings
 
-    from ditree_gym.runner import saved
-
-    side = with_extension(Path(stem), ".json")
+    saved = store.reuse(stem, identity, stale="redo", what="fused result")
+    if saved is None:
+        return None
+    side = saved.stem.json
     try:
-        if saved(stem, identity, stale="redo") is None:
-            return None
-        if not HybridResult.sidecar_verifiable(stem):
+        if saved.content is not True:
             raise HybridResultError(f"{side}: written before its sidecar recorded its content checksum, so its bridge "
                                     f"counts and times cannot be verified")
-        res = HybridResult.load(stem, scenario=scenario)
+        res = HybridResult.from_saved(saved, scenario=scenario)
         if candidate_lengths is not None and (
                 len(res.labels) != len(res.candidate_lengths)
                 or any(candidate_lengths.get(l) != x for l, x in zip(res.labels, res.candidate_lengths))):
@@ -270,23 +248,32 @@ def saved_hybrid(stem, identity: dict, *, scenario=None, candidate_lengths: dict
         return None
 
 
+def _spec_of(side: Path, kwargs: dict):
+    """The :class:`~ditree_gym.robots.base.RobotSpec` a sidecar's fields name (none: the Ant), else
+    HybridResultError naming ``side``."""
+    try:
+        return robot_spec(kwargs.get("robot"))
+    except (KeyError, TypeError, ValueError) as err:
+        raise HybridResultError(f"{side}: damaged sidecar, unknown robot ({err})") from None
+
+
 def _replayed_states(side: Path, kwargs: dict, actions: np.ndarray, xy: np.ndarray, scenario) -> np.ndarray:
-    """The states of a compact result: its actions replayed from the start, checked against the saved xy."""
-    from ditree_gym.envs.planning import replay
+    """The states of a compact result: its actions replayed from the start by its robot, checked
+    against the saved xy."""
     from ditree_gym.envs.scenarios import get_scenario
 
-    if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or xy.shape != (len(actions) + 1, 2):
+    spec = _spec_of(side, kwargs)
+    if actions.ndim != 2 or actions.shape[1] != spec.action_dim or xy.shape != (len(actions) + 1, 2):
         raise HybridResultError(f"{side}: actions {actions.shape} and xy {xy.shape} are not a trajectory")
     try:
         scen = get_scenario(scenario if scenario is not None else kwargs.get("scenario"))
     except (KeyError, TypeError) as err:
         raise HybridResultError(f"{side}: cannot rebuild its states, unknown scenario ({err}); pass scenario=") from None
+    rob = as_robot(scen, spec)
     if not len(actions):
-        from ditree_gym.envs.dynamics import AntDynamics
-
-        return AntDynamics().initial_snapshot(scen.start_xy)[None]
-    rep = replay(scen, actions)
-    # Compact files keep xy in float32 (and read_arrays widens it): compare at that precision.
+        return rob.start_state()[None]
+    rep = rob.replay(actions)
+    # Compact files keep xy in float32 (and float_arrays widens it): compare at that precision.
     if rep.status != kwargs.get("status") or not np.array_equal(rep.xy.astype(np.float32), xy.astype(np.float32)):
         raise HybridResultError(f"{side}: its actions replay to {rep.status!r} with other states than saved: not a valid result")
     return rep.snapshots
@@ -295,7 +282,7 @@ def _replayed_states(side: Path, kwargs: dict, actions: np.ndarray, xy: np.ndarr
 # What each sidecar field may hold, by its annotation. Non-finite floats are saved as null (JSON has
 # no NaN), so a null float reads back as NaN; "float | None" fields keep None (undefined).
 _KINDS = {"float": "number or null", "float | None": "number or null", "int": "integer", "str": "string",
-          "bool": "true or false", "list": "list"}
+          "bool": "true or false", "list": "list", "dict | None": "object or null"}
 
 
 def _fields_of(side: Path, meta: dict) -> dict:
@@ -311,7 +298,8 @@ def _fields_of(side: Path, meta: dict) -> dict:
         value, kind = meta[f.name], str(f.type)
         ok = {"float": value is None or _is_number(value), "float | None": value is None or _is_number(value),
               "int": isinstance(value, int) and not isinstance(value, bool), "str": isinstance(value, str),
-              "bool": isinstance(value, bool), "list": isinstance(value, list)}.get(kind, True)
+              "bool": isinstance(value, bool), "list": isinstance(value, list),
+              "dict | None": value is None or isinstance(value, dict)}.get(kind, True)
         if not ok:
             raise HybridResultError(f"{side}: damaged sidecar, {f.name!r} must be a {_KINDS[kind]}, got {value!r}")
         kwargs[f.name] = math.nan if kind == "float" and value is None else value

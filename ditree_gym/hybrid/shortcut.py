@@ -2,26 +2,29 @@
 
 The idea of OMPL's path simplifier, for a control path: pick two states ``i < j`` of the
 trajectory; if a clearance-aware route between their xy positions (the geodesic among walls
-inflated by the 1.2 collision disk plus a margin) is shorter than the trajectory between them, try
-to *execute* it: from the exact state ``i`` the closed-loop tracker of the H-Graph verifier
-(:class:`~ditree_gym.hybrid.bridges.ExpertTracker`) follows that route and then the rest of the
-trajectory into the goal region, through the true dynamics, with collisions and flips checked at
-every physics sub-step. The state reached at ``j`` is not the trajectory's own, so the remainder is
-re-tracked, not replayed; the attempt is kept only when it reaches the goal and its executed length
-is shorter than the current trajectory's. Repeated for a fixed number of attempts: the first spans
-the whole trajectory (start to goal), the next few keep a growing prefix and re-route the rest to
-the end (a tight spot early on then no longer blocks the rest), the others are random pairs.
+inflated by the robot's collision disk, 1.2 units for the Ant, plus a margin) is shorter than the
+trajectory between them, try to *execute* it: from the exact state ``i`` the robot's closed-loop
+tracker (:meth:`~ditree_gym.robots.base.Robot.tracker`; the Ant's is the expert of the H-Graph
+verifier, :class:`~ditree_gym.robots.ant.ExpertTracker`, here with the carrot held off the walls
+when the route alone fails) follows that route and then the rest of the trajectory into the goal
+region, through the true dynamics, with collisions and flips checked at every physics sub-step.
+The state reached at ``j`` is not the trajectory's own, so the remainder is re-tracked, not
+replayed; the attempt is kept only when it reaches the goal and its executed length is shorter
+than the current trajectory's. Repeated for a fixed number of attempts: the first spans the whole
+trajectory (start to goal), the next few keep a growing prefix and re-route the rest to the end (a
+tight spot early on then no longer blocks the rest), the others are random pairs.
 
     from ditree_gym.hybrid import shortcut
     result = shortcut(plan_result, "Shapes2")         # or shortcut(hgraph_result, ...): H-Graph + shortcut
     result.length, result.shortcuts_accepted, result.fallback
 
 The result is a :class:`~ditree_gym.hybrid.result.HybridResult` (``strategy="shortcut"``), replayed
-from the start in a fresh full-maze environment like every result of this package, and never longer
-than its input: when no attempt is accepted (or the final replay disagrees) the input comes back
-unchanged with ``fallback=True`` and the reason. Given an H-Graph result, its pool statistics (best
-individual, pool mean, baseline) are kept, so the gains stay comparable with the H-Graph's own.
-Deterministic: the same input, config and seed give the same result bit for bit.
+from the start (:meth:`~ditree_gym.robots.base.Robot.replay`; the Ant: a fresh full-maze
+environment) like every result of this package, and never longer than its input: when no attempt
+is accepted (or the final replay disagrees) the input comes back unchanged with ``fallback=True``
+and the reason. Given an H-Graph result, its pool statistics (best individual, pool mean,
+baseline) are kept, so the gains stay comparable with the H-Graph's own. Deterministic: the same
+input, config and seed give the same result bit for bit.
 """
 
 from __future__ import annotations
@@ -32,15 +35,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ditree_gym.envs.dynamics import AntDynamics, snapshot_xy
 from ditree_gym.envs.geodesic import geodesic_path, segment_clearance
-from ditree_gym.envs.scenarios import Scenario, get_scenario
-from ditree_gym.envs.validity import StateValidity
+from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.hybrid import params as P
-from ditree_gym.hybrid.bridges import ExpertTracker, RouteFollower, Tracker
-from ditree_gym.hybrid.core import check_integer, check_number, replay_check
+from ditree_gym.hybrid.core import check_integer, check_number, replay_check, timed_warm_up
 from ditree_gym.hybrid.result import HybridResult
-from ditree_gym.params import CONTROL_DT
+from ditree_gym.robots.base import Robot, RobotSpec, as_robot
+from ditree_gym.robots.tracking import RouteFollower, Tracker
 
 
 @dataclass(frozen=True)
@@ -92,13 +93,14 @@ class ShortcutConfig:
 
 @dataclass
 class _Trajectory:
-    """The trajectory being shortened: ``actions`` (T, 8), ``snapshots`` (T + 1, S), ``xy`` (T + 1, 2), ``arc`` (T + 1,), units."""
+    """The trajectory being shortened: ``actions`` (T, A), ``snapshots`` (T + 1, S), their ``xy``
+    (T + 1, 2) (the robot's workspace positions, maze units, world) and ``arc`` (T + 1,), units."""
 
     actions: np.ndarray
     snapshots: np.ndarray
+    xy: np.ndarray
 
     def __post_init__(self):
-        self.xy = snapshot_xy(self.snapshots)
         self.arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.xy, axis=0), axis=1))])
 
     @property
@@ -107,18 +109,21 @@ class _Trajectory:
 
 
 def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | None = None, *,
-             tracker: Tracker | None = None, validity: StateValidity | None = None, label: str | None = None,
-             **overrides) -> HybridResult:
+             tracker: Tracker | None = None, robot: Robot | RobotSpec | str | None = None,
+             label: str | None = None, **overrides) -> HybridResult:
     """Kinodynamic shortcutting of ``trajectory`` in ``scenario``; see the module docstring.
 
     Args:
-        trajectory: a successful trajectory with ``actions`` (T, 8) and ``snapshots`` (T + 1, S)
+        trajectory: a successful trajectory with ``actions`` (T, A) and ``snapshots`` (T + 1, S)
             (a :class:`~ditree_gym.planners.PlanResult`, a :class:`HybridResult`, a pool candidate).
         scenario: a :class:`Scenario` or a benchmark scenario name.
         config: :class:`ShortcutConfig`; keyword ``overrides`` replace its fields (``rounds=4``).
-        tracker: the :class:`~ditree_gym.hybrid.bridges.Tracker` that executes routes (default: the
-            shipped expert with pure pursuit, as the H-Graph verifier uses).
-        validity: collision/flip/goal tests (default: the scenario's, with the project's radii).
+        tracker: the :class:`~ditree_gym.robots.tracking.Tracker` that executes routes (default: the
+            robot's, ``robot.tracker()``; the Ant: the shipped expert with pure pursuit, as the
+            H-Graph verifier uses, and the carrot held off the walls when the route alone fails).
+        robot: the robot that executes it: a live :class:`~ditree_gym.robots.base.Robot` of
+            ``scenario``, a :class:`~ditree_gym.robots.base.RobotSpec` or a robot name (default: the
+            Ant); its dynamics, collision disk, collision/flip/goal tests and replay.
         label: what the input is called in the result (default: its ``label``, ``source`` or "input").
 
     Raises:
@@ -128,25 +133,24 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
     cfg = config or ShortcutConfig()
     if overrides:
         cfg = replace(cfg, **overrides)
-    scen = get_scenario(scenario)
-    validity = validity or StateValidity(scen.maze, scen.goal_xy)
-    cur = original = _Trajectory(*_check_input(trajectory, validity))
+    rob = as_robot(scenario, robot)
+    scen = rob.scenario
+
+    def executed(actions, snapshots) -> _Trajectory:
+        return _Trajectory(actions, snapshots, rob.xy(snapshots))
+
+    cur = original = executed(*_check_input(trajectory, rob))
     name = label or getattr(trajectory, "label", None) or getattr(trajectory, "source", None) or "input"
     input_length = cur.length
     base = _pool_statistics(trajectory, scen, name, input_length)
-    tracker = tracker if tracker is not None else ExpertTracker()
-    excluded = 0.0
-    if isinstance(tracker, ExpertTracker):
-        t_load = time.perf_counter()
-        tracker.policy  # noqa: B018  (loads the shipped expert once per process; not shortcutting time)
-        excluded = time.perf_counter() - t_load
-    dynamics = AntDynamics()
+    tracker = tracker if tracker is not None else rob.tracker()
+    excluded = timed_warm_up(tracker)  # a one-off cost, not shortcutting time
     rng = np.random.default_rng(cfg.seed)
     walls, scale = scen.maze.walls, scen.maze.scale
     accepted: list[dict] = []
     tried = failed = considered = simulated = 0
     reasons: list[str] = []
-    need = validity.collision_radius + max(cfg.margins)
+    need = rob.collision_radius + max(cfg.margins)
     clear = _clear_states(cur, walls, scale, need)
 
     for attempt in range(cfg.rounds):
@@ -165,21 +169,21 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
         i, j = pair
         through = cur.arc[j] - cur.arc[i]
         for margin in cfg.margins:
-            length, local = geodesic_path(walls, cur.xy[i], cur.xy[j], radius=validity.collision_radius + margin,
+            length, local = geodesic_path(walls, cur.xy[i], cur.xy[j], radius=rob.collision_radius + margin,
                                           scale=scale)
             if not (math.isfinite(length) and length <= through - cfg.min_saving):
                 continue
             considered += 1
-            route = np.vstack([local, cur.xy[j + 1:], validity.goal_xy[None]])
-            prop = track_route(cur.snapshots[i], route, validity, tracker=tracker, dynamics=dynamics, config=cfg, rng=rng)
+            route = np.vstack([local, cur.xy[j + 1:], scen.goal_xy[None]])
+            prop = track_route(cur.snapshots[i], route, rob, tracker=tracker, config=cfg, rng=rng)
             tried += 1
             simulated += len(prop.actions)
             if prop.status != "goal":
                 failed += 1
                 reasons.append(f"{i}->{j} (+{margin:g}): {prop.status}")
                 continue
-            new = _Trajectory(np.concatenate([cur.actions[:i], prop.actions]),
-                              np.concatenate([cur.snapshots[: i + 1], prop.snapshots]))
+            new = executed(np.concatenate([cur.actions[:i], prop.actions]),
+                           np.concatenate([cur.snapshots[: i + 1], prop.snapshots]))
             if new.length < cur.length:
                 accepted.append({"from": i, "to": j, "margin": margin, "route_saving": round(float(through - length), 4),
                                  "saved": round(cur.length - new.length, 4), "length": round(new.length, 4)})
@@ -190,12 +194,12 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
 
     stats = dict(strategy="shortcut", rounds=cfg.rounds, candidate_bridges=considered, bridges_verified=tried,
                  bridges_rejected=failed, simulated_steps=simulated, rejection_reasons=reasons[:50],
-                 shortcuts_accepted=len(accepted), input_length=input_length, **base)
+                 shortcuts_accepted=len(accepted), input_length=input_length, robot=rob.record().get("robot"), **base)
     t_search = time.perf_counter() - t0 - excluded
 
     def finish(actions, snapshots, fallback_reason, source, route) -> HybridResult:
         t1 = time.perf_counter()
-        snaps, status, length, err = replay_check(scen, actions, snapshots, cfg.verify_replay)
+        snaps, status, length, err = replay_check(rob, actions, snapshots, cfg.verify_replay)
         return HybridResult(actions=np.asarray(actions, dtype=np.float64), snapshots=snaps, length=float(length),
                             status=status, fallback=bool(fallback_reason), fallback_reason=fallback_reason,
                             source=source, route=route, time_s=t_search, replay_time_s=time.perf_counter() - t1,
@@ -214,15 +218,18 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
     return result
 
 
-def _check_input(trajectory, validity: StateValidity) -> tuple[np.ndarray, np.ndarray]:
+def _check_input(trajectory, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    """``(actions (T, A), snapshots (T + 1, S))`` of ``trajectory``, float64, else a ValueError: a
+    trajectory of ``robot`` whose last state is in its goal region."""
     actions = np.asarray(getattr(trajectory, "actions", None), dtype=np.float64)
     snapshots = getattr(trajectory, "snapshots", None)
     if snapshots is None:
         raise ValueError("shortcut needs a trajectory with states (snapshots); load compact results with replay")
     snapshots = np.asarray(snapshots, dtype=np.float64)
-    if actions.ndim != 2 or actions.shape[1] != 8 or snapshots.ndim != 2 or len(snapshots) != len(actions) + 1:
-        raise ValueError(f"shortcut needs actions (T, 8) and snapshots (T + 1, S), got {actions.shape} and {snapshots.shape}")
-    if len(actions) == 0 or not bool(validity.at_goal(snapshot_xy(snapshots[-1:]))[0]):
+    a = robot.action_dim
+    if actions.ndim != 2 or actions.shape[1] != a or snapshots.ndim != 2 or len(snapshots) != len(actions) + 1:
+        raise ValueError(f"shortcut needs actions (T, {a}) and snapshots (T + 1, S), got {actions.shape} and {snapshots.shape}")
+    if len(actions) == 0 or not bool(robot.at_goal(robot.xy(snapshots[-1:]))[0]):
         raise ValueError("shortcut needs a successful trajectory: its last state is not in the goal region")
     return actions, snapshots
 
@@ -267,20 +274,21 @@ def _pick_pair(cur: _Trajectory, clear: np.ndarray, cfg: ShortcutConfig, rng: np
     return None
 
 
-def track_route(snapshot, route_xy, validity: StateValidity, *, tracker: Tracker | None = None,
-                dynamics: AntDynamics | None = None, config: ShortcutConfig | None = None,
+def track_route(state, route_xy, robot: Robot, *, tracker: Tracker | None = None, config: ShortcutConfig | None = None,
                 rng: np.random.Generator | None = None):
-    """Execute ``route_xy`` (K, 2), maze units, world, from ``snapshot`` (S,) into the goal region with
-    ``tracker`` (default: the shipped expert), through the true dynamics, within ``config``'s
-    tolerances and step budget; a :class:`~ditree_gym.envs.dynamics.Propagation` (status ``"goal"``
-    on success; ``"running"`` when it lost the route or ran out of steps). What every shortcut
-    attempt does, public so that the tracking overhead on a trajectory's own route can be measured.
+    """Execute ``route_xy`` (K, 2), maze units, world, from ``state`` (S,) into the goal region by the
+    live ``robot`` with ``tracker`` (default: the robot's, ``robot.tracker()``), through its true
+    dynamics, within ``config``'s tolerances and step budget; a
+    :class:`~ditree_gym.envs.dynamics.Propagation` of the executed steps (status ``"goal"`` on success;
+    ``"collision"`` / ``"flip"``; ``"running"`` when it lost the route or ran out of steps). What
+    every shortcut attempt does, public so that the tracking overhead on a trajectory's own route
+    can be measured.
     """
     cfg = config or ShortcutConfig()
-    tracker = tracker if tracker is not None else ExpertTracker()
+    tracker = tracker if tracker is not None else robot.tracker()
     total = RouteFollower(route_xy).total
-    max_steps = cfg.turn_steps + math.ceil(total / (cfg.min_track_speed * CONTROL_DT)) + cfg.grace_steps
+    max_steps = cfg.turn_steps + math.ceil(total / (cfg.min_track_speed * robot.control_dt)) + cfg.grace_steps
     tol = np.full(max_steps, cfg.drift_tolerance)
-    tol[: cfg.turn_steps] = cfg.turn_tolerance  # the ant still carries its old heading and speed
-    return tracker.track(snapshot, route_xy, dynamics or AntDynamics(), validity, max_steps,
-                         rng if rng is not None else np.random.default_rng(cfg.seed), max_deviation=tol)
+    tol[: cfg.turn_steps] = cfg.turn_tolerance  # the robot still carries its old heading and speed
+    return tracker.track(state, route_xy, robot, max_steps, rng if rng is not None else np.random.default_rng(cfg.seed),
+                         max_deviation=tol)

@@ -12,17 +12,12 @@ The agents that run these planners in the paper's configurations (``make_agent``
 in :mod:`ditree_gym.agents`.
 """
 
+from ditree_gym.budget import Budget
 from ditree_gym.planners.presets import PresetError, list_presets, load_preset
-from ditree_gym.planners.proposer import (
-    ActionProposer,
-    ProposalQuery,
-    ProposerUnavailable,
-    UniformControlProposer,
-    proposer_factory,
-    register_proposer,
-)
+from ditree_gym.planners.proposer import (ActionProposer, ProposalQuery, ProposerUnavailable, UniformControlProposer,
+                                          proposer_factory, register_proposer)
 from ditree_gym.planners.results import PlanResult, PoolResult, ResultLoadError
-from ditree_gym.planners.rrt import Budget, KinodynamicRRT, ReplayMismatch, plan_rrt
+from ditree_gym.planners.rrt import KinodynamicRRT, ReplayMismatch, plan_rrt
 
 __all__ = [
     "ActionProposer", "Budget", "KinodynamicRRT", "PlanResult", "PoolResult", "PresetError", "ProposalQuery",

@@ -96,14 +96,21 @@ random sample of the other 27 body dimensions (joint angles, velocities) cannot 
 by one random torque held for a few steps, and would otherwise dominate the distance. The planners'
 random samples in the ``mujoco`` subspace are drawn (OMPL samples every subspace) and never used.
 
-**Controls.** 8 torques in [-1, 1] (``RealVectorControlSpace``), sampled uniformly by OMPL's own
-control sampler, each held for a random number of env steps in
-[:data:`MIN_DURATION_STEPS`, :data:`MAX_DURATION_STEPS`]; OMPL's propagation step is one env step
-(``params.CONTROL_DT`` = 0.05 s), so a duration in steps is an integer number of env steps.
+**The robot.** The problem is posed from a live :class:`~ditree_gym.robots.base.Robot` (default the
+Ant, :mod:`ditree_gym.robots.ant`; ``OMPLPlanner(..., robot=...)``): its state layout and xy, its
+action bounds and step, its ``propagate``, goal test, success radius and replay. What follows says
+what that is for the Ant.
+
+**Controls.** The robot's actions in its bounds (the Ant: 8 torques in [-1, 1];
+``RealVectorControlSpace``), sampled uniformly by OMPL's own control sampler, each held for a
+random number of env steps in [:data:`MIN_DURATION_STEPS`, :data:`MAX_DURATION_STEPS`]; OMPL's
+propagation step is one env step (the robot's ``control_dt``, ``params.CONTROL_DT`` = 0.05 s for
+the Ant), so a duration in steps is an integer number of env steps.
 
 **Propagation and validity.** The ``StatePropagator`` (a Python callable OMPL calls once per step)
-runs the step through :meth:`AntDynamics.propagate <ditree_gym.envs.dynamics.AntDynamics.propagate>`
-(the project's true dynamics, wall-free model) from the exact snapshot the OMPL state holds, which
+runs the step through the robot's :meth:`~ditree_gym.robots.base.Robot.propagate` (for the Ant
+:meth:`AntDynamics.propagate <ditree_gym.envs.dynamics.AntDynamics.propagate>`, the project's true
+dynamics, wall-free model) from the exact snapshot the OMPL state holds, which
 applies :class:`~ditree_gym.envs.validity.StateValidity` (1.2 disk against the walls, flip test)
 at each of the step's physics sub-steps. The verdict is written into the result state's flag;
 OMPL's validity checker reads it, so a step is rejected when any of its sub-steps collided or
@@ -151,19 +158,17 @@ import time
 import warnings
 import weakref
 
-import mujoco
 import numpy as np
 
-from ditree_gym.envs.dynamics import ACTION_DIM, AntDynamics
-from ditree_gym.envs.planning import replay
-from ditree_gym.envs.scenarios import Scenario, get_scenario
-from ditree_gym.envs.validity import COLLISION, FLIP, VALID, StateValidity
+from ditree_gym.budget import Budget
+from ditree_gym.checks import check_seed, check_unit_interval
+from ditree_gym.envs.scenarios import Scenario
+from ditree_gym.envs.validity import COLLISION, FLIP, VALID
 from ditree_gym.metrics import path_length
-from ditree_gym.params import CONTROL_DT, ENV_REVISION
 from ditree_gym.planners.params import REPLAY_ATOL, UNIFORM_HOLD_STEPS
 from ditree_gym.planners.proposer import ProposerUnavailable
 from ditree_gym.planners.results import PlanResult
-from ditree_gym.planners.rrt import _CLOCK_FUNCS, Budget, check_seed, check_unit_interval
+from ditree_gym.robots.base import Robot, RobotSpec, as_robot
 
 # ----- tuning constants (each with its reason) -------------------------------------------------------
 
@@ -461,7 +466,7 @@ class _SyclopGrid:
         return out
 
     def make(self, ob, oc):
-        """The ``ompl.control.GridDecomposition`` (a Python subclass holding plain data only, see _AntProblem)."""
+        """The ``ompl.control.GridDecomposition`` (a Python subclass holding plain data only, see _ControlProblem)."""
         bounds = ob.RealVectorBounds(2)
         for d in range(2):
             bounds.setLow(d, float(self.lo[d]))
@@ -489,27 +494,64 @@ class _SyclopGrid:
         return MazeDecomposition(self.length, 2, bounds)
 
 
-class _AntProblem:
-    """The OMPL spaces, propagator, validity checker, goal and projection of one scenario (one planning run)."""
+class _ControlProblem:
+    """The OMPL spaces, propagator, validity checker, goal and projection of one robot in one scenario
+    (one planning run), all built from the live :class:`~ditree_gym.robots.base.Robot`: its state
+    layout and workspace xy, action bounds and step, :meth:`~ditree_gym.robots.base.Robot.propagate`
+    (sub-step validity included), goal test and success radius. Nothing here knows the Ant.
 
-    def __init__(self, scenario: Scenario, ob, oc, decomposition: str | None = None):
+    A robot's xy must be two entries of its state (``robot.layout.xy``, as for the Ant's torso): they
+    are the ``xy`` subspace, every other entry the weight-0 ``mujoco`` subspace (module docstring).
+    """
+
+    def __init__(self, robot: Robot, ob, oc, decomposition: str | None = None):
         """``decomposition``: None (no Syclop), ``"cells"`` or ``"single"`` (see :func:`resolve_decomposition`)."""
-        self.scenario = scenario
-        self.validity = StateValidity(scenario.maze, scenario.goal_xy)
-        self.dynamics = AntDynamics()
-        layout = self.dynamics.layout
-        self.size = layout.size
-        x0 = layout.qpos.start
-        self.xy_index = np.array([x0, x0 + 1])
-        self.rest_index = np.array([i for i in range(layout.size) if i not in (x0, x0 + 1)])
-        self.n_rest = len(self.rest_index) + _FLAGS
+        self.robot, self.scenario = robot, robot.scenario
+        self._index_state()
+        self.grid = _SyclopGrid(self.scenario, decomposition) if decomposition is not None else None
+        # OMPL's objects are made in this order (state space, control space, projection, space
+        # information, goal, decomposition); the order is part of what a seed fixes.
+        self.space = self._state_space(ob)
+        self.cspace = self._control_space(ob, oc)
+        self.projection = self._projection(ob)
+        self.si = self._space_information(oc)
+        self.goal_region = self._goal(ob)
+        self.decomposition = self.grid.make(ob, oc) if self.grid is not None else None
+        # calls: env steps served to OMPL; simulated_steps: env steps the physics ran (look-ahead
+        # thrown away included); lookaheads / first_step_failures: chunks simulated / those whose
+        # first step collided or flipped.
+        self.calls = self.simulated_steps = self.lookaheads = self.first_step_failures = 0
+        self.t_physics = 0.0
+        # (state bytes, action bytes) -> (next state, verdict, in goal region) for the steps simulated ahead.
+        self._ahead: dict = {}
 
+    # ----- set-up, step by step ----------------------------------------------------------------------
+    # No callback that OMPL's C++ objects hold may reference this problem: such a reference runs from
+    # Python through C++ (a std::function, a trampoline's shared_ptr) back to Python, where the garbage
+    # collector cannot see it, so the cycle (problem -> si -> propagator -> problem) was never freed and
+    # nanobind listed every object in it as "leaked" at interpreter exit. The goal, validity test and
+    # projection below close over plain numbers only; the propagator reaches the problem through a weak
+    # reference. The problem, its spaces and the planner are then freed by reference counting as soon
+    # as OMPLPlanner.plan returns.
+
+    def _index_state(self) -> None:
+        """Where a state's xy and the rest sit: ``xy_index`` (2,), ``rest_index``, ``n_rest`` (rest and flags)."""
+        layout = self.robot.layout
+        self.size = layout.size
+        self.xy_index = np.asarray(layout.xy(np.arange(layout.size)), dtype=np.int64)
+        xy = set(self.xy_index.tolist())
+        self.rest_index = np.array([i for i in range(layout.size) if i not in xy])
+        self.n_rest = len(self.rest_index) + _FLAGS
+        self.verdict_index, self.latch_index = self.n_rest + _VERDICT, self.n_rest + _LATCH
+
+    def _state_space(self, ob):
+        """The compound space: ``xy`` bounded by the maze (the Syclop grid's square for ``"cells"``), weight
+        1; the rest of the state and the two flags, weight 0 (module docstring)."""
         space = ob.CompoundStateSpace()
         xy = ob.RealVectorStateSpace(2)
-        lo, hi = scenario.maze.bounds
-        grid = _SyclopGrid(scenario, decomposition) if decomposition is not None else None
-        if grid is not None and grid.kind == "cells":
-            lo, hi = grid.lo, grid.hi  # the square the grid covers: its padding must be sampled too (docstring)
+        lo, hi = self.scenario.maze.bounds
+        if self.grid is not None and self.grid.kind == "cells":
+            lo, hi = self.grid.lo, self.grid.hi  # the grid's square: its padding must be sampled too (docstring)
         b = ob.RealVectorBounds(2)
         for d in range(2):
             b.setLow(d, float(lo[d]))
@@ -521,51 +563,27 @@ class _AntProblem:
         rb.setHigh(INTEGRATION_BOUND)
         for flag in (_VERDICT, _LATCH):
             # [0, 0]: a state OMPL samples (EST's valid-state sampler draws its expansion targets)
-            # carries "valid, no goal"; only the propagator writes other values (see is_valid).
+            # carries "valid, no goal"; only the propagator writes other values (see _validity_checker).
             rb.setLow(self.n_rest + flag, 0.0)
             rb.setHigh(self.n_rest + flag, 0.0)
         rest.setBounds(rb)
         space.addSubspace(xy, 1.0)
         space.addSubspace(rest, 0.0)
-        cspace = oc.RealVectorControlSpace(space, ACTION_DIM)
-        cb = ob.RealVectorBounds(ACTION_DIM)
-        cb.setLow(-1.0)
-        cb.setHigh(1.0)
+        return space
+
+    def _control_space(self, ob, oc):
+        """The robot's actions in its bounds (OMPL samples them uniformly)."""
+        robot = self.robot
+        cspace = oc.RealVectorControlSpace(self.space, robot.action_dim)
+        cb = ob.RealVectorBounds(robot.action_dim)
+        for d in range(robot.action_dim):
+            cb.setLow(d, float(robot.action_low[d]))
+            cb.setHigh(d, float(robot.action_high[d]))
         cspace.setBounds(cb)
+        return cspace
 
-        # No callback that OMPL's C++ objects hold may reference this problem: such a reference runs
-        # from Python through C++ (a std::function, a trampoline's shared_ptr) back to Python, where
-        # the garbage collector cannot see it, so the cycle (problem -> si -> propagator -> problem)
-        # was never freed and nanobind listed every object in it as "leaked" at interpreter exit.
-        # The goal and validity test close over plain numbers; the propagator reaches the problem
-        # through a weak reference. The problem, its spaces and the planner are then freed by
-        # reference counting as soon as OMPLPlanner.plan returns.
-        goal = self.goal = (float(scenario.goal_xy[0]), float(scenario.goal_xy[1]))
-        latch_index, verdict_index = self.n_rest + _LATCH, self.n_rest + _VERDICT
-        weak_self = weakref.ref(self)
-
-        def propagate(state, control, duration, result) -> None:
-            weak_self()._propagate(state, control, duration, result)
-
-        def is_valid(state) -> bool:
-            # The verdict of every physics sub-step of the step that produced this state (the propagator's).
-            # States OMPL samples itself carry VALID (their flag's bounds are [0, 0]): they are only
-            # targets to steer toward (RRT's and EST's samples), never tree states, which all come from
-            # the propagator. Judging them by their xy disk too would cost a wall query per step.
-            return state[1][verdict_index] == VALID
-
-        if grid is not None and grid.kind == "cells":
-            blocked, region_of = grid.blocked, grid.region_of
-
-            def is_valid(state) -> bool:  # noqa: F811 - Syclop's: walls also mark a state invalid
-                # A state whose torso centre is in a wall cell (or the padding) is invalid. Propagated
-                # states never are (their 1.2 disk would have collided first), so this changes no verdict
-                # of a tree state; it makes Syclop's free-volume estimate, which tests OMPL's uniform
-                # samples with this checker, give wall regions no free volume (module docstring).
-                if state[1][verdict_index] != VALID:
-                    return False
-                s = state[0]
-                return not blocked[region_of(s[0], s[1])]
+    def _projection(self, ob):
+        """The xy projection KPIECE and EST grid (registered as the space's default)."""
 
         class XYProjection(ob.ProjectionEvaluator):
             def getDimension(self):
@@ -575,6 +593,63 @@ class _AntProblem:
                 s = state[0]
                 projection[0] = s[0]
                 projection[1] = s[1]
+
+        projection = XYProjection(self.space)
+        self.space.registerDefaultProjection(projection)
+        return projection
+
+    def _space_information(self, oc):
+        """The control space information: the propagator, the validity checker, one env step per
+        propagation step, the controls' durations."""
+        si = oc.SpaceInformation(self.space, self.cspace)
+        si.setStatePropagator(self._propagator())
+        si.setStateValidityChecker(self._validity_checker())
+        si.setPropagationStepSize(self.robot.control_dt)
+        si.setMinMaxControlDuration(MIN_DURATION_STEPS, MAX_DURATION_STEPS)
+        si.setup()
+        return si
+
+    def _propagator(self):
+        weak_self = weakref.ref(self)
+
+        def propagate(state, control, duration, result) -> None:
+            weak_self()._propagate(state, control, duration, result)
+
+        return propagate
+
+    def _validity_checker(self):
+        """The verdict of every physics sub-step of the step that produced a state (the propagator's).
+
+        States OMPL samples itself carry VALID (their flag's bounds are [0, 0]): they are only targets
+        to steer toward (RRT's and EST's samples), never tree states, which all come from the
+        propagator. Judging them by their xy disk too would cost a wall query per step.
+        """
+        verdict_index = self.verdict_index
+        if self.grid is None or self.grid.kind != "cells":
+
+            def is_valid(state) -> bool:
+                return state[1][verdict_index] == VALID
+
+            return is_valid
+        blocked, region_of = self.grid.blocked, self.grid.region_of
+
+        def is_valid_in_cells(state) -> bool:  # Syclop's: walls also mark a state invalid
+            # A state whose xy is in a wall cell (or the padding) is invalid. Propagated states never are
+            # (the robot's disk would have collided first), so this changes no verdict of a tree state;
+            # it makes Syclop's free-volume estimate, which tests OMPL's uniform samples with this
+            # checker, give wall regions no free volume (module docstring).
+            if state[1][verdict_index] != VALID:
+                return False
+            s = state[0]
+            return not blocked[region_of(s[0], s[1])]
+
+        return is_valid_in_cells
+
+    def _goal(self, ob):
+        """The success disk around the goal point (Syclop's can be sampled), its threshold the robot's
+        success radius; a latched state (its motion passed through the disk) satisfies it."""
+        goal = self.goal = (float(self.scenario.goal_xy[0]), float(self.scenario.goal_xy[1]))
+        latch_index = self.latch_index
 
         class SuccessDisk(ob.GoalRegion):
             def distanceGoal(self, state):
@@ -601,30 +676,13 @@ class _AntProblem:
             def maxSampleCount(self):
                 return 1
 
-        self.projection = XYProjection(space)
-        space.registerDefaultProjection(self.projection)
-        si = oc.SpaceInformation(space, cspace)
-        si.setStatePropagator(propagate)
-        si.setStateValidityChecker(is_valid)
-        si.setPropagationStepSize(CONTROL_DT)
-        si.setMinMaxControlDuration(MIN_DURATION_STEPS, MAX_DURATION_STEPS)
-        si.setup()
-        self.space, self.cspace, self.si = space, cspace, si
-        self.goal_region = (SampleableSuccessDisk if grid is not None else SuccessDisk)(si)
-        self.goal_region.setThreshold(self.validity.success_radius)
-        self.grid = grid
-        self.decomposition = grid.make(ob, oc) if grid is not None else None
-        # calls: env steps served to OMPL; simulated_steps: env steps the physics ran (look-ahead
-        # thrown away included); lookaheads / first_step_failures: chunks simulated / those whose
-        # first step collided or flipped.
-        self.calls = self.simulated_steps = self.lookaheads = self.first_step_failures = 0
-        self.t_physics = 0.0
-        # (snapshot bytes, action bytes) -> (next snapshot, verdict, in goal disk) for the steps simulated ahead.
-        self._ahead: dict = {}
+        region = (SampleableSuccessDisk if self.grid is not None else SuccessDisk)(self.si)
+        region.setThreshold(self.robot.success_radius)
+        return region
 
     # ----- state conversion ----------------------------------------------------------------------
     def read(self, state) -> tuple[np.ndarray, int, bool]:
-        """``(snapshot (S,), verdict, goal latch)`` of an OMPL state."""
+        """``(robot state (S,), verdict, goal latch)`` of an OMPL state."""
         snap = np.empty(self.size)
         s0, s1 = state[0], state[1]
         snap[self.xy_index[0]], snap[self.xy_index[1]] = s0[0], s0[1]
@@ -643,15 +701,15 @@ class _AntProblem:
 
     def start_state(self, snapshot: np.ndarray):
         st = self.space.allocState()
-        self.write(st, snapshot, VALID, bool(self.validity.at_goal(snapshot[self.xy_index])))
+        self.write(st, snapshot, VALID, bool(self.robot.at_goal(self.robot.xy(snapshot))))
         return st
 
     # ----- OMPL callbacks --------------------------------------------------------------------------
     def _propagate(self, state, control, duration, result) -> None:
         t0 = time.perf_counter()
         snap, _, latch = self.read(state)
-        steps = max(1, int(round(duration / CONTROL_DT)))  # OMPL passes one propagation step (one env step)
-        action = np.array([control[i] for i in range(ACTION_DIM)])
+        steps = max(1, int(round(duration / self.robot.control_dt)))  # OMPL passes one propagation step (one env step)
+        action = np.array([control[i] for i in range(self.robot.action_dim)])
         for _ in range(steps):
             key = (snap.tobytes(), action.tobytes())
             if key not in self._ahead:
@@ -665,11 +723,12 @@ class _AntProblem:
         self.t_physics += time.perf_counter() - t0
 
     def _simulate_ahead(self, snap: np.ndarray, action: np.ndarray) -> None:
-        """Hold ``action`` for ``LOOKAHEAD_STEPS`` steps from ``snap`` through ``AntDynamics.propagate`` (sub-step
+        """Hold ``action`` for ``LOOKAHEAD_STEPS`` steps from ``snap`` through the robot's ``propagate`` (sub-step
         validity included) and keep each step's outcome, keyed by the state it starts from."""
-        prop = self.dynamics.propagate(snap, np.tile(action, (LOOKAHEAD_STEPS, 1)), self.validity, stop_at_goal=False)
+        robot = self.robot
+        prop = robot.propagate(snap, np.tile(action, (LOOKAHEAD_STEPS, 1)), stop_at_goal=False)
         code = {"collision": COLLISION, "flip": FLIP}.get(prop.status, VALID)
-        in_goal = self.validity.at_goal(prop.snapshots[:, self.xy_index])
+        in_goal = robot.at_goal(robot.xy(prop.snapshots))
         a = action.tobytes()
         self._ahead = {}
         before = snap
@@ -682,20 +741,26 @@ class _AntProblem:
         self.first_step_failures += int(prop.event_step == 0 and code != VALID)
 
 
-
 class OMPLPlanner:
     """One OMPL control planner on one scenario (see the module docstring).
 
-    Arguments: ``scenario`` (name or :class:`Scenario`), ``planner`` (``"rrt"``, ``"kpiece"``,
+    Arguments: ``problem`` (a scenario name, a :class:`Scenario` or a live
+    :class:`~ditree_gym.robots.base.Robot` of one scenario), ``planner`` (``"rrt"``, ``"kpiece"``,
     ``"est"``, ``"syclop-rrt"``, ``"syclop-est"``), ``seed`` (1 to 2**32 - 1), ``goal_bias`` (in
     [0, 1]; RRT only, the others run at OMPL's 0.05), ``record`` (extra entries for the result's
     ``params``, e.g. the agent), ``decomposition`` (Syclop only: one of :data:`DECOMPOSITIONS`,
-    resolved when planning, see :func:`resolve_decomposition`).
+    resolved when planning, see :func:`resolve_decomposition`), ``robot`` (which robot a scenario is
+    planned for: a :class:`~ditree_gym.robots.base.RobotSpec`, a name or its identity dict; None: the
+    Ant; with a live Robot as ``problem``, None or its own spec). The planner's ``robot`` is the live
+    robot, ``scenario`` its scenario; ``params`` record the robot's entries
+    (:meth:`Robot.record <ditree_gym.robots.base.Robot.record>`: for the Ant ``env_revision`` and ``mujoco``).
     """
 
-    def __init__(self, scenario: "Scenario | str", planner: str = "rrt", *, seed: int = 42,
-                 goal_bias: float = OMPL_GOAL_BIAS, record: dict | None = None, decomposition: str = "auto"):
-        self.scenario = get_scenario(scenario)
+    def __init__(self, problem: "Robot | Scenario | str", planner: str = "rrt", *, seed: int = 42,
+                 goal_bias: float = OMPL_GOAL_BIAS, record: dict | None = None, decomposition: str = "auto",
+                 robot: "RobotSpec | str | dict | None" = None):
+        self.robot = as_robot(problem, robot)
+        self.scenario = self.robot.scenario
         self.planner = planner_class_name(planner)
         self.seed = check_ompl_seed(seed)
         self.goal_bias = check_goal_bias(self.planner, goal_bias)
@@ -722,18 +787,15 @@ class OMPLPlanner:
     def params(self, budget: Budget) -> dict:
         return dict(self.record, scenario=self.scenario.name, seed=self.seed, dgb=self.goal_bias, rs=None,
                     proposer=f"ompl-{self.planner}", ompl_planner=self.planner,
-                    budget_seconds=budget.seconds, budget_iterations=budget.iterations, budget_clock=budget.clock,
+                    **budget.record(),
                     edge_steps=MAX_DURATION_STEPS, batch=1, min_duration_steps=MIN_DURATION_STEPS,
-                    env_revision=ENV_REVISION, mujoco=mujoco.__version__, problem=self.scenario.identity(), proposer_identity=self.identity())
+                    **self.robot.record(), problem=self.scenario.identity(), proposer_identity=self.identity())
 
     def plan(self, budget: "Budget | float | None" = None, iterations: int | None = None) -> PlanResult:
         """Run the planner until it solves the problem or the budget is spent; return the replay-checked result."""
         budget = ompl_budget(budget, iterations)
         ob, oc, ou = import_ompl()
-        t_start, cpu_start = time.perf_counter(), time.process_time()
-        clock = _CLOCK_FUNCS[budget.clock]
-        deadline = clock() + budget.seconds if budget.seconds is not None else math.inf
-        max_iter = budget.iterations if budget.iterations is not None else math.inf
+        meter = budget.start()
 
         with _ompl_log(ou, ou.LOG_WARN):
             with _ompl_log(ou, ou.LOG_NONE):
@@ -742,8 +804,8 @@ class OMPLPlanner:
                 # the new seed does take effect for every generator made afterwards (tested).
                 ou.RNG.setSeed(self.seed)
             syclop = self.planner in SYCLOP
-            prob = _AntProblem(self.scenario, ob, oc, resolve_decomposition(self.decomposition) if syclop else None)
-            root = prob.dynamics.initial_snapshot(self.scenario.start_xy)
+            prob = _ControlProblem(self.robot, ob, oc, resolve_decomposition(self.decomposition) if syclop else None)
+            root = self.robot.start_state()
             pdef = ob.ProblemDefinition(prob.si)
             pdef.addStartState(prob.start_state(root))
             pdef.setGoal(prob.goal_region)
@@ -759,25 +821,25 @@ class OMPLPlanner:
             counter = {"iterations": 0, "reason": None}
 
             def terminate() -> bool:
-                if counter["iterations"] >= max_iter:
+                if meter.out_of_iterations(counter["iterations"]):
                     counter["reason"] = "iterations"
                     return True
-                if clock() >= deadline:
+                if meter.out_of_time():
                     counter["reason"] = "time"
                     return True
                 counter["iterations"] += 1
                 return False
 
-            t_solve = time.perf_counter()
+            t_solve = meter.elapsed()
             status = planner.solve(ob.PlannerTerminationCondition(terminate))
-            t_end_solve, cpu_end_solve = time.perf_counter(), time.process_time()
+            t_end_solve, cpu_end_solve = meter.elapsed(), meter.cpu()
             exact = bool(pdef.hasExactSolution())
             path = pdef.getSolutionPath() if pdef.hasSolution() else None
             controls, durations, boundary = self._path_arrays(prob, path)
             tree_xy, tree_parent = self._tree(prob, planner, ob)
 
-        t_solution = (t_end_solve - t_start) if exact else None
-        actions = np.repeat(controls, durations, axis=0) if len(controls) else np.empty((0, ACTION_DIM))
+        t_solution = t_end_solve if exact else None
+        actions = np.repeat(controls, durations, axis=0) if len(controls) else np.empty((0, self.robot.action_dim))
         ends = np.cumsum(durations).astype(np.int64)
 
         t2 = time.perf_counter()
@@ -794,7 +856,7 @@ class OMPLPlanner:
         else:
             result_status = counter["reason"] or f"ompl:{status}"
 
-        wall = time.perf_counter() - t_start
+        wall = meter.elapsed()
         search = t_end_solve - t_solve
         edge_xy = tree_xy[1:].astype(np.float32) if len(tree_xy) else np.empty((0, 2), np.float32)
         offsets = np.concatenate([[0, 0], np.arange(1, len(tree_xy))]).astype(np.int64) if len(tree_xy) else np.zeros(1, np.int64)
@@ -809,8 +871,8 @@ class OMPLPlanner:
                    "env_steps": prob.calls, "simulated_steps": prob.simulated_steps, "lookaheads": prob.lookaheads,
                    "first_step_failures": prob.first_step_failures, "path_controls": int(len(controls)),
                    "path_steps": int(ends[-1]) if len(ends) else 0, "replay_status": rep.status,
-                   "replay_max_diff": check["max_diff"], "cpu_time": time.process_time() - cpu_start,
-                   "cpu_time_to_solution": (cpu_end_solve - cpu_start) if success else None,
+                   "replay_max_diff": check["max_diff"], "cpu_time": meter.cpu(),
+                   "cpu_time_to_solution": cpu_end_solve if success else None,
                    "search_time": search,
                    **({"syclop_decomposition": prob.grid.kind, "syclop_regions": prob.grid.regions,
                        "syclop_targets": int(prob.decomposition.samples)} if prob.grid is not None else {})},
@@ -820,18 +882,19 @@ class OMPLPlanner:
 
     # ----- helpers -----------------------------------------------------------------------------------
     @staticmethod
-    def _path_arrays(prob: _AntProblem, path):
-        """``(controls (n, 8), durations (n,) env steps, boundary snapshots (n + 1, S))`` of an OMPL PathControl."""
+    def _path_arrays(prob: _ControlProblem, path):
+        """``(controls (n, A), durations (n,) env steps, boundary states (n + 1, S))`` of an OMPL PathControl."""
+        a_dim, dt = prob.robot.action_dim, prob.robot.control_dt
         if path is None:
-            return np.empty((0, ACTION_DIM)), np.empty(0, np.int64), np.empty((0, prob.size))
+            return np.empty((0, a_dim)), np.empty(0, np.int64), np.empty((0, prob.size))
         n = path.getControlCount()
-        controls = np.array([[path.getControl(i)[j] for j in range(ACTION_DIM)] for i in range(n)]).reshape(n, ACTION_DIM)
-        durations = np.array([int(round(path.getControlDuration(i) / CONTROL_DT)) for i in range(n)], dtype=np.int64)
+        controls = np.array([[path.getControl(i)[j] for j in range(a_dim)] for i in range(n)]).reshape(n, a_dim)
+        durations = np.array([int(round(path.getControlDuration(i) / dt)) for i in range(n)], dtype=np.int64)
         boundary = np.array([prob.read(path.getState(i))[0] for i in range(path.getStateCount())]).reshape(-1, prob.size)
         return controls, durations, boundary
 
     @staticmethod
-    def _tree(prob: _AntProblem, planner, ob) -> tuple[np.ndarray, np.ndarray]:
+    def _tree(prob: _ControlProblem, planner, ob) -> tuple[np.ndarray, np.ndarray]:
         """Tree node xy (N, 2) and parents (N,), the root first (parent -1), from OMPL's planner data.
 
         OMPL keeps a motion's end state only, so the figures draw each edge straight from its parent.
@@ -865,14 +928,14 @@ class OMPLPlanner:
         return xy, parent
 
     def _verify(self, actions: np.ndarray, ends: np.ndarray, boundary: np.ndarray, exact: bool, root: np.ndarray) -> dict:
-        """Replay ``actions`` from the start in a fresh environment and compare it with OMPL's states.
+        """Replay ``actions`` from the start in a fresh environment (the robot's replay); compare with OMPL's states.
 
         ``boundary`` (n + 1, S): OMPL's states at the start and after each control, ``ends`` (n,) their
         step indices. An exact solution must replay to the goal (at or before its last step, where
         the goal latch was set), an approximate one without any event; every boundary state the
         replay reaches must equal OMPL's (bit for bit, or within ``REPLAY_ATOL``).
         """
-        rep = replay(self.scenario, actions)
+        rep = self.robot.replay(actions)
         expected = "goal" if exact else "running"
         out = {"replay": rep, "identical": None, "max_diff": None, "ok": False, "why": ""}
         if len(boundary) and not np.array_equal(boundary[0], root):

@@ -7,11 +7,9 @@ budget) are not here: they live in the TOML presets of the top-level ``planners/
 
 from __future__ import annotations
 
-#: Env steps per RRT edge: DiTree's AntMaze configuration grows edges of 64 steps, equal to the
-#: paper's 64-action prediction horizon, so one learned proposal could cover a whole edge. At the
-#: ant's 1.1-1.2 units/s an edge walks about 3.5 units, a little under one 4-unit maze cell, short
-#: enough that a corridor corner is never skipped inside one edge.
-EDGE_STEPS: int = 64
+#: Env steps per RRT edge: the robot's own (``RobotSpec.edge_steps``); the Ant's, with its reason, is in
+#: ``ditree_gym/params.py``.
+from ditree_gym.params import EDGE_STEPS  # noqa: F401  (re-exported)
 
 #: Edges grown side by side. Proposer queries of all live edges go to the sampler as one batch and
 #: the learned sampler's cost per query falls about 2.5x from batch 1 to batch 64 (see DESIGN.md),
@@ -86,23 +84,10 @@ DEFAULT_PLANNER_REVISION: int = 1
 #: nearest-node search (measured above: 3).
 RETIRE_AFTER_FAILURES: int = 3
 
-#: Guided planning (``KinodynamicRRT(guided=True)``, ``planners/guidance.py``; revision 2 only):
-#: spacing of the fine grid the lead's cost-to-go is computed on. 0.5 units, 8 points per 4-unit
-#: cell: the collision disk (radius 1.2) leaves a free strip 1.6 units wide in a one-cell corridor,
-#: three or four grid points across. Measured (one process, CPU seconds): building the lead takes
-#: 3 ms (Narrow) to 22 ms (RandHugeEasy, 31 x 31 cells, 61,504 points), one ``lead_target`` 0.7 ms
-#: (an edge costs about 0.25 CPU-s: 32 sampler calls and 64 env steps); the cost-to-go from the start is 4-6% above
-#: the geodesic bound (Narrow 36.9 / 35.4, Shapes2 41.9 / 39.4, Boxes2 68.2 / 64.3: the
-#: 8-connected grid's detours), close enough to rank nodes.
-LEAD_RESOLUTION: float = 0.5
-
-#: Guided planning: route length ahead of a node at which its lead target lies, then pulled back to
-#: the farthest route point in line of sight. 8 units, two cells: an edge walks about 3.5 units
-#: (``EDGE_STEPS``), so the target stays ahead of the whole edge, and a corner two cells ahead is
-#: already seen around. Measured (seed 42, 60 CPU-s, CPU seconds to the first solution / edges):
-#: RaceTrack 13.6 / 52 at 4 units, 12.7 / 42 at 8, 12.9 / 45 at 12; Boxes2 8.5 / 32, 6.2 / 23,
-#: 6.6 / 25. One seed each: a first sweep, not a tuning.
-LEAD_LOOKAHEAD: float = 8.0
+#: Guided planning's lead (``planners/guidance.py``): its grid spacing ``LEAD_RESOLUTION`` and its
+#: look-ahead ``LEAD_LOOKAHEAD`` are lengths of the robot's workspace, so each robot has its own
+#: (``RobotSpec.lead_resolution`` / ``lead_lookahead``); the Ant's, measured, are in ``ditree_gym/params.py``.
+from ditree_gym.params import LEAD_LOOKAHEAD, LEAD_RESOLUTION  # noqa: E402,F401  (re-exported: the Ant's)
 
 #: Guided planning: greedy edges grown from one node (the node of least cost-to-go) before it leaves
 #: the greedy choice, as ``RETIRE_AFTER_FAILURES`` counts failed edges: without it a node whose

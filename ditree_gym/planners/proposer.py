@@ -28,7 +28,6 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ditree_gym.envs.dynamics import ACTION_DIM
 from ditree_gym.planners.params import EDGE_STEPS, UNIFORM_HOLD_STEPS
 from ditree_gym.sampler.query import ProposalQuery
 
@@ -126,7 +125,7 @@ class UniformControlProposer:
 
     def propose(self, query: ProposalQuery, rng: np.random.Generator) -> np.ndarray:
         segments = math.ceil(self.chunk / self.hold_steps)
-        controls = rng.uniform(-1.0, 1.0, size=(len(query), segments, ACTION_DIM))
+        controls = rng.uniform(-1.0, 1.0, size=(len(query), segments, query.action_dim))
         return np.repeat(controls, self.hold_steps, axis=1)[:, : self.chunk]
 
     def __repr__(self) -> str:

@@ -1,19 +1,22 @@
 """Planning results and their files: arrays in an ``.npz``, everything else in a JSON sidecar.
 
 ``result.save("runs/x/seed42-dgb0.85-rs1")`` writes ``seed42-dgb0.85-rs1.npz`` and
-``seed42-dgb0.85-rs1.json`` as a pair (:func:`~ditree_gym.runner.write_product`, the one writer: both to temporaries, then
-renamed, the JSON last), so its presence marks a complete result and a save that fails (a full
-disk) leaves the previous pair as it was; a lone ``.npz`` is named as an interrupted save. The
-sidecar records the SHA-256 and the shapes of its arrays and the SHA-256 of its own content, so a
-pair mixed by an interrupted save over an older result (one run's sidecar, another's arrays), a
-truncated or edited ``.npz``, an edited or damaged sidecar and a summary that its arrays contradict
-(a length that is not the executed xy's, a success that did not end at the goal) are each refused
-with a :class:`ResultLoadError` naming the file, never loaded as a result.
+``seed42-dgb0.85-rs1.json`` as a pair (:func:`ditree_gym.store.write`, the one writer: both to
+temporaries, then renamed, the JSON last), so its presence marks a complete result and a save that
+fails (a full disk) leaves the previous pair as it was; a lone ``.npz`` is named as an interrupted
+save. The sidecar records the SHA-256 and the shapes of its arrays and the SHA-256 of its own
+content, so a pair mixed by an interrupted save over an older result (one run's sidecar, another's
+arrays), a truncated or edited ``.npz``, an edited or damaged sidecar (its content checksum
+``null`` included) and a summary that its arrays contradict (a length that is not the executed xy's,
+a success that did not end in the goal region, states or actions of NaN or inf) are each refused
+with a :class:`ResultLoadError` naming the file, never loaded as a result. Reading is the store's
+(:func:`ditree_gym.store.read`: each file read and hashed once); :meth:`PlanResult.from_saved` adds
+what a plan's numbers mean.
 
 What a saved run *is* lives in its ``params``: :data:`IDENTITY_KEYS` (the problem's fingerprint
 and env revision, the proposer's identity with the sampler checkpoint's hash, seed, DGB, RS,
-budget, edge length, batch). A study reuses a saved run only when all of them match
-(:func:`identity_mismatch`); the agent that asked for it is not part of it, so the factorial study
+budget, edge length, batch). A study reuses a saved run only when each of them is equal
+(:func:`identity_mismatch`; the one reuse rule, :func:`ditree_gym.store.reuse`, with ``exact=2``); the agent that asked for it is not part of it, so the factorial study
 and its seed-only / DGB-only ablation share candidates.
 
 ``save(stem, compact=True)`` keeps only the actions (no states, no xy, no tree: a long RS-0.25 run
@@ -25,18 +28,18 @@ and number of steps, is refused.
 
 from __future__ import annotations
 
-import json
 import math
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import content_check, content_sha256, exact_float32, json_safe, read_json_object, sha256_file
+from ditree_gym import store
+from ditree_gym._io import content_sha256, exact_float32, json_safe
 from ditree_gym.metrics import path_length
-from ditree_gym.envs.dynamics import ACTION_DIM, snapshot_xy
-from ditree_gym.runner import Product, write_product
+from ditree_gym.robots.base import robot_spec
+from ditree_gym.runner import Product
+from ditree_gym.store import Saved, Stem
 
 FORMAT_VERSION = 2
 
@@ -56,36 +59,23 @@ _SIDECAR_FIELDS = ("success", "status", "length", "steps", "wall_time", "time_to
 #: (the lead's parameters) only for guided runs (``KinodynamicRRT(guided=True)``).
 IDENTITY_KEYS = ("problem", "proposer_identity", "seed", "dgb", "rs", "budget_seconds", "budget_iterations",
                  "budget_clock", "edge_steps", "batch", "env_revision", "mujoco", "anytime", "planner_revision",
-                 "guidance")
+                 "guidance", "robot")
 
 
 class ResultLoadError(ValueError):
     """A result file that is missing, damaged, of another format, or whose arrays are not its own."""
 
 
-def result_paths(stem) -> tuple[Path, Path]:
-    """The ``(npz, json)`` paths of a result stem (a path without suffix; a given suffix is dropped)."""
-    stem = Path(stem)
-    if stem.suffix in (".npz", ".json"):
-        stem = stem.with_suffix("")
-    return stem.with_name(stem.name + ".npz"), stem.with_name(stem.name + ".json")
-
-
-def result_exists(stem) -> bool:
-    """Whether both files of ``stem`` are there (they may still be damaged: :meth:`PlanResult.load` checks)."""
-    npz, js = result_paths(stem)
-    return npz.is_file() and js.is_file()
-
-
 def identity_of(params: dict) -> dict:
-    """The :data:`IDENTITY_KEYS` of a run's ``params``, normalised as JSON stores them."""
-    return json.loads(json.dumps(json_safe({k: params.get(k) for k in IDENTITY_KEYS})))
+    """The :data:`IDENTITY_KEYS` of a run's ``params``, normalised as JSON stores them (:func:`ditree_gym.store.plain`)."""
+    return store.plain({k: params.get(k) for k in IDENTITY_KEYS})
 
 
 def identity_mismatch(saved: dict, wanted: dict) -> dict:
-    """``{key: (saved value, wanted value)}`` for every identity key on which two runs' params differ."""
-    a, b = identity_of(saved), identity_of(wanted)
-    return {k: (a[k], b[k]) for k in IDENTITY_KEYS if a[k] != b[k]}
+    """``{key: (saved value, wanted value)}`` for every identity key on which two runs' params differ:
+    the store's match (:func:`ditree_gym.store.mismatch`) of ``wanted``'s :data:`IDENTITY_KEYS`,
+    each value compared whole (a key absent from both is equal)."""
+    return store.mismatch(identity_of(wanted), saved, exact=True)
 
 
 def clock_times(summary: dict, clock: str) -> tuple[float | None, float]:
@@ -116,17 +106,16 @@ def describe_mismatch(differ: dict) -> str:
 
 
 def read_sidecar(stem) -> dict:
-    """The JSON sidecar of ``stem`` after structural checks (format, fields, arrays record); ResultLoadError naming it."""
-    npz, js = result_paths(stem)
-    if npz.is_file() and not js.is_file():
-        raise ResultLoadError(f"{npz} has no {js.name} beside it: an interrupted save (the sidecar is written last); "
-                              f"remove it to plan the run again")
-    if not js.is_file() or not npz.is_file():
-        raise ResultLoadError(f"no complete result at {js.with_suffix('')} (need both {npz.name} and {js.name})")
-    try:
-        meta = read_json_object(js, "result sidecar")
-    except ValueError as err:
-        raise ResultLoadError(str(err)) from None
+    """The sidecar of the result saved at ``stem``, its files verified (:func:`ditree_gym.store.read`)
+    and its structure checked (:func:`checked_sidecar`); a ResultLoadError naming the file."""
+    return checked_sidecar(store.read(stem, "result", ResultLoadError))
+
+
+def checked_sidecar(saved: Saved) -> dict:
+    """The sidecar of a result read by the store, after the structural checks of a result (format,
+    fields, an arrays record with checksum and shapes, a summary consistent in itself); else
+    ResultLoadError naming it."""
+    js, meta = saved.stem.json, saved.sidecar
     if meta.get("format_version") != FORMAT_VERSION:
         raise ResultLoadError(f"{js}: format_version {meta.get('format_version')!r}, this code reads {FORMAT_VERSION} "
                               f"(written by another version of ditree-gym: replan it into a new folder)")
@@ -138,7 +127,7 @@ def read_sidecar(stem) -> dict:
             raise ResultLoadError(f"{js}: damaged result sidecar, {key!r} must be a JSON object, got {meta[key]!r}")
     arrays = meta["arrays"]
     if not (isinstance(arrays.get("sha256"), str) and isinstance(arrays.get("shapes"), dict)):
-        raise ResultLoadError(f"{js}: damaged result sidecar, 'arrays' lacks the checksum and shapes of {npz.name}")
+        raise ResultLoadError(f"{js}: damaged result sidecar, 'arrays' lacks the checksum and shapes of {saved.stem.npz.name}")
     _check_summary(js, meta)
     return meta
 
@@ -165,14 +154,11 @@ def _check_summary(js: Path, meta: dict) -> None:
         raise ResultLoadError(f"{js}: its summary contradicts itself ({'; '.join(bad)}): not a valid result")
 
 
-def _check_content(js: Path, meta: dict) -> bool:
-    """True when the sidecar records its content checksum and it matches; False when it records none
-    (written before sidecars did); a ResultLoadError when it was edited after it was saved."""
-    state = content_check(meta)
-    if state is False:
-        raise ResultLoadError(f"{js}: edited after it was saved (its content checksum differs): its numbers are not "
-                              f"the run's; remove both files to plan it again")
-    return bool(state)
+def _check_finite(npz: Path, arrays: dict) -> None:
+    """A saved trajectory or tree holds numbers: a NaN or inf in any float array is refused."""
+    bad = [k for k, v in arrays.items() if np.issubdtype(v.dtype, np.floating) and not np.all(np.isfinite(v))]
+    if bad:
+        raise ResultLoadError(f"{npz}: {', '.join(sorted(bad))} hold NaN or inf: not a valid result")
 
 
 #: Compact results whose summary was verified by a replay in this process: (npz, npz sha256, sidecar
@@ -224,9 +210,14 @@ class PlanResult:
     stored_xy: np.ndarray | None = field(default=None, repr=False)
 
     @property
+    def robot(self):
+        """The :class:`~ditree_gym.robots.base.RobotSpec` of the run (``params["robot"]``; none: the Ant)."""
+        return robot_spec(self.params.get("robot"))
+
+    @property
     def xy(self) -> np.ndarray:
-        """(n + 1, 2) torso xy of the executed states, maze units, world."""
-        return self.stored_xy if self.snapshots is None else snapshot_xy(self.snapshots)
+        """(n + 1, 2) workspace position (the Ant: torso xy) of the executed states, maze units, world."""
+        return self.stored_xy if self.snapshots is None else self.robot.layout.xy(self.snapshots)
 
     @property
     def steps(self) -> int:
@@ -269,8 +260,8 @@ class PlanResult:
         ``compact``: keep only ``actions``, in float32 when that is exact, as the learned sampler's
         are (a committed study result; :meth:`load` rebuilds the states and xy by replay); a
         failure keeps no trajectory at all, only its summary (loaded back with no actions and the
-        start state). The writer (:func:`~ditree_gym.runner.write_product`) adds the npz's file
-        name, SHA-256 and array shapes to the sidecar's ``arrays`` record. A worker returns this to
+        start state). The writer (:func:`ditree_gym.store.write`) adds the npz's file name,
+        SHA-256 and array shapes to the sidecar's ``arrays`` record. A worker returns this to
         the driver, which writes it: the same bytes as :meth:`save` in the worker.
         """
         omitted = compact and not self.success
@@ -278,7 +269,7 @@ class PlanResult:
             # A failure's partial path (to the node nearest the goal) is never reported or fused, so
             # a compact file keeps only its summary: the study's four failed 500 s runs held 1.5 MB
             # of such paths, which would have taken results/ past its 20 MB.
-            arrays = {"actions": np.zeros((0, ACTION_DIM), dtype=np.float32)}
+            arrays = {"actions": np.zeros((0, self.robot.action_dim), dtype=np.float32)}
         elif compact:
             arrays = {"actions": exact_float32(np.asarray(self.actions, dtype=np.float64))}
         else:
@@ -292,13 +283,22 @@ class PlanResult:
 
     def save(self, stem, *, compact: bool = False) -> tuple[Path, Path]:
         """Write :meth:`product` (``compact``: see there) to ``stem.npz`` and ``stem.json`` as a pair,
-        through the one writer (:func:`~ditree_gym.runner.write_product`); returns both paths."""
-        npz, _ = result_paths(stem)
-        return write_product(npz.with_name(npz.name[: -len('.npz')]), self.product(compact))
+        through the one writer (:func:`ditree_gym.store.write`); returns both paths."""
+        return store.write(stem, *self.product(compact))
 
     @classmethod
     def load(cls, stem, *, scenario=None, replay: bool = True, verify: bool = True) -> "PlanResult":
-        """Read ``stem.{npz,json}``; a :class:`ResultLoadError` naming the file when it is damaged or mixed.
+        """Read ``stem.{npz,json}`` (:func:`ditree_gym.store.read`: each file read and hashed once) and
+        check it (:meth:`from_saved`, whose arguments these are); a :class:`ResultLoadError` naming
+        the file when it is damaged or mixed."""
+        saved = store.read(stem, "result", ResultLoadError)
+        return cls.from_saved(saved, scenario=scenario, replay=replay, verify=verify)
+
+    @classmethod
+    def from_saved(cls, saved: Saved, *, scenario=None, replay: bool = True, verify: bool = True) -> "PlanResult":
+        """The result of a pair the store read and verified (:func:`ditree_gym.store.read` or
+        :func:`~ditree_gym.store.reuse`: its arrays are the recorded ones), after a plan's own checks;
+        a :class:`ResultLoadError` naming the file otherwise.
 
         A compact file's snapshots are rebuilt by replaying its actions from the start of
         ``scenario`` (default: the registered scenario of its ``params``, whose fingerprint must
@@ -308,93 +308,109 @@ class PlanResult:
         file holds it, for tables that need only the summary and the actions.
 
         Every number of the summary is checked before it is returned: a success is a run that ended
-        at the goal; the length is the executed xy's (recomputed from the states of a full file, from
-        the replay of a compact one); a sidecar that records its content checksum (every one saved
-        since it was added) must match it, so an edited one is refused. Without ``replay``, an older
-        sidecar (no content checksum) of a compact success is verified by one replay all the same
-        (its xy kept, its states not); ``verify=False`` skips that replay, for callers that only ask
-        whether a run is saved and show none of its numbers.
+        in the goal region (a full file's last state is checked against ``scenario``'s goal, so a
+        full success of an unregistered scenario needs ``scenario``); the length is the executed
+        xy's (recomputed from the states of a full file, from the replay of a compact one); no array
+        holds NaN or inf; a sidecar that records its content checksum (every one saved since it was
+        added) must match it, so an edited one is refused, as is one whose checksum entry is null.
+        Without ``replay``, an older sidecar (no content checksum) of a compact success is verified
+        by one replay all the same (its xy kept, its states not); ``verify=False`` skips that replay,
+        for callers that only ask whether a run is saved and show none of its numbers.
         """
-        npz, js = result_paths(stem)
-        meta = read_sidecar(stem)
-        record = meta["arrays"]
-        if sha256_file(npz) != record["sha256"]:
-            raise ResultLoadError(f"{npz} is not the array file {js.name} was saved with (checksum differs): an "
-                                  f"interrupted save or an edit mixed the pair; remove both files to replan it")
-        try:
-            with np.load(npz, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
-            raise ResultLoadError(f"{npz}: damaged array file ({type(err).__name__}: {err})") from None
+        stem, npz, js = saved.stem, saved.stem.npz, saved.stem.json
+        meta = checked_sidecar(saved)
+        record = saved.record
         compact = bool(record.get("compact", False))
-        needed = _COMPACT_ARRAYS if compact else _ARRAYS
-        missing = set(needed) - set(arrays)
-        if missing:
-            raise ResultLoadError(f"{npz}: missing arrays {sorted(missing)}")
+        arrays = saved.require(_COMPACT_ARRAYS if compact else _ARRAYS, ResultLoadError)
+        _check_finite(npz, arrays)
         steps = meta["steps"]
         omitted = compact and bool(record.get("trajectory_omitted", False))
         if omitted and meta["success"]:
             raise ResultLoadError(f"{js}: a success saved without its trajectory: not a valid result")
-        shapes = {k: list(v.shape) for k, v in arrays.items()}
-        if shapes != record["shapes"] or arrays["actions"].shape != (0 if omitted else steps, ACTION_DIM):
-            raise ResultLoadError(f"{npz}: array shapes {shapes} do not match the sidecar's {record['shapes']} "
-                                  f"and {steps} steps")
+        robot = _saved_spec(js, meta)
+        if arrays["actions"].shape != (0 if omitted else steps, robot.action_dim):
+            raise ResultLoadError(f"{npz}: array shapes {record['shapes']} do not match the sidecar's {steps} steps "
+                                  f"of {robot.action_dim} actions")
         fields = {k: meta[k] for k in ("success", "status", "length", "wall_time", "time_to_solution", "iterations",
                                        "tree_size", "time_breakdown", "params", "stats", "replay_identical")}
         if omitted:  # a failure's summary only (see save): the start state, nothing to replay
             start = _start_state(stem, meta, scenario) if replay else None
-            _check_content(js, meta)
-            return cls(**fields, snapshots=start, actions=np.zeros((0, ACTION_DIM)))
+            saved.check_content(ResultLoadError)
+            return cls(**fields, snapshots=start, actions=np.zeros((0, robot.action_dim)))
         if compact:
             xy, actions = arrays.get("xy"), arrays["actions"].astype(np.float64)
             if xy is not None and xy.shape != (steps + 1, 2):
                 raise ResultLoadError(f"{npz}: xy has shape {xy.shape}, expected {(steps + 1, 2)}")
-            key = (str(npz.resolve()), record["sha256"], content_sha256(meta))
+            key = (str(npz.resolve()), saved.sha256, content_sha256(meta))
             if replay:
                 snapshots = _replay_compact(stem, meta, actions, xy, scenario)
-                _check_content(js, meta)
-                _VERIFIED[key] = snapshot_xy(snapshots)
+                saved.check_content(ResultLoadError)
+                _VERIFIED[key] = robot.layout.xy(snapshots)
                 return cls(**fields, snapshots=snapshots, actions=actions)
             # Without a replay the summary's numbers are the sidecar's: trusted when its content
             # checksum holds (written by this code); an older sidecar has none, so its length and
             # steps are verified by one replay (its xy kept), unless the caller only asks what is saved.
             stored = None if xy is None else xy.astype(np.float64)
-            if not _check_content(js, meta) and verify:
+            if not saved.check_content(ResultLoadError) and verify:
                 if key not in _VERIFIED:
-                    _VERIFIED[key] = snapshot_xy(_replay_compact(stem, meta, actions, xy, scenario))
+                    _VERIFIED[key] = robot.layout.xy(_replay_compact(stem, meta, actions, xy, scenario))
                 stored = _VERIFIED[key]
             return cls(**fields, snapshots=None, actions=actions, stored_xy=stored)
         if arrays["snapshots"].shape[0] != steps + 1:
             raise ResultLoadError(f"{npz}: {arrays['snapshots'].shape[0]} states for {steps} actions")
-        length = path_length(snapshot_xy(arrays["snapshots"]))
+        xy = robot.layout.xy(arrays["snapshots"])
+        length = path_length(xy)
         if length != meta["length"]:
             raise ResultLoadError(f"{js}: its states have length {length!r}, not the saved {meta['length']!r}: not a "
                                   f"valid result")
-        _check_content(js, meta)
+        if meta["success"]:
+            _check_at_goal(js, _saved_robot(stem, meta, scenario), xy[-1])
+        saved.check_content(ResultLoadError)
         return cls(**fields, **{k: arrays[k] for k in _ARRAYS})
 
 
+def _check_at_goal(js: Path, robot, xy: np.ndarray) -> None:
+    """A success ends in ``robot``'s goal region: ``xy`` (2,), the last executed state's, maze units, world."""
+    if not bool(robot.at_goal(xy)):
+        d = float(np.linalg.norm(xy - robot.scenario.goal_xy))
+        raise ResultLoadError(f"{js}: a success whose last state is {d:.2f} units from the goal (success radius "
+                              f"{robot.success_radius}): not a valid result")
+
+
 def _saved_scenario(stem, meta: dict, scenario):
-    """The scenario a compact result was saved for (``scenario``, default its registered one), fingerprint checked."""
+    """The scenario a result was saved for (``scenario``, default its registered one), fingerprint checked."""
     from ditree_gym.envs.scenarios import get_scenario
 
-    js = result_paths(stem)[1]
+    js = Stem.of(stem).json
     params = meta["params"]
     problem = params.get("problem") or {}
     try:
         scenario = get_scenario(scenario if scenario is not None else params.get("scenario"))
     except (KeyError, TypeError) as err:
-        raise ResultLoadError(f"{js}: cannot rebuild its states, the scenario is unknown here ({err}); pass scenario=") from None
+        raise ResultLoadError(f"{js}: cannot check it against its scenario, which is unknown here ({err}); pass "
+                              f"scenario=") from None
     if problem.get("fingerprint") != scenario.fingerprint:
         raise ResultLoadError(f"{js}: saved for another problem than {scenario.name!r} (fingerprint differs)")
     return scenario
 
 
+def _saved_spec(js, meta: dict):
+    """The :class:`~ditree_gym.robots.base.RobotSpec` a result was planned with (its ``params["robot"]``;
+    none: the Ant), or a ResultLoadError naming the file."""
+    try:
+        return robot_spec(meta["params"].get("robot"))
+    except (KeyError, TypeError, ValueError) as err:
+        raise ResultLoadError(f"{js}: planned with a robot unknown here ({err})") from None
+
+
+def _saved_robot(stem, meta: dict, scenario):
+    """The live robot of the scenario a result was saved for."""
+    return _saved_spec(Stem.of(stem).json, meta).build(_saved_scenario(stem, meta, scenario))
+
+
 def _start_state(stem, meta: dict, scenario) -> np.ndarray:
     """(1, S): the start state of the scenario a result was saved for."""
-    from ditree_gym.envs.dynamics import AntDynamics
-
-    return AntDynamics().initial_snapshot(_saved_scenario(stem, meta, scenario).start_xy)[None]
+    return _saved_robot(stem, meta, scenario).start_state()[None]
 
 
 def mujoco_hint(params: dict) -> str:
@@ -418,11 +434,8 @@ REPRODUCE_MUJOCO = "4.0.1"
 
 def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray | None, scenario) -> np.ndarray:
     """The snapshots of a compact result, rebuilt by replay and checked against what was saved."""
-    from ditree_gym.envs.planning import replay
-
-    js = result_paths(stem)[1]
-    scenario = _saved_scenario(stem, meta, scenario)
-    rep = replay(scenario, actions)
+    js = Stem.of(stem).json
+    rep = _saved_robot(stem, meta, scenario).replay(actions)
     expected = "goal" if meta["success"] else "running"
     same = len(rep.snapshots) == meta["steps"] + 1 and rep.length == meta["length"]
     if xy is not None:
@@ -498,21 +511,21 @@ class PoolResult:
         return dict(self.statistics(), results=[dict(c.summary(), label=c.label) for c in self.candidates])
 
     @classmethod
-    def load(cls, folder) -> "PoolResult":
-        """The pool a study wrote to ``folder`` (``out/<scenario>``): its ``summary.json`` and every candidate's files."""
+    def load(cls, folder, *, scenario=None) -> "PoolResult":
+        """The pool a study wrote to ``folder`` (``out/<scenario>``): its ``summary.json`` and every
+        candidate's files (:meth:`PlanResult.load`, checked against ``scenario``, default the
+        registered one the files name)."""
         folder = Path(folder)
         path = folder / "summary.json"
         if not path.is_file():
             raise ResultLoadError(f"no pool summary at {path}")
+        meta = store.read_json(path, "pool summary", ResultLoadError)
         try:
-            meta = read_json_object(path, "pool summary")
             labels = [r["label"] for r in meta["results"]]
-            agent, scenario = meta["agent"], meta["scenario"]
-        except ValueError as err:
-            raise ResultLoadError(str(err)) from None
+            agent, name = meta["agent"], meta["scenario"]
         except (KeyError, TypeError) as err:
             raise ResultLoadError(f"{path}: damaged pool summary ({type(err).__name__}: {err})") from None
-        return cls(agent, scenario, [PlanResult.load(folder / label) for label in labels],
+        return cls(agent, name, [PlanResult.load(folder / label, scenario=scenario) for label in labels],
                    interrupted=bool(meta.get("interrupted", False)), reference=meta.get("reference"))
 
 
@@ -535,4 +548,4 @@ def candidate_label(params: dict) -> str:
 
 
 __all__ = ["IDENTITY_KEYS", "PlanResult", "PoolResult", "ResultLoadError", "candidate_label", "exact_number",
-           "clock_times", "identity_mismatch", "identity_of", "read_sidecar", "result_exists", "result_paths"]
+           "checked_sidecar", "clock_times", "identity_mismatch", "identity_of", "read_sidecar"]

@@ -20,7 +20,9 @@ class ProposalQuery:
     fewer than H exist, i.e. near the root); ``qvel``: (B, H, 14); ``prev_action``: (B, 8) the
     action that led to the newest state (zeros at the root); ``target_xy``: (B, 2) the steering
     target; ``local_map``: (B, 20, 20) float32 occupancy around the newest state in its heading
-    frame (``MazeMap.local_map(xy, yaw)``).
+    frame (``MazeMap.local_map(xy, yaw)``); ``action_dim``: A, the robot's actions per step (what a
+    proposer returns: (B, chunk, A)). The robot builds it (``Robot.query``); another robot fills
+    ``qpos`` / ``qvel`` with its own state's position and velocity parts.
     """
 
     qpos: np.ndarray
@@ -28,6 +30,7 @@ class ProposalQuery:
     prev_action: np.ndarray
     target_xy: np.ndarray
     local_map: np.ndarray
+    action_dim: int = 8
 
     def __len__(self) -> int:
         return len(self.qpos)

@@ -1,7 +1,7 @@
 """From a study's planned candidates to the paper's tables: fusion, Tables I-III, ablation, homotopy.
 
-Everything here reads the files :mod:`ditree_gym.study.runner` wrote (``<root>/<study>/<Scenario>/``)
-and plans nothing. Per scenario:
+Everything here reads the files :mod:`ditree_gym.study.planning` wrote (``<root>/<study>/<Scenario>/``)
+and plans nothing; which pools there are, and where, is :mod:`ditree_gym.study.catalogue`'s. Per scenario:
 
 * **pools.** The successful candidates of the factorial study (Table I), of its seed-only and
   DGB-only subsets (the ablation: the *same* files, no replanning) and of the RS sweep (Table II).
@@ -26,6 +26,7 @@ interior cell centre, paths closed to the goal cell centre (:mod:`ditree_gym.met
 from __future__ import annotations
 
 import csv
+import json
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -33,29 +34,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import (atomic_path, check_out_folder, json_safe, read_json_object, sha256_file, write_csv, write_json,
-                            write_text)
+from ditree_gym import store
+from ditree_gym._io import atomic_path, check_out_folder, json_safe, read_json_object, write_csv, write_json, write_text
 from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
 from ditree_gym.hybrid.result import gain_pct
 from ditree_gym.metrics import frechet_spread, h_signature, homotopy_classes, obstacle_anchors
 from ditree_gym.agents import RunSpec, make_agent
-from ditree_gym.planners.results import PlanResult, ResultLoadError, result_paths
-from ditree_gym.runner import identity_mismatch
+from ditree_gym.planners.results import PlanResult, ResultLoadError
+from ditree_gym.store import Stem
+from ditree_gym.study.catalogue import MANIFEST, PLANNED_STUDIES, POOLS, STUDIES
 
 #: The paper's tables as CSV (printed in ``docs/paper.md``), shipped with the package.
 PAPER_DIR = Path(__file__).resolve().parent / "paper"
-
-#: Pools the study fuses: name of the fused result -> (study folder, preset whose candidates form
-#: the pool, smallest number of successes for the row to count as a pool). Table I and the
-#: ablation need two successful candidates (a single one leaves nothing to fuse); Table II keeps a
-#: single survivor as a 0.0 % row, as the paper does.
-POOLS = {
-    "factorial": ("factorial", "hgraph", "factorial", 2),
-    "seed-only": ("factorial", "hgraph-seed-only", "seed-only", 2),
-    "dgb-only": ("factorial", "hgraph-dgb-only", "dgb-only", 2),
-    "rs": ("rs", "hgraph", "rs-sweep", 1),
-}
-
 
 @dataclass
 class PoolData:
@@ -66,6 +56,7 @@ class PoolData:
     reference: str | None
     folder: Path
     results: dict = field(default_factory=dict)  # label -> PlanResult (replayed) of the verified files present
+    sha256: dict = field(default_factory=dict)  # label -> SHA-256 of that result's npz, as read and verified
 
     @property
     def complete(self) -> bool:
@@ -77,23 +68,25 @@ class PoolData:
 
     def inputs(self) -> dict:
         """label -> SHA-256 of the successful candidates' array files (what a fused result was made from)."""
-        return {c.label: sha256_file(result_paths(self.folder / c.label)[0]) for c in self.successes}
+        return {c.label: self.sha256[c.label] for c in self.successes}
 
 
 _LOADED: dict = {}
 
 
-def _load(stem: Path, scenario: Scenario, replay: bool = True) -> PlanResult:
-    """PlanResult.load with its replay, cached per file content: the tables read each candidate several
-    times, and a replay (0.3 to 3 s) is only needed once.
+def _load(stem: Path, scenario: Scenario) -> tuple[PlanResult, str]:
+    """The candidate saved at ``stem`` (read and verified once, :func:`ditree_gym.store.read`) with its
+    replay (:meth:`PlanResult.from_saved`), and its npz's SHA-256; cached per file content: the tables
+    read each candidate several times, and a replay (0.3 to 3 s) is only needed once.
 
-    Always replayed (``replay`` is accepted for the callers' sake): every length a table shows is the
-    replay's, from actions whose checksum matches, never a sidecar's number; a candidate whose
-    summary disagrees with its replay is refused (:meth:`PlanResult.load`)."""
-    key = (str(stem), sha256_file(result_paths(stem)[1]), sha256_file(result_paths(stem)[0]))
+    Always replayed: every length a table shows is the replay's, from actions whose checksum
+    matches, never a sidecar's number; a candidate whose summary disagrees with its replay is refused."""
+    saved = store.read(stem, "result", ResultLoadError)
+    # The sidecar as read, its checksum entry included: an edit of that entry alone is another file.
+    key = (str(stem), saved.sha256, json.dumps(saved.sidecar, sort_keys=True))
     if key not in _LOADED:
-        _LOADED[key] = PlanResult.load(stem, scenario=scenario, replay=True)
-    return _LOADED[key]
+        _LOADED[key] = PlanResult.from_saved(saved, scenario=scenario, replay=True)
+    return _LOADED[key], saved.sha256
 
 
 # ----- what the study folder says it is ---------------------------------------------------------------
@@ -102,22 +95,16 @@ class StudyFolderError(ValueError):
     """A folder that is not the study it is read as (no or a damaged ``study.json``, another study)."""
 
 
-MANIFEST = "study.json"
-
-#: The planned studies (sub-folders of a study root) whose candidates each table reads.
-PLANNED = {"factorial": ("factorial",), "ablation": ("factorial",), "rs": ("rs",), "homotopy": ("factorial", "rs")}
-PLANNED_ALL = ("factorial", "rs")
-
 
 def read_manifest(root, study: str) -> dict:
-    """The ``study.json`` of ``<root>/<study>`` (what :mod:`~ditree_gym.study.runner` planned: candidates,
+    """The ``study.json`` of ``<root>/<study>`` (what :mod:`~ditree_gym.study.planning` planned: candidates,
     budget, proposer identity, edges), checked; a :class:`StudyFolderError` naming it otherwise."""
     folder = Path(root) / study
     path = folder / MANIFEST
     if not path.is_file():
         if (Path(root) / MANIFEST).is_file():
             raise StudyFolderError(f"{root} is one study's own folder (it holds {MANIFEST}); give the folder that holds "
-                                   f"{'/ and '.join(PLANNED_ALL)}/, here {Path(root).resolve().parent}")
+                                   f"{'/ and '.join(PLANNED_STUDIES)}/, here {Path(root).resolve().parent}")
         raise StudyFolderError(f"{root} is not a study folder: it has no {study}/{MANIFEST} (give the folder that "
                                f"`ditree-gym study --out` planned into, e.g. results/study)")
     try:
@@ -165,25 +152,25 @@ def pool_labels(preset: str) -> tuple[list[str], str | None]:
 
 
 def load_study_pool(root, pool: str, scenario: Scenario, *, replay: bool = False) -> PoolData:
-    """The candidates of ``pool`` (a key of :data:`POOLS`) on ``scenario`` that are saved under ``root``,
+    """The candidates of ``pool`` (a key of :data:`~ditree_gym.study.catalogue.POOLS`) on ``scenario`` that are saved under ``root``,
     each replayed (``replay`` is kept for callers: the states are always rebuilt, so every length is the
     replay's) and checked against ``study.json`` (budget, clock, proposer, edges, problem, label).
     A damaged file, a summary its replay contradicts, a lone npz and a candidate of another run are
     each named in a warning and left out (the pool is then incomplete, its row shows no numbers)."""
-    study, _, preset, _ = POOLS[pool]
-    labels, reference = pool_labels(preset)
+    study = POOLS[pool].study
+    labels, reference = pool_labels(POOLS[pool].preset)
     manifest = read_manifest(root, study)
     data = PoolData(scenario, labels, reference, Path(root) / study / scenario.name)
     for label in labels:
-        stem = data.folder / label
-        npz, js = result_paths(stem)
+        stem = Stem(data.folder / label)
+        npz, js = stem.npz, stem.json
         if not js.is_file():
             if npz.is_file():
                 warnings.warn(f"{npz} has no {js.name} beside it (an interrupted save); left out of the tables "
                               f"until it is planned again", stacklevel=2)
             continue
         try:
-            loaded = _load(stem, scenario, replay)
+            loaded, sha = _load(stem.path, scenario)
         except ResultLoadError as err:
             warnings.warn(f"{err}; left out of the tables (remove its two files and rerun the study to plan it "
                           f"again)", stacklevel=2)
@@ -193,15 +180,14 @@ def load_study_pool(root, pool: str, scenario: Scenario, *, replay: bool = False
             warnings.warn(f"{js} is not a candidate of the study in {Path(root) / study} ({'; '.join(differ)}); left "
                           f"out of the tables (a pool mixes runs of one budget, clock and proposer only)", stacklevel=2)
             continue
-        data.results[label] = loaded
+        data.results[label], data.sha256[label] = loaded, sha
     return data
 
 
 # ----- fusion -----------------------------------------------------------------------------------
 
 def fused_path(root, pool: str, scenario: Scenario) -> Path:
-    study, name, _, _ = POOLS[pool]
-    return Path(root) / study / scenario.name / name
+    return Path(root) / POOLS[pool].study / scenario.name / POOLS[pool].fused
 
 
 def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, force: bool = False):
@@ -220,7 +206,7 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
     # Made from these candidates by the same code, config and MuJoCo: reused (verified; its candidates'
     # labels and lengths must be the replayed pool's, so a saved result of more candidates is not).
     identity = {"inputs": inputs, "made_with": key}
-    side = result_paths(stem)[1]
+    side = Stem(stem).json
     if not force:
         done = saved_hybrid(stem, identity, scenario=scenario,
                             candidate_lengths={c.label: c.length for c in data.successes})
@@ -232,13 +218,12 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
             previous = read_json_object(side, "fused result")
         except ValueError:
             pass
-    # The candidates with their states, rebuilt by replay (and so re-verified) from the compact files.
-    cands = [_load(data.folder / c.label, scenario, True) for c in data.successes]
+    # The candidates with their states, rebuilt by replay (and so verified) from the compact files.
     ref = data.results.get(data.reference)
     baseline = ref.length if ref is not None and ref.success else None
-    result = hybridize(cands, scenario, config, baseline_length=baseline)
+    result = hybridize(data.successes, scenario, config, baseline_length=baseline)
     result.save(stem, compact=True, extra={"inputs": inputs, "pool": pool, "made_with": key})
-    if previous is not None and not identity_mismatch(identity, previous) and previous.get("length") != result.length:
+    if previous is not None and not store.mismatch(identity, previous) and previous.get("length") != result.length:
         # The same candidates, code, config and MuJoCo gave another result before: an edited sidecar,
         # or fusion's numerics differ on this machine (docs/reproduction.md). The new one is shown.
         warnings.warn(f"{side}: its saved length {previous.get('length')!r} is not what fusing its candidates gives "
@@ -256,7 +241,7 @@ def _r(x, nd=2):
 def pool_row(root, pool: str, scenario: Scenario, *, fuse_now: bool = True, figure_dir=None) -> dict:
     """One row of Table I / II / the ablation for ``scenario`` (see the module docstring); with
     ``figure_dir``, the pool's figure (candidates, fused path, bridges) is drawn there too."""
-    study, _, _, min_successes = POOLS[pool]
+    min_successes = POOLS[pool].min_successes
     data = load_study_pool(root, pool, scenario)
     ok = data.successes
     lengths = np.array([c.length for c in ok], dtype=float)
@@ -284,8 +269,7 @@ def pool_row(root, pool: str, scenario: Scenario, *, fuse_now: bool = True, figu
             if figure_dir is not None:
                 from ditree_gym.study.figures import pool_figure
 
-                drawn = [_load(data.folder / c.label, scenario, True) for c in ok]  # with their xy
-                pool_figure(scenario, res, drawn, f"H-Graph ({pool})", Path(figure_dir) / f"{pool}-{scenario.name}.png")
+                pool_figure(scenario, res, ok, f"H-Graph ({pool})", Path(figure_dir) / f"{pool}-{scenario.name}.png")
     row["reference"] = data.reference
     row["reference_success"] = None if ref is None else bool(ref.success)
     return row
@@ -436,17 +420,17 @@ def scenario_list(names=None) -> list[Scenario]:
 def pool_table(root, pool: str, scenarios: list[Scenario], out: Path) -> dict:
     """Rows, average, CSV and markdown of one pool kind (Table I, II or one ablation arm) into ``out``."""
     # One figure per pool of Tables I and II (the ablation's subsets are drawn in the factorial's).
-    figures = out / "figures" if pool in ("factorial", "rs") else None
+    kind = POOLS[pool]
+    figures = out / "figures" if kind.headline is not None else None
     rows = [pool_row(root, pool, sc, figure_dir=figures) for sc in scenarios]
     summary = summarise(rows)
-    paper_name, prefix = ("table2_rs", "rs") if pool == "rs" else ("table1_factorial", "factorial")
-    paper = paper_table(paper_name)
-    stem = {"factorial": "table1_factorial", "rs": "table2_rs"}.get(pool, f"ablation_{pool}")
+    paper = paper_table(kind.paper)
+    stem = kind.table
     columns = list(dict.fromkeys([k for r in rows for k in r]))
     merged = [dict(r, **{f"paper_{k}": v for k, v in paper.get(r["env_name"], {}).items()}) for r in rows]
     write_csv(out / f"{stem}.csv", merged, columns + [f"paper_{k}" for k in next(iter(paper.values()))])
-    md = pool_markdown(rows, paper if pool in ("factorial", "rs") else {}, summary,
-                       _paper_avg(prefix) if pool in ("factorial", "rs") else {})
+    md = pool_markdown(rows, paper if kind.headline is not None else {}, summary,
+                       _paper_avg(kind.headline) if kind.headline is not None else {})
     with atomic_path(out / f"{stem}.md") as tmp:
         tmp.write_text(md)
     write_json(out / f"{stem}.json", {"pool": pool, "summary": summary, "rows": rows})
@@ -507,14 +491,13 @@ def homotopy_markdown(rows: list[dict], corr: dict, paper_r: float) -> str:
 def study_timing(root, study: str, scenarios: list[Scenario]) -> dict:
     """Compute spent on a study's candidates: summed wall and CPU seconds of the saved runs (their
     own records, so restarts and idle time do not count), and how many are planned."""
-    preset = {"factorial": "factorial", "rs": "rs-sweep"}[study]
-    labels, _ = pool_labels(preset)
+    labels, _ = pool_labels(PLANNED_STUDIES[study])
     wall = cpu = 0.0
     n = 0
     for sc in scenarios:
         with warnings.catch_warnings():  # the pool tables have named the candidates left out already
             warnings.simplefilter("ignore")
-            data = load_study_pool(root, study, sc)  # the pool of the whole study (POOLS' "factorial" and "rs")
+            data = load_study_pool(root, study, sc)  # a planned study's pool bears its name: the whole study
         for c in data.results.values():
             n += 1
             wall += c.wall_time
@@ -522,18 +505,19 @@ def study_timing(root, study: str, scenarios: list[Scenario]) -> dict:
     return {"planned": n, "of": len(labels) * len(scenarios), "sum_wall_s": _r(wall, 1), "sum_cpu_s": _r(cpu, 1)}
 
 
-def write_tables(root, scenarios=None, out=None, studies=("factorial", "ablation", "rs", "homotopy")) -> dict:
-    """Every table and figure of ``studies`` from the files under ``root`` into ``out`` (default ``root/tables``)."""
+def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES)) -> dict:
+    """Every table and figure of ``studies`` (names in :data:`~ditree_gym.study.catalogue.STUDIES`) from the
+    files under ``root`` into ``out`` (default ``root/tables``)."""
     from ditree_gym.study import figures
 
     scs = scenario_list(scenarios)
     # What the tables need is checked before anything is written: a study folder (each study.json
     # readable and of that study) whose fused results and tables can be written.
     studies = tuple(studies)
-    unknown = [t for t in studies if t not in PLANNED]
+    unknown = [t for t in studies if t not in STUDIES]
     if unknown:
-        raise ValueError(f"unknown tables {unknown}; known: {', '.join(PLANNED)}")
-    planned = [st for st in PLANNED_ALL if any(st in PLANNED[t] for t in studies)]
+        raise ValueError(f"unknown tables {unknown}; known: {', '.join(STUDIES)}")
+    planned = [st for st in PLANNED_STUDIES if any(st in STUDIES[t].reads for t in studies)]
     for st in planned:
         read_manifest(root, st)
         check_out_folder(Path(root) / st, f"{st} study folder (fused results are saved there)")
@@ -543,10 +527,11 @@ def write_tables(root, scenarios=None, out=None, studies=("factorial", "ablation
         report["factorial"] = pool_table(root, "factorial", scs, out)
         report["factorial_timing"] = study_timing(root, "factorial", scs)
         report["baseline_success"] = baseline_success(root, scs)
-        figures.gain_overview(report["factorial"]["rows"], paper_table("table1_factorial"), "Table I: factorial pools",
+        figures.gain_overview(report["factorial"]["rows"], paper_table(POOLS["factorial"].paper), "Table I: factorial pools",
                               out / "overview_factorial.png")
     if "ablation" in studies:
-        report["ablation"] = {arm: pool_table(root, arm, scs, out)["summary"] for arm in ("seed-only", "dgb-only")}
+        report["ablation"] = {arm.name: pool_table(root, arm.name, scs, out)["summary"]
+                              for arm in STUDIES["ablation"].pools}
         write_json(out / "ablation.json", report["ablation"])
         fact = report["factorial"]["summary"] if "factorial" in report else None
         write_text(out / "ablation.md", ablation_markdown(report["ablation"], fact))
@@ -560,11 +545,11 @@ def write_tables(root, scenarios=None, out=None, studies=("factorial", "ablation
                             "highest_rs_straightest": sum(r["highest_rs_straightest"] for r in comparable)}
         write_json(out / "table3_straightness.json", report["table3"])
         write_text(out / "table3_straightness.md", straightness_markdown(t3, report["table3"]))
-        figures.gain_overview(report["rs"]["rows"], paper_table("table2_rs"), "Table II: RS pools",
+        figures.gain_overview(report["rs"]["rows"], paper_table(POOLS["rs"].paper), "Table II: RS pools",
                               out / "overview_rs.png")
     if "homotopy" in studies:
         hrows = []
-        for pool in ("factorial", "rs"):
+        for pool in (p.name for p in STUDIES["homotopy"].pools):
             rows = report[pool]["rows"] if pool in report else [pool_row(root, pool, sc) for sc in scs]
             gains = {r["env_name"]: r["vs_best_pct"] for r in rows}
             for sc in scs:

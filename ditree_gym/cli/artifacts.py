@@ -21,12 +21,14 @@ from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.hybrid.plots import write_hybrid_artifacts
 from ditree_gym.hybrid.result import HybridResult
 from ditree_gym.planners.plots import plot_pool, plot_tree
-from ditree_gym.planners.results import PlanResult, PoolResult, result_paths
-from ditree_gym.render import write_rollout_video
+from ditree_gym.planners.results import PlanResult, PoolResult
+from ditree_gym.store import Stem
+from ditree_gym.render import write_hybrid_video, write_rollout_video
 
 
 def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | HybridResult, out, video: bool = True,
-                    video_every: int = 1, *, name: str | None = None, pool: PoolResult | None = None) -> list[Path]:
+                    video_every: int = 1, *, name: str | None = None, pool: PoolResult | None = None,
+                    progress: bool | None = None) -> list[Path]:
     """Figures (and a video unless ``video`` is False) for ``result`` into ``out/<scenario>/``; returns the paths.
 
     ``result``: a :class:`PlanResult`, a :class:`PoolResult` or an H-Graph agent's
@@ -35,15 +37,19 @@ def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | Hybrid
     ``out/<scenario>``), whose own figures and video are written too.
 
     ``video_every``: render every n-th state (the video then plays n times faster than real time;
-    offscreen rendering costs about 0.1-0.2 s a frame on a 2-core machine without a GPU).
+    offscreen rendering costs about 0.1-0.2 s a frame on a 2-core machine without a GPU);
+    ``progress``: each video's progress bar (None: when stderr is a terminal; False: none).
 
     A video already newer than its result's JSON (a resumed study) is not rendered again.
     """
     if isinstance(result, HybridResult):
-        pool = pool if pool is not None else PoolResult.load(Path(out) / scenario.name)
-        pool_files = write_artifacts(scenario, pool, out, video=video, video_every=video_every)
-        return pool_files + write_hybrid_artifacts(scenario, result, pool, out, name=name or "hgraph", video=video,
-                                                   video_every=video_every)
+        pool = pool if pool is not None else PoolResult.load(Path(out) / scenario.name, scenario=scenario)
+        pool_files = write_artifacts(scenario, pool, out, video=video, video_every=video_every, progress=progress)
+        name = name or "hgraph"
+        files = write_hybrid_artifacts(scenario, result, pool, out, name=name, video=False)
+        if video and len(result.actions):
+            files.append(_hybrid_video(scenario, result, pool, Path(out) / scenario.name / name, video_every, progress))
+        return pool_files + files
     import matplotlib.pyplot as plt  # only here: figures are the one reason to load it
 
     folder = Path(out) / scenario.name
@@ -64,11 +70,23 @@ def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | Hybrid
         written.append(folder / "summary.json")
     if video and chosen is not None and len(chosen.actions):
         mp4 = folder / f"{chosen.label}.mp4"
-        sidecar = result_paths(folder / chosen.label)[1]
+        sidecar = Stem(folder / chosen.label).json
         if not (mp4.is_file() and sidecar.is_file() and mp4.stat().st_mtime >= sidecar.stat().st_mtime):
-            write_rollout_video(mp4, scenario, chosen.snapshots, every=video_every)
+            write_rollout_video(mp4, scenario, chosen.snapshots, every=video_every, progress=progress)
         written.append(mp4)
     return written
+
+
+def _hybrid_video(scenario: Scenario, result: HybridResult, pool: PoolResult, stem: Path, every: int,
+                  progress: bool | None) -> Path:
+    """``<stem>.mp4``, the H-Graph video of ``result`` (its pool's successful candidates faint), as
+    :func:`~ditree_gym.hybrid.plots.write_hybrid_artifacts` renders it, with this command's progress
+    bar (that function takes none); not rendered again when newer than the result's JSON."""
+    mp4, sidecar = Stem(stem).file(".mp4"), Stem(stem).json
+    if not (mp4.is_file() and mp4.stat().st_mtime >= sidecar.stat().st_mtime):
+        cands = {c.label: c.xy for c in pool.candidates if c.success and c.label in result.labels}
+        write_hybrid_video(mp4, scenario, result, cands, agent=stem.name, every=every, progress=progress)
+    return mp4
 
 
 def planning_times(runs) -> dict:

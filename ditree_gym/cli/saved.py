@@ -10,25 +10,27 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ditree_gym._io import read_json_object
+from ditree_gym import store
 from ditree_gym.envs.scenarios import get_scenario
 from ditree_gym.hybrid.result import FORMAT as HYBRID_FORMAT
 from ditree_gym.hybrid.result import HybridResult
-from ditree_gym.planners.results import PlanResult, result_paths
+from ditree_gym.planners.results import PlanResult, ResultLoadError
+from ditree_gym.store import Stem
+from ditree_gym.study.catalogue import MANIFEST
 
-#: Sidecars in a result folder that are not results.
-_NOT_RESULTS = {"summary.json", "study.json"}
+#: Sidecars in a result folder that are not results: a pool's summary, a study's manifest.
+_NOT_RESULTS = {"summary.json", MANIFEST}
 
 
 def load_saved(path, replay: bool = True):
     """A saved result by its stem or either file: a PlanResult or, for a H-Graph sidecar, a
-    HybridResult. Compact files rebuild their states (and xy) by replay; ``replay=False`` gives
-    PlanResults without snapshots, and without xy unless the file holds it."""
-    npz, js = result_paths(path)
-    meta = read_json_object(js, "result sidecar") if js.is_file() else {}
-    if meta.get("format") == HYBRID_FORMAT:
-        return HybridResult.load(js)
-    return PlanResult.load(js.with_suffix(""), replay=replay)
+    HybridResult (its pair read and verified once, :func:`ditree_gym.store.read`, then handed to the
+    owner's ``from_saved``). Compact files rebuild their states (and xy) by replay; ``replay=False``
+    gives PlanResults without snapshots, and without xy unless the file holds it."""
+    saved = store.read(path, "result", ResultLoadError)
+    if saved.sidecar.get("format") == HYBRID_FORMAT:
+        return HybridResult.from_saved(saved)
+    return PlanResult.from_saved(saved, replay=replay)
 
 
 def saved_results(paths) -> list[tuple[str, Path]]:
@@ -42,10 +44,10 @@ def saved_results(paths) -> list[tuple[str, Path]]:
             if not stems:
                 raise ValueError(f"{p}: no saved results (<label>.json with <label>.npz) in this folder")
         else:
-            stem = p.with_suffix("") if p.suffix in (".json", ".npz") else p
-            if not (stem.with_name(stem.name + ".json").is_file() and stem.with_name(stem.name + ".npz").is_file()):
+            stem = Stem.of(p)
+            if not (stem.json.is_file() and stem.npz.is_file()):
                 raise ValueError(f"{p}: no saved result there (need {stem.name}.json and {stem.name}.npz)")
-            stems = [stem]
+            stems = [stem.path]
         for s in stems:
             if s not in [t for _, t in out]:
                 out.append((s.name, s))

@@ -1,8 +1,8 @@
 """Planning a study's candidates: every (scenario, seed, DGB, RS) run, resumable, on the one runner.
 
-A study folder (``<out>/<study>/``) holds ``study.json`` (what the study is: its agent preset,
-candidates, budget, proposer identity; a rerun with other settings is refused before anything is
-planned) and one sub-folder per scenario with each candidate's compact result
+A study folder (``<out>/<study>/``, a planned study of :mod:`~ditree_gym.study.catalogue`) holds
+``study.json`` (what the study is: its agent preset, candidates, budget, proposer identity; a rerun
+with other settings is refused before anything is planned) and one sub-folder per scenario with each candidate's compact result
 (``<label>.npz`` + ``<label>.json``: actions and the summary, no state snapshots;
 :meth:`~ditree_gym.planners.results.PlanResult.product`). A candidate is done when its files load
 and are the same run (identity: problem fingerprint, proposer and checkpoint hash, seed, DGB, RS,
@@ -27,14 +27,10 @@ from ditree_gym import runner
 from ditree_gym._io import check_out_folder, json_safe, read_json_object, write_json
 from ditree_gym.agents import Agent, make_agent
 from ditree_gym.agents.registry import plan_job_of, reuse_plan
+from ditree_gym.budget import DEFAULT_CLOCK, Budget, resolve_budget
 from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
-from ditree_gym.planners.rrt import Budget
 from ditree_gym.runner import BACKENDS, Job  # noqa: F401  (BACKENDS: what --backend accepts)
-
-#: The studies that plan, each from the agent preset that defines its candidates (planners/*.toml):
-#: Table I's factorial pool (its seed-only / DGB-only subsets are the ablation) and Table II's RS sweep.
-PLANNED_STUDIES = {"factorial": "factorial", "rs": "rs-sweep"}
-MANIFEST = "study.json"
+from ditree_gym.study.catalogue import MANIFEST, PLANNED_STUDIES
 
 
 class StudyError(runner.RunnerError):
@@ -42,24 +38,14 @@ class StudyError(runner.RunnerError):
 
 
 def study_agent(study: str) -> Agent:
-    """The agent whose preset defines ``study``'s candidates (its budget: the preset's)."""
+    """The agent whose preset defines ``study``'s candidates (a planned study of the catalogue,
+    :data:`~ditree_gym.study.catalogue.PLANNED_STUDIES`; its budget: the preset's)."""
     if study not in PLANNED_STUDIES:
         raise StudyError(f"unknown planned study {study!r}; known: {', '.join(PLANNED_STUDIES)}")
     try:
         return make_agent(PLANNED_STUDIES[study], progress=False)
     except ValueError as err:
         raise StudyError(f"study {study!r}: {err}") from None
-
-
-def study_budget(agent: Agent, budget: float | None = None, iterations: int | None = None,
-                 clock: str = "cpu") -> Budget:
-    """The one budget of a study's candidates: ``budget`` seconds / ``iterations`` (default: the preset's) on ``clock``."""
-    if budget is None and iterations is None:
-        budget, iterations = agent.budget.seconds, agent.budget.iterations
-    try:
-        return Budget(budget, iterations, clock)
-    except ValueError as err:
-        raise StudyError(str(err)) from None
 
 
 def resolve_scenarios(names: Iterable[str] | None) -> list[Scenario]:
@@ -126,7 +112,7 @@ def progress_line(job: Job, sidecar: dict) -> dict:
 
 
 def plan_study(study: str, out, *, scenarios: Iterable[str] | None = None, budget: float | None = None,
-               iterations: int | None = None, clock: str = "cpu", workers: int = 1, backend: str = "local",
+               iterations: int | None = None, clock: str = DEFAULT_CLOCK, workers: int = 1, backend: str = "local",
                address: str | None = None, progress: bool | None = None, log=None) -> dict:
     """Plan every missing candidate of ``study`` (``"factorial"`` or ``"rs"``) into ``<out>/<study>``.
 
@@ -146,7 +132,10 @@ def plan_study(study: str, out, *, scenarios: Iterable[str] | None = None, budge
         raise StudyError(str(err)) from None
     sc = resolve_scenarios(scenarios)
     agent = study_agent(study)
-    plan_budget = study_budget(agent, budget, iterations, clock)
+    try:  # the one budget of its candidates, by the rule of `plan` (budget.resolve_budget)
+        plan_budget = resolve_budget(budget, iterations, clock, preset=agent.budget, who=f"study {study!r}")
+    except ValueError as err:
+        raise StudyError(str(err)) from None
     folder = open_study_folder(out, study, agent, plan_budget)
     jobs = study_jobs(agent, plan_budget, sc)
 
