@@ -22,8 +22,8 @@ from ditree_gym.hybrid.plots import write_hybrid_artifacts
 from ditree_gym.hybrid.result import HybridResult
 from ditree_gym.planners.plots import plot_pool, plot_tree
 from ditree_gym.planners.results import PlanResult, PoolResult
+from ditree_gym.render import write_rollout_video
 from ditree_gym.store import Stem
-from ditree_gym.render import write_hybrid_video, write_rollout_video
 
 
 def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | HybridResult, out, video: bool = True,
@@ -46,10 +46,8 @@ def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | Hybrid
         pool = pool if pool is not None else PoolResult.load(Path(out) / scenario.name, scenario=scenario)
         pool_files = write_artifacts(scenario, pool, out, video=video, video_every=video_every, progress=progress)
         name = name or "hgraph"
-        files = write_hybrid_artifacts(scenario, result, pool, out, name=name, video=False)
-        if video and len(result.actions):
-            files.append(_hybrid_video(scenario, result, pool, Path(out) / scenario.name / name, video_every, progress))
-        return pool_files + files
+        return pool_files + write_hybrid_artifacts(scenario, result, pool, out, name=name, video=video,
+                                                   video_every=video_every, progress=progress)
     import matplotlib.pyplot as plt  # only here: figures are the one reason to load it
 
     folder = Path(out) / scenario.name
@@ -75,18 +73,6 @@ def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | Hybrid
             write_rollout_video(mp4, scenario, chosen.snapshots, every=video_every, progress=progress)
         written.append(mp4)
     return written
-
-
-def _hybrid_video(scenario: Scenario, result: HybridResult, pool: PoolResult, stem: Path, every: int,
-                  progress: bool | None) -> Path:
-    """``<stem>.mp4``, the H-Graph video of ``result`` (its pool's successful candidates faint), as
-    :func:`~ditree_gym.hybrid.plots.write_hybrid_artifacts` renders it, with this command's progress
-    bar (that function takes none); not rendered again when newer than the result's JSON."""
-    mp4, sidecar = Stem(stem).file(".mp4"), Stem(stem).json
-    if not (mp4.is_file() and mp4.stat().st_mtime >= sidecar.stat().st_mtime):
-        cands = {c.label: c.xy for c in pool.candidates if c.success and c.label in result.labels}
-        write_hybrid_video(mp4, scenario, result, cands, agent=stem.name, every=every, progress=progress)
-    return mp4
 
 
 def planning_times(runs) -> dict:

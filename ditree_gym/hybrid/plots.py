@@ -6,7 +6,7 @@ leaves and the one it joins); the title gives the best candidate's length, the H
 the gain, and says when the result fell back to the best candidate. :func:`write_hybrid_artifacts`
 writes that figure and the H-Graph video of the fused trajectory's replay next to the saved result
 (``ditree-gym plan --agent hgraph-rs`` calls it through
-:func:`ditree_gym.agents.artifacts.write_artifacts`).
+:func:`ditree_gym.cli.artifacts.write_artifacts`).
 """
 
 from __future__ import annotations
@@ -102,12 +102,13 @@ def plot_hybrid(scenario: Scenario, result: HybridResult, pool, path=None, ax=No
 
 
 def write_hybrid_artifacts(scenario: Scenario, result: HybridResult, pool, out, name: str = "hgraph",
-                           video: bool = True, video_every: int = 1) -> list[Path]:
+                           video: bool = True, video_every: int = 1, progress: bool | None = None) -> list[Path]:
     """Into ``out/<scenario>/``: ``<name>.npz`` + ``<name>.json`` (saved unless already there),
     ``<name>.png`` (:func:`plot_hybrid`) and, unless ``video`` is False or there is no trajectory,
     ``<name>.mp4`` (:func:`ditree_gym.render.write_hybrid_video`: the candidates faint, the fused
     route bold, the ant walking its replayed states, every ``video_every``-th, bridges marked as
-    they are passed; not rendered again when newer than the json). Returns the paths."""
+    they are passed; not rendered again when newer than the json; ``progress``: its progress bar,
+    None for "when stderr is a terminal"). Returns the paths."""
     import matplotlib.pyplot as plt
 
     from ditree_gym.render import write_hybrid_video
@@ -125,6 +126,6 @@ def write_hybrid_artifacts(scenario: Scenario, result: HybridResult, pool, out, 
         mp4 = stem.file(".mp4")
         if not (mp4.is_file() and mp4.stat().st_mtime >= sidecar.stat().st_mtime):
             cands = {label: xy for label, xy in zip(result.labels, _kept_paths(result, pool)) if xy is not None}
-            write_hybrid_video(mp4, scenario, result, cands, agent=name, every=video_every)
+            write_hybrid_video(mp4, scenario, result, cands, agent=name, every=video_every, progress=progress)
         written.append(mp4)
     return written
