@@ -68,7 +68,6 @@ class PointRobot(Robot):
 
     def __init__(self, spec: PointSpec, scenario):
         self.spec, self.scenario = spec, scenario
-        self.maze = scenario.maze
         self.control_dt = spec.dt
         self.collision_radius = spec.radius
         self.success_radius = spec.success_radius

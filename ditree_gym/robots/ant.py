@@ -81,10 +81,6 @@ class AntRobot(Robot):
         self.collision_radius = float(self.validity.collision_radius)
         self.success_radius = float(self.validity.success_radius)
 
-    @property
-    def maze(self):
-        return self.scenario.maze
-
     def start_state(self) -> np.ndarray:
         """(S,) the AntMaze reset snapshot at the start cell, heading +x (what the env's ``reset`` gives)."""
         return self.dynamics.initial_snapshot(self.scenario.start_xy)

@@ -46,7 +46,9 @@ class RobotSpec(ABC):
 
     ``name`` and ``revision`` (what a seed means for this robot: a revision changes trajectories)
     with the fields are its :meth:`identity`. ``edge_steps``: the planners' default steps per edge;
-    ``sampler``: the name of its shipped flow sampler (None: it has none).
+    ``sampler``: the name of its shipped flow sampler (None: it has none); ``action_dim``: A, its
+    controls per step; ``lead_resolution`` / ``lead_lookahead`` (units): the guided planner's lead
+    grid spacing and look-ahead in this robot's workspace; :attr:`layout`: its state layout.
     """
 
     name: ClassVar[str]
@@ -102,7 +104,8 @@ class Robot(ABC):
     Attributes: ``spec``; ``scenario``; ``layout`` (where position and velocity sit in a state);
     ``action_dim``; ``action_low`` / ``action_high`` ((A,) bounds the planners clip to);
     ``control_dt`` (simulated seconds per action); ``collision_radius`` (maze units: the disk the
-    free space is inflated by, for the lead and the geodesic bound); ``success_radius`` (units).
+    free space is inflated by, for the lead, the geodesic bound and a tracker's carrot);
+    ``success_radius`` (units); :attr:`maze` (the scenario's map).
     """
 
     spec: RobotSpec
@@ -114,6 +117,11 @@ class Robot(ABC):
     control_dt: float
     collision_radius: float
     success_radius: float
+
+    @property
+    def maze(self):
+        """The scenario's :class:`~ditree_gym.envs.maze.MazeMap`."""
+        return self.scenario.maze
 
     # ----- state -------------------------------------------------------------------------------
     @abstractmethod
