@@ -56,10 +56,6 @@ class Budget:
             return budget if iterations is None else cls(budget.seconds, iterations, budget.clock)
         return cls(seconds=budget, iterations=iterations)
 
-    def on(self, clock: str) -> "Budget":
-        """The same amounts counted on ``clock``."""
-        return Budget(self.seconds, self.iterations, clock)
-
     def as_dict(self) -> dict:
         return {"seconds": self.seconds, "iterations": self.iterations, "clock": self.clock}
 

@@ -44,6 +44,13 @@ def test_robot_spec_is_a_value_found_by_name_and_identity():
         as_robot("Narrow", SPEC.build(SCENARIO))
     live = SPEC.build(SCENARIO)
     assert as_robot(SCENARIO, live) is live and as_robot(live) is live
+    # Bad input to the robot's own dynamics is named where it enters.
+    with pytest.raises(ValueError, match=r"not finite: actions\[1, 0\] = nan"):
+        live.propagate(live.start_state(), [[0.0, 0.0], [np.nan, 0.0]])
+    with pytest.raises(ValueError, match=r"actions must have shape \(T, 2\)"):
+        live.propagate(live.start_state(), np.zeros((3, 8)))
+    with pytest.raises(ValueError, match=r"a point state is a \(4,\) float vector"):
+        live.propagate(np.zeros(5), np.zeros((1, 2)))
 
 
 def test_the_ants_learned_sampler_is_refused_for_another_robot():

@@ -34,7 +34,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ditree_gym.envs.dynamics import Propagation, StateLayout
+from ditree_gym.envs.dynamics import Propagation, StateLayout, check_finite
 from ditree_gym.envs.planning import Replay
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.sampler.query import ProposalQuery
@@ -141,16 +141,14 @@ class Robot(ABC):
         s = np.asarray(state, dtype=np.float64)
         if s.shape != (self.layout.size,):
             raise ValueError(f"a {self.spec.name} state is a ({self.layout.size},) float vector, got shape {s.shape}")
-        if not np.all(np.isfinite(s)):
-            raise ValueError(f"a {self.spec.name} state must be finite numbers, no NaN or inf")
+        check_finite(f"a {self.spec.name} state", s)
         return s
 
     def check_actions(self, actions) -> np.ndarray:
         a = np.asarray(actions, dtype=np.float64)
         if a.ndim != 2 or a.shape[1] != self.action_dim:
             raise ValueError(f"actions must have shape (T, {self.action_dim}), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError("actions must be finite numbers, no NaN or inf")
+        check_finite("actions", a)
         return a
 
     def clip(self, actions: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ off the walls), pure functions of their inputs.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, Protocol
 
@@ -123,8 +124,6 @@ def carrot_off_walls(carrot: np.ndarray, maze: "MazeMap", radius: float, margin:
 def check_wall_margins(wall_margins) -> tuple:
     """``wall_margins`` (a tracker's attempts: margins in units, or None for the carrot on the route)
     as a tuple of floats and Nones, or a ValueError."""
-    import math
-
     margins = tuple(wall_margins)
     if not margins or any(m is not None and (isinstance(m, bool) or not isinstance(m, (int, float))
                                              or not 0 <= m < math.inf) for m in margins):
