@@ -7,7 +7,7 @@ TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: run test benchmark benchmark-planner scenarios expert dataset navigator-eval sampler sampler-eval
+.PHONY: run test benchmark benchmark-planner scenarios expert dataset navigator-eval sampler sampler-eval ompl-legacy
 
 $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -56,3 +56,21 @@ sampler: $(STAMP)
 # The sampler alone as a receding-horizon policy (open floor, corridor mazes, RS sweep, latency).
 sampler-eval: $(STAMP)
 	$(VENV)/bin/python -m ditree_gym.sampler.evaluate --episodes 100 --out runs/sampler_eval --card docs/sampler_card.md
+
+# The side environment the peers benchmark plans its Syclop rows in (docs/peers.md, "Syclop on two
+# wheels"): ompl 1.7.0, whose GridDecomposition.project override reaches C++ (2.0.1's does not), in a
+# venv of its own, since one environment cannot hold both wheels. Its wheel is for CPython 3.11 only.
+# CI does not build it; the tests that need it skip and say so.
+OMPL_LEGACY_PYTHON ?= python3.11
+OMPL_LEGACY_VENV ?= .venv-ompl17
+OMPL_LEGACY_STAMP := $(OMPL_LEGACY_VENV)/.installed
+
+$(OMPL_LEGACY_STAMP): pyproject.toml
+	test -x $(OMPL_LEGACY_VENV)/bin/python || $(OMPL_LEGACY_PYTHON) -m venv $(OMPL_LEGACY_VENV)
+	$(OMPL_LEGACY_VENV)/bin/python -m pip install -q --upgrade pip
+	$(OMPL_LEGACY_VENV)/bin/python -m pip install -q "$(TORCH_SPEC)"
+	$(OMPL_LEGACY_VENV)/bin/python -m pip install -q "ompl==1.7.0"
+	$(OMPL_LEGACY_VENV)/bin/python -m pip install -q -e ".[reproduce]"
+	touch $(OMPL_LEGACY_STAMP)
+
+ompl-legacy: $(OMPL_LEGACY_STAMP)

@@ -175,6 +175,20 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if not args.pools and not args.demo:
         parser.error("give --pools FOLDER ... or --demo")
+    missing = [str(folder) for folder in args.pools if not folder.is_dir()]
+    if missing:
+        parser.error(f"--pools: no such folder {', '.join(missing)}")
+    if args.demo_runs < 1:
+        parser.error(f"--demo-runs must be at least 1, got {args.demo_runs}")
+    from ditree_gym.envs.scenarios import get_scenario
+
+    named = [args.scenario] if args.scenario else []
+    named += [n for n in args.demo_scenarios if args.demo and n != "OpenRoom"]
+    try:  # before any pool is built
+        for name in named:
+            get_scenario(name)
+    except KeyError as err:
+        parser.error(f"--scenario/--demo-scenarios: {err.args[0] if err.args else err}")
     import torch
 
     torch.set_num_threads(1)
@@ -186,8 +200,13 @@ def main(argv=None) -> int:
             build = open_room_pool if name == "OpenRoom" else (lambda name=name: navigator_pool(name, args.demo_runs))
             jobs.append((name, build))
     rows = []
+    from ditree_gym.hybrid import PoolError
+
     for pool_name, build in jobs:
-        scenario, pool, baseline = build()
+        try:
+            scenario, pool, baseline = build()
+        except PoolError as err:  # e.g. a folder without candidates
+            parser.error(f"--pools: {err}")
         rows += bench(pool_name, scenario, pool, baseline, args.strategies, args.out, args.figures)
     write_csv(args.out / "hybrid.csv", rows, COLUMNS)
     out = write_json(args.out / "hybrid.json", {"python": sys.version.split()[0], "rows": rows})

@@ -41,10 +41,24 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     from ditree_gym.agents import make_agent
     from ditree_gym.budget import Budget
+    from ditree_gym.envs.scenarios import get_scenario
+
+    # Every setting named before the run, which takes minutes; with what an older checkout has too
+    # (this script runs on one through PYTHONPATH).
+    if not 0.0 <= args.rs <= 1.0:
+        ap.error(f"--rs must be a number in [0, 1], got {args.rs}")
+    try:
+        get_scenario(args.scenario)
+    except KeyError as err:
+        ap.error(f"--scenario: {err.args[0] if err.args else err}")
+    try:
+        budget = (Budget(args.budget, args.iterations, clock="cpu") if args.budget is not None
+                  else Budget(None, args.iterations))
+    except ValueError as err:
+        ap.error(f"--budget/--iterations: {err}")
 
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     agent = make_agent("baseline", seed=42, dgb=0.85, rs=args.rs, progress=False)
-    budget = Budget(args.budget, args.iterations, clock="cpu") if args.budget is not None else Budget(None, args.iterations)
     t0 = time.process_time()
     res = agent.plan(args.scenario, budget)
     row = {

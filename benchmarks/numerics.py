@@ -2,9 +2,10 @@
 
     python benchmarks/numerics.py --out results/numerics
 
-Writes ``numerics.json`` and ``numerics.md``. Everything runs in this one process on one thread
-(OpenBLAS and torch limited to one), alternating the two numerics call by call so that a change of
-machine load hits both alike; figures are medians. The plans use an iteration budget, so both
+Writes ``numerics.json`` and ``numerics.md`` to ``--out`` (default ``runs/benchmarks/numerics``: the
+committed ``results/numerics`` is rewritten only when named). Everything runs in this one process on
+one thread (OpenBLAS and torch limited to one), alternating the two numerics call by call so that a
+change of machine load hits both alike; figures are medians. The plans use an iteration budget, so both
 numerics do the same number of sampler calls (their trees differ: a plan's digest depends on its
 numerics); what is compared is CPU seconds per sampler call and per plan.
 """
@@ -23,7 +24,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ditree_gym._io import write_json, write_text  # noqa: E402
+from ditree_gym._io import check_out_folder, write_json, write_text  # noqa: E402
+from ditree_gym.bench import at_least_one  # noqa: E402
 
 
 def _median_cpu(fn, repeats: int) -> float:
@@ -92,12 +94,24 @@ def plan_rows(scenarios, iterations: int) -> list[dict]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", type=Path, default=Path("results/numerics"), help="output folder (default: %(default)s)")
-    ap.add_argument("--repeats", type=int, default=15, help="timed repeats per figure (default: %(default)s)")
+    ap.add_argument("--out", type=Path, default=Path("runs/benchmarks/numerics"),
+                    help="output folder (default: %(default)s; the committed table is results/numerics)")
+    ap.add_argument("--repeats", type=at_least_one, default=15, help="timed repeats per figure (default: %(default)s)")
     ap.add_argument("--scenarios", nargs="+", default=["Narrow", "Shapes2", "Boxes2", "RandHugeMedium"],
                     help="scenarios of the short plans (default: %(default)s)")
-    ap.add_argument("--iterations", type=int, default=48, help="edges per plan (default: %(default)s)")
+    ap.add_argument("--iterations", type=at_least_one, default=48, help="edges per plan (default: %(default)s)")
     args = ap.parse_args(argv)
+    from ditree_gym.envs.scenarios import get_scenario
+
+    try:  # before minutes of timing
+        for name in args.scenarios:
+            get_scenario(name)
+    except KeyError as err:
+        ap.error(f"--scenarios: {err.args[0] if err.args else err}")
+    try:
+        check_out_folder(args.out)
+    except ValueError as err:
+        ap.error(f"--out: {err}")
     import torch
 
     torch.set_num_threads(1)

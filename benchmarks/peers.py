@@ -2,7 +2,10 @@
 
     python benchmarks/peers.py [--planners ditree rrt ompl-rrt ompl-kpiece ompl-est] [--scenarios Narrow ...]
                                [--seeds 42 142 242] [--planner-seeds ompl-rrt=42 ...] [--budget 120]
-                               [--clock cpu|wall] [--workers 2] [--out runs/benchmarks/peers]
+                               [--clock cpu|wall] [--workers 2] [--syclop-python PYTHON|here]
+                               [--out runs/benchmarks/peers]
+
+The Syclop peers plan in the ompl 1.7.0 side environment that `make ompl-legacy` makes (``--syclop-python``).
 
 The benchmark is :mod:`ditree_gym.bench.peers` (``--help`` prints its description); this script runs it.
 """

@@ -16,6 +16,7 @@ the machine: compare runs made with the same ``--workers``).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -68,7 +69,7 @@ def print_table(rows: list[dict]) -> None:
 
 
 def main(argv=None) -> int:
-    from ditree_gym.bench import table_scenarios
+    from ditree_gym.bench import check_run_settings, table_scenarios
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--proposer", choices=["flow", "flow-torch", "uniform"], default="flow")
@@ -80,8 +81,10 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=1, help="runs side by side, one process each (default 1)")
     parser.add_argument("--out", default="runs/benchmarks/planner")
     args = parser.parse_args(argv)
-    if args.budget <= 0 or args.workers < 1:
+    if not (math.isfinite(args.budget) and args.budget > 0) or args.workers < 1:
         parser.error("--budget must be positive and --workers at least 1")
+    if any(seed < 0 for seed in args.seeds):
+        parser.error(f"--seeds must be non-negative integers, got {args.seeds}")
 
     from ditree_gym import runner
     from ditree_gym.agents import make_agent
@@ -90,12 +93,16 @@ def main(argv=None) -> int:
     from ditree_gym.planners import Budget, load_preset, proposer_factory
     from ditree_gym.planners.proposer import ProposerUnavailable
 
-    scenarios = [get_scenario(name) for name in args.scenarios]  # an unknown name fails before anything runs
+    try:  # an unknown name fails before anything runs
+        scenarios = [get_scenario(name) for name in args.scenarios]
+    except KeyError as err:
+        parser.error(f"--scenarios: {err.args[0] if err.args else err}")
     try:  # and a proposer that cannot be built here (e.g. no trained sampler shipped)
         proposer_factory(args.proposer)[1](load_preset("baseline")["params"].get("rs", 1.0))
     except ProposerUnavailable as err:
         print(f"planner benchmark: {err}", file=sys.stderr)
         return 2
+    check_run_settings(parser, args.workers, args.out)
     folder = Path(args.out) / args.proposer
     budget = Budget(args.budget, None, args.clock)
     config = {"proposer": args.proposer, "budget": args.budget, "clock": args.clock, "agent": "baseline",

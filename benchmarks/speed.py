@@ -2,6 +2,7 @@
 
     python benchmarks/speed.py --compare [--old-tree DIR] [--scenarios ...] [--seeds 42 142 242]
                                [--budget 120] [--workers 2] [--out runs/benchmarks/speed]
+    python benchmarks/speed.py --verify K [the same selection flags] --out results/speed
 """
 
 import sys

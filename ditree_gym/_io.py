@@ -10,7 +10,14 @@ import io
 import json
 import math
 import os
+import re
+import shlex
+import socket
+import sys
 import tempfile
+import threading
+import time
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -23,6 +30,13 @@ def _umask() -> int:
     return mask
 
 
+#: The mark in the name of every temporary this package writes, ``.<stem>.ditree-tmp-<random><suffix>``:
+#: :func:`remove_temp_files` removes names of exactly that form and nothing else (a user's ``.notes.md``
+#: or ``.zenodo.json`` in a result folder is theirs).
+TEMP_MARK = ".ditree-tmp-"
+_TEMP_NAME = re.compile(r"\..*" + re.escape(TEMP_MARK) + r"[a-z0-9_]+(\.[^.]*)?")
+
+
 @contextlib.contextmanager
 def atomic_path(path):
     """Yield a temporary path beside ``path``; on success it replaces ``path``, on error it is removed.
@@ -31,9 +45,7 @@ def atomic_path(path):
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
+    tmp = _temp_beside(path)
     try:
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; results are ordinary files
@@ -149,7 +161,7 @@ class SaveError(ValueError):
 
 
 def _temp_beside(path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}{TEMP_MARK}", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     return Path(tmp)
 
@@ -224,20 +236,152 @@ def write_pair(npz, data: bytes | None, sidecar, meta: dict) -> tuple[Path | Non
 
 
 def is_temp_file(path) -> bool:
-    """Whether ``path`` is an :func:`atomic_path` temporary (``.<stem>.<random><suffix>``), which a
-    killed write leaves behind: never a result, so readers skip it and writers remove it."""
+    """Whether ``path`` is hidden (its name starts with a dot), which a result never is: readers skip
+    it. It is a temporary of a killed write (:func:`is_write_temp`), the lock of a folder
+    (:data:`LOCK_FILE`) or a user's own file; only the first kind is ever removed."""
     return Path(path).name.startswith(".")
 
 
+def is_write_temp(path) -> bool:
+    """Whether ``path`` is a temporary of this package's atomic writes (``.<stem>.ditree-tmp-<random><suffix>``,
+    :data:`TEMP_MARK`), which a killed write leaves behind; no other name is."""
+    return _TEMP_NAME.fullmatch(Path(path).name) is not None
+
+
 def remove_temp_files(folder) -> list[Path]:
-    """Delete the temporaries a killed writer left in ``folder`` (one writer per folder at a time); returns them."""
+    """Delete the temporaries a killed writer left in ``folder`` (:func:`is_write_temp`: a user's own
+    dot-files stay); returns them. Only the folder's one writer may call it (:class:`FolderLock`):
+    another writer's temporaries are the files it is writing."""
     folder = Path(folder)
     if not folder.is_dir():
         return []
-    stale = [p for p in folder.iterdir() if p.is_file() and is_temp_file(p) and p.suffix in (".npz", ".json", ".png", ".mp4", ".csv", ".md")]
+    stale = [p for p in folder.iterdir() if is_write_temp(p) and p.is_file()]
     for p in stale:
         p.unlink(missing_ok=True)
     return stale
+
+
+#: The lock file of a folder that a driver writes (:class:`FolderLock`); it records its holder.
+LOCK_FILE = ".ditree-gym.lock"
+
+
+class FolderBusy(ValueError):
+    """A folder that another process is writing (:class:`FolderLock`): two writers of one folder remove
+    each other's temporaries and overwrite each other's results."""
+
+
+#: The folders this process holds: resolved path -> [lock file descriptor, depth, pid].
+_HELD: dict[str, list] = {}
+_HELD_GUARD = threading.Lock()
+
+
+class FolderLock:
+    """The one-writer lock of ``folder``, taken now: a :class:`FolderBusy` naming the holder (pid, host,
+    command, since when) when another process holds it. Held until :meth:`release` (or the end of a
+    ``with`` block).
+
+    An exclusive ``flock`` on :data:`LOCK_FILE` in the folder (created if needed): the system releases
+    it when its process ends in any way, so a killed driver never leaves a stale lock. Re-entrant in
+    one process (a driver that writes a folder through several layers, or nested runs, holds it once),
+    released when its last holder releases it; the lock file is then removed. On a file system
+    without locks (some network mounts) a warning says so and nothing is locked.
+    """
+
+    def __init__(self, folder, what: str = "output folder"):
+        self.folder = Path(folder).resolve()
+        self._key = str(self.folder)
+        self._held = False
+        with _HELD_GUARD:
+            held = _HELD.get(self._key)
+            if held is not None and held[2] == os.getpid():  # a forked child's copy is not its lock
+                held[1] += 1
+            else:
+                _HELD[self._key] = [self._take(what), 1, os.getpid()]
+        self._held = True
+
+    def _take(self, what: str) -> int | None:
+        import fcntl
+
+        path = self.folder / LOCK_FILE
+        for _ in range(10):
+            try:
+                fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as err:
+                raise ValueError(f"cannot lock the {what} {str(self.folder)!r}: cannot open its lock file {LOCK_FILE} "
+                                 f"({err.strerror or err})") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _lock_holder(fd)
+                os.close(fd)
+                raise FolderBusy(f"the {what} {str(self.folder)!r} is being written by another process ({holder}); "
+                                 f"two writers of one folder remove each other's temporaries and overwrite each "
+                                 f"other's results: wait for it to finish (or stop it), or use another "
+                                 f"{what}") from None
+            except OSError as err:
+                os.close(fd)
+                warnings.warn(f"cannot lock the {what} {self.folder} ({err.strerror or err}): nothing stops a second "
+                              f"writer there", RuntimeWarning, stacklevel=3)
+                return None
+            # Its last holder removes the file when it lets go: a lock taken on a file no longer at that
+            # path excludes nobody, so take the one there now.
+            try:
+                here = os.stat(path)
+            except FileNotFoundError:
+                here = None
+            mine = os.fstat(fd)
+            if here is not None and (here.st_dev, here.st_ino) == (mine.st_dev, mine.st_ino):
+                os.ftruncate(fd, 0)
+                os.write(fd, (json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                                          "command": shlex.join(sys.argv), "since": time.strftime("%Y-%m-%dT%H:%M:%S")})
+                              + "\n").encode())
+                return fd
+            os.close(fd)
+        raise FolderBusy(f"cannot lock the {what} {str(self.folder)!r}: its lock file {LOCK_FILE} keeps being "
+                         f"replaced (another writer is starting and stopping there)")
+
+    def release(self) -> None:
+        """Let go of the lock (once; again does nothing). The last holder in this process removes the lock file."""
+        if not self._held:
+            return
+        self._held = False
+        with _HELD_GUARD:
+            held = _HELD.get(self._key)
+            if held is None:
+                return
+            held[1] -= 1
+            if held[1] > 0:
+                return
+            del _HELD[self._key]
+            fd = held[0]
+            if fd is None:
+                return
+            try:  # removed while still held, so that a process waiting on this file finds it gone (see _take)
+                here, mine = os.stat(self.folder / LOCK_FILE), os.fstat(fd)
+                if (here.st_dev, here.st_ino) == (mine.st_dev, mine.st_ino):
+                    os.unlink(self.folder / LOCK_FILE)
+            except OSError:
+                pass
+            os.close(fd)
+
+    def __enter__(self) -> FolderLock:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def _lock_holder(fd: int) -> str:
+    """Who holds the lock of the file ``fd``, as its holder recorded it."""
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        info = json.loads(os.read(fd, 1 << 16).decode() or "{}")
+    except (OSError, ValueError):
+        info = {}
+    if not isinstance(info, dict) or "pid" not in info:
+        return "it has not recorded which yet"
+    return (f"pid {info.get('pid')} on host {info.get('host')}, since {info.get('since')}: "
+            f"{info.get('command') or 'a Python process'}")
 
 
 def check_out_folder(out, what: str = "output folder") -> Path:
@@ -254,7 +398,7 @@ def check_out_folder(out, what: str = "output folder") -> Path:
         raise ValueError(f"the {what} {str(folder)!r} exists and is not a folder")
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".write-probe.", dir=folder)
+        fd, probe = tempfile.mkstemp(prefix=f".write-probe{TEMP_MARK}", dir=folder)
         os.close(fd)
         os.unlink(probe)
     except OSError as err:

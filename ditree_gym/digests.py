@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import read_json_object, write_json
+from ditree_gym._io import check_out_folder, read_json_object, write_json
 from ditree_gym.numerics import platform_record
 from ditree_gym.study.catalogue import DEFAULT_ROOT, MANIFEST, POOLS
 
@@ -124,10 +124,42 @@ def write_table(entries: list[Entry], path: Path = TABLE) -> Path:
 
 
 def read_table(path: Path = TABLE) -> dict[str, Entry]:
+    """The table at ``path`` by entry key; a ValueError naming the file when it is missing or not one."""
     meta = read_json_object(Path(path), "digest table")
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: not a {FORMAT} table (format {meta.get('format')!r})")
-    return {e.key: e for e in (Entry(**d) for d in meta["entries"])}
+    entries = meta.get("entries")
+    fields = set(Entry.__dataclass_fields__)
+    if not isinstance(entries, list) or not all(isinstance(d, dict) and set(d) == fields for d in entries):
+        raise ValueError(f"{path}: damaged digest table (each of its entries must hold {', '.join(sorted(fields))}); "
+                         f"restore it from the repository")
+    return {e.key: e for e in (Entry(**d) for d in entries)}
+
+
+def check_request(plans: list[str], fusions: list[str], table: dict[str, Entry] | None, path: Path = TABLE) -> None:
+    """A ValueError naming what is wrong with a request of ``plans`` and ``fusions`` (scenario names), before
+    any is made: an unknown scenario, one without a committed factorial pool to fuse, a name given twice,
+    nothing at all, or, checking against ``table`` (None: writing one), an entry the table does not hold."""
+    if not plans and not fusions:
+        raise ValueError("nothing to check: --plans and --fusions are both empty (leave --plans out for every "
+                         "scenario, --fusions for the default pools)")
+    known = scenarios()
+    for flag, names in (("--plans", plans), ("--fusions", fusions)):
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise ValueError(f"{flag}: unknown scenario(s) {', '.join(unknown)}; known: {', '.join(known)}")
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise ValueError(f"{flag} names {', '.join(twice)} more than once")
+    pools = [n for n in fusions if not (POOL_ROOT / n).is_dir()]
+    if pools:
+        raise ValueError(f"--fusions: no committed factorial pool of {', '.join(pools)} under {POOL_ROOT}")
+    if table is not None:
+        absent = [f"{kind}:{n}" for kind, names in (("plan", plans), ("fusion", fusions)) for n in names
+                  if f"{kind}:{n}" not in table]
+        if absent:
+            raise ValueError(f"{path} holds no digest of {', '.join(absent)}: nothing to compare with (it holds "
+                             f"{', '.join(table)})")
 
 
 def compare(made: list[Entry], table: dict[str, Entry]) -> list[str]:
@@ -150,11 +182,28 @@ def main(argv=None) -> int:
     ap.add_argument("--fusions", nargs="*", default=list(FUSIONS), help="pools to fuse (default: %(default)s)")
     ap.add_argument("--table", type=Path, default=TABLE, help="the digest table to check or write (default: %(default)s)")
     args = ap.parse_args(argv)
-    made = make_all(args.plans, args.fusions, progress=True)
+    plans = scenarios() if args.plans is None else args.plans
+    # Everything is checked before the first plan is made (the whole table takes minutes).
+    try:
+        table = None if args.write else read_table(args.table)
+        check_request(plans, args.fusions, table, args.table)
+        if args.write:
+            subset = set(plans) != set(scenarios()) or set(args.fusions) != set(FUSIONS)
+            if subset and Path(args.table).resolve() == TABLE:
+                raise ValueError(f"--write with a subset of --plans or --fusions would replace {TABLE} (every "
+                                 f"scenario's plan and the fusions of {', '.join(FUSIONS)}) by fewer entries; write it "
+                                 f"whole, or give --table another file")
+            if Path(args.table).is_dir():
+                raise ValueError(f"--table {args.table} is a folder; name the table's file")
+            check_out_folder(Path(args.table).parent, "--table's folder")
+    except ValueError as err:
+        print(f"{ap.prog}: error: {err}", file=sys.stderr)
+        return 2
+    made = make_all(plans, args.fusions, progress=True)
     if args.write:
         print(write_table(made, args.table))
         return 0
-    bad = compare(made, read_table(args.table))
+    bad = compare(made, table)
     print(json.dumps({"machine": platform_record(), "checked": len(made), "differ": bad}, indent=1))
     return 1 if bad else 0
 

@@ -15,18 +15,26 @@ yields. A worker never needs to see the output folder, so a Ray cluster needs no
 and every backend writes the same bytes: the npz is encoded deterministically (fixed zip
 timestamps), so equal arrays give equal files and equal checksums, whatever the backend, the number
 of workers or the hour. A run stopped at any moment (Ctrl-C,
-SIGTERM, a killed worker or node) loses at most the jobs in flight; a rerun resumes.
+SIGTERM, a killed worker or node) loses at most the jobs in flight; a rerun resumes. A SIGTERM that
+nothing else handles stops a run as Ctrl-C does (the command line's handler does the same).
+
+One writer per output folder: :func:`run` locks it (:class:`~ditree_gym._io.FolderLock`, a lock
+the system releases when the process ends, however it ends) until its stream ends; a second
+driver on the folder (another study, benchmark or ``plan``) is refused, naming the process that
+holds it. One process may run several runs on one folder (the lock is re-entrant).
 
 Backends:
 
 * ``local``: in this process when ``workers == 1``; else a ``spawn`` process pool of ``workers``
   processes (at most :func:`max_workers`), SIGINT ignored in the workers so that the driver alone
-  decides to stop (and terminates them), one torch / OpenMP thread per worker. The jobs of a worker
-  that died (SIGKILL, out of memory) are run again in a fresh pool, at most :data:`POOL_RESTARTS`
-  times, then named in a :class:`RunnerError`.
+  decides to stop (and terminates them), one torch / OpenMP thread per worker; a worker whose
+  driver died (SIGKILL: nothing stopped it) exits within :data:`DRIVER_POLL_S` s. The jobs of a
+  worker that died (SIGKILL, out of memory) are run again in a fresh pool, at most
+  :data:`POOL_RESTARTS` times, then named in a :class:`RunnerError`.
 * ``ray``: Ray tasks (one CPU each) on a local instance of ``workers`` CPUs, or on the cluster at
   ``address`` (checked by :func:`check_ray` first: an address where no Ray answers fails within
-  seconds, not after many minutes). A task whose worker or node died is retried by Ray, at most
+  seconds, not after many minutes; ``"auto"`` is resolved to the address Ray would join and
+  checked alike). A task whose worker or node died is retried by Ray, at most
   :data:`RAY_RETRIES` times; a job still not done then is named in a :class:`RunnerError` after the
   others finished. Every node needs this package installed (the code travels as an installed
   package, the products as task results); nothing else is shared.
@@ -46,9 +54,10 @@ product is named in a warning and made again; a product of another identity is r
 (:class:`~ditree_gym.store.ProductClash`, before anything runs) with ``stale="refuse"`` (results:
 never overwrite another run's), or made again with ``stale="redo"`` (derived rows whose identity
 records their inputs). A caller with a stricter rule passes ``reuse=``. Before anything runs, every
-job's state is decided, the output folder is checked writable and the temporaries of killed writes
-are removed. The runner schedules; what a saved product is, and how it is written and read, is the
-store's (:mod:`ditree_gym.store`).
+job's state is decided, the output folder is locked and checked writable (the folder of every job
+to run, the progress log) and the temporaries of killed writes are removed (those alone: a user's
+own dot-files stay). The runner schedules; what a saved product is, and how it is written and read,
+is the store's (:mod:`ditree_gym.store`).
 
 Progress: a tqdm bar (``progress``: True, False, or None for "only on a terminal") and one line per
 finished job appended to ``<out>/progress.jsonl`` (time, key, wall seconds, worker, and what
@@ -60,23 +69,26 @@ and torch lazily), so every floor of the package can use it; it knows nothing of
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import json
 import os
+import pickle
 import signal
 import socket
 import sys
 import threading
 import time
 import warnings
+import weakref
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import NamedTuple
 
 from ditree_gym import store
-from ditree_gym._io import SIDECAR_SHA256, check_out_folder, content_sha256, json_safe, remove_temp_files
+from ditree_gym._io import SIDECAR_SHA256, FolderLock, check_out_folder, content_sha256, json_safe, remove_temp_files
 from ditree_gym.store import Encoded, ProductClash  # noqa: F401  (ProductClash: runner.ProductClash, as before the store)
 
 BACKENDS = ("local", "ray")
@@ -89,6 +101,8 @@ POOL_RESTARTS = 2
 RAY_RETRIES = 2
 #: The progress log in the output folder, one JSON line per finished job.
 PROGRESS_LOG = "progress.jsonl"
+#: How often (seconds) a local worker checks that its driver is alive; it exits when it is not.
+DRIVER_POLL_S = 0.5
 
 
 class RunnerError(ValueError):
@@ -255,11 +269,22 @@ def _ray_node() -> str | None:
         return None
 
 
-def _worker_init(sources: dict) -> None:
+def _worker_init(sources: dict, driver: int | None = None) -> None:
     # The driver alone handles Ctrl-C; one thread per worker (the workers are the parallelism).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _one_thread_env()
     _SOURCES.update(sources)
+    if driver is not None:
+        threading.Thread(target=_exit_with, args=(driver,), name="exit with the driver", daemon=True).start()
+
+
+def _exit_with(driver: int) -> None:
+    # A driver killed outright (SIGKILL, the out-of-memory killer) stops nobody: without this its workers
+    # planned on for nobody, then idled forever holding torch and the sampler. A poll, not Linux's
+    # PR_SET_PDEATHSIG, which fires when the thread that started the worker ends, not its process.
+    while os.getppid() == driver:
+        time.sleep(DRIVER_POLL_S)
+    os._exit(1)
 
 
 def _ray_execute(job: Job, sources: dict) -> tuple[Encoded, dict]:
@@ -316,7 +341,7 @@ def _run_local(jobs: list[Job], workers: int, sources: dict) -> Iterator[tuple[J
     left, deaths = list(jobs), 0
     while left:
         pool = ProcessPoolExecutor(min(workers, len(left)), mp_context=mp.get_context("spawn"),
-                                   initializer=_worker_init, initargs=(sources,))
+                                   initializer=_worker_init, initargs=(sources, os.getpid()))
         lost: list[Job] = []
         try:
             futures = {pool.submit(_execute, job): job for job in left}
@@ -389,25 +414,41 @@ def _grpc_answer(host: str, port: int, timeout: float) -> str | None:
     return f"it answered {head!r}, not as a gRPC server"
 
 
-def check_ray(address: str | None, timeout: float = 5.0) -> None:
+def check_ray(address: str | None, timeout: float = 5.0) -> str | None:
     """Ray importable and, with ``address``, a gRPC server there (as a Ray cluster is); else a RunnerError.
+    Returns the address to join (``"auto"`` resolved), or None: a local instance.
 
     Checked before anything runs, within a few times ``timeout`` s: ``ray.init`` keeps retrying an
     address where nothing answers for many minutes (20 tries of ~40 s each in Ray 2.x) before it
     fails, and retries one where another service listens without end (a socket that accepts but
     speaks no gRPC). With ``RAY_USE_TLS`` set the cluster expects a TLS handshake first: only that
-    something listens is checked then.
+    something listens is checked then. ``"auto"`` is resolved as Ray resolves it (the environment
+    variable ``RAY_ADDRESS``, else Ray's current-cluster file, which the last ``ray start`` on this
+    machine wrote, else a Ray process running here) and that address is checked; nothing found is an
+    error. Without an address, a set ``RAY_ADDRESS`` is refused: Ray would join that cluster, not start
+    the local instance asked for.
     """
     try:
         import ray.util
     except ImportError:
         raise RunnerError("the ray backend needs Ray: pip install 'ditree-gym[distributed]'") from None
-    if not address or address in ("auto", "local"):
-        return
+    if not address:
+        env = os.environ.get("RAY_ADDRESS")
+        if env and not ray.is_initialized():
+            raise RunnerError(f"the environment variable RAY_ADDRESS is set ({env!r}) but no Ray address was given: "
+                              f"give the address 'auto' (--address auto) to run on that cluster, or unset RAY_ADDRESS "
+                              f"to run on a local Ray instance")
+        return None
+    if address == "local" or (address == "auto" and ray.is_initialized()):  # the caller's session is used
+        return address
+    origin = ""
+    if address == "auto":
+        address, found_in = _auto_address()
+        origin = f" (the address 'auto' found it in {found_in})"
     host, sep, port = address.split("://", 1)[-1].rpartition(":")
     host = host.strip("[]")
     if not (sep and host and port.isdigit()):
-        raise RunnerError(f"bad Ray address {address!r}: expected host:port (or ray://host:port, auto)")
+        raise RunnerError(f"bad Ray address {address!r}{origin}: expected host:port (or ray://host:port, auto)")
     hosts = [host]
     if host in ("localhost", "127.0.0.1", "::1"):  # Ray itself connects to this node's address instead
         hosts.append(ray.util.get_node_ip_address())
@@ -421,15 +462,46 @@ def check_ray(address: str | None, timeout: float = 5.0) -> None:
             continue
         why = None if tls else _grpc_answer(h, int(port), timeout)
         if why is None:
-            return
+            return address
         other = other or (h, why)
     if other is not None:
-        raise RunnerError(f"no Ray cluster at {address!r}: something listens at {other[0]} port {port}, but {other[1]}; "
-                          f"a Ray cluster's address is its head node's GCS port (6379 unless `ray start --head --port` "
-                          f"set another; `ray status` prints it), or ray://host:port of its Ray Client server: fix "
-                          f"the address")
-    raise RunnerError(f"cannot reach the Ray cluster at {address!r}: nothing answers at {' or '.join(hosts)} "
+        raise RunnerError(f"no Ray cluster at {address!r}{origin}: something listens at {other[0]} port {port}, but "
+                          f"{other[1]}; a Ray cluster's address is its head node's GCS port (6379 unless `ray start "
+                          f"--head --port` set another; `ray status` prints it), or ray://host:port of its Ray Client "
+                          f"server: fix the address")
+    raise RunnerError(f"cannot reach the Ray cluster at {address!r}{origin}: nothing answers at {' or '.join(hosts)} "
                       f"port {port} ({reason}); start it (ray start --head) or fix the address")
+
+
+def _auto_address() -> tuple[str, str]:
+    """The cluster address ``ray.init(address="auto")`` would join, and where it was found; a RunnerError when none."""
+    env = os.environ.get("RAY_ADDRESS")
+    if env:
+        return env, "the environment variable RAY_ADDRESS"
+    try:  # where Ray keeps it (RAY_TMPDIR, TMPDIR or /tmp, then ray/ray_current_cluster)
+        from ray._common.utils import get_ray_address_file
+
+        current = Path(get_ray_address_file(None))
+    except (ImportError, AttributeError):
+        tmp = os.environ.get("RAY_TMPDIR") or os.environ.get("TMPDIR") or "/tmp"
+        current = Path(tmp) / "ray" / "ray_current_cluster"
+    try:
+        text = current.read_text().strip()
+    except OSError:
+        text = ""
+    if text:
+        return text, f"Ray's current-cluster file {current}, which the last `ray start` on this machine wrote"
+    try:
+        from ray._private.services import find_gcs_addresses
+
+        running = sorted(find_gcs_addresses())
+    except (ImportError, AttributeError):
+        running = []
+    if running:
+        return running[0], "a Ray process running on this machine"
+    raise RunnerError(f"the Ray address 'auto' finds no cluster: RAY_ADDRESS is not set, there is no current-cluster "
+                      f"file {current} and no Ray process runs on this machine; start one (ray start --head) or give "
+                      f"the cluster's address")
 
 
 def _run_ray(jobs: list[Job], workers: int, address: str | None,
@@ -445,9 +517,11 @@ def _run_ray(jobs: list[Job], workers: int, address: str | None,
         try:
             if address:
                 ray.init(address=address, log_to_driver=False)
-            else:
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            else:  # "local": never the cluster of RAY_ADDRESS or of a `ray start` here, which None would join
+                ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False)
         except Exception as err:  # Ray raises ConnectionError, RuntimeError, ... for an unreachable address
+            if not address:
+                raise RunnerError(f"cannot start a local Ray instance: {type(err).__name__}: {err}") from None
             raise RunnerError(f"cannot reach the Ray cluster at {address!r}: {type(err).__name__}: {err}") from None
         finally:
             # ray.init makes SIGTERM sys.exit(15); keep the caller's handler (the CLI's: stop like Ctrl-C).
@@ -498,7 +572,9 @@ def _check_key(key) -> None:
                           f"starting with a dot, got {key!r}")
 
 
-def check_settings(jobs: list[Job], workers, backend: str, address) -> None:
+def check_settings(jobs: list[Job], workers, backend: str, address) -> str | None:
+    """Every setting of a run checked, before anything runs (a RunnerError naming the first bad one); the
+    Ray address to join (:func:`check_ray`: ``"auto"`` resolved, None for a local instance)."""
     if backend not in BACKENDS:
         raise RunnerError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -519,8 +595,20 @@ def check_settings(jobs: list[Job], workers, backend: str, address) -> None:
         seen.add(job.key)
     for fn in {job.fn for job in jobs}:
         resolve(fn)  # a typo fails now, not in a worker after others ran
-    if backend == "ray":
-        check_ray(address)
+    joined = check_ray(address) if backend == "ray" else None
+    if backend == "ray" or workers > 1:  # sent to workers: a job that cannot be fails now, named
+        if backend == "ray":
+            from ray import cloudpickle as dumper
+        else:
+            dumper = pickle
+        for job in jobs:
+            try:
+                dumper.dumps(job)
+            except Exception as err:  # noqa: BLE001 - pickling raises PicklingError, TypeError, AttributeError, ...
+                raise RunnerError(f"job {job.key!r} ({job.fn}) cannot be sent to a worker process: its kwargs do not "
+                                  f"pickle ({type(err).__name__}: {err}); give it plain values (or run with one "
+                                  f"local worker, in this process)") from None
+    return joined
 
 
 def run(jobs: Iterable[Job], out, *, workers: int = 1, backend: str = "local", address: str | None = None,
@@ -538,28 +626,64 @@ def run(jobs: Iterable[Job], out, *, workers: int = 1, backend: str = "local", a
     ``log``: the progress log's name in ``out`` (None: none); ``describe(job, sidecar)``: fields
     added to its line and the bar.
 
-    Everything is checked when ``run`` is called, before any job runs (a bad setting, a clash, an
-    unreachable cluster raise then, with nothing written). Closing the iterator
-    (``break``, Ctrl-C in the loop) stops the workers: only the jobs in flight are lost. A job's
+    Everything is checked when ``run`` is called, before any job runs (a bad setting, a job that does
+    not pickle, a clash, an unreachable cluster, a folder another process writes, an unwritable job
+    folder or progress log raise then, with nothing written). ``out`` stays locked to this process
+    until the iterator ends or is closed. Closing the iterator (``break``, Ctrl-C in the loop, or
+    SIGTERM when nothing else handles it) stops the workers: only the jobs in flight are lost. A job's
     own exception is raised as itself (noted with the job's key) after stopping the others.
     """
     jobs = list(jobs)
     if stale not in ("refuse", "redo"):
         raise RunnerError(f"stale must be 'refuse' or 'redo', got {stale!r}")
-    check_settings(jobs, workers, backend, address)
+    address = check_settings(jobs, workers, backend, address)
     try:
         folder = check_out_folder(out).resolve()
-    except (ValueError, TypeError) as err:
+        lock = FolderLock(folder)
+    except (ValueError, TypeError) as err:  # FolderBusy included: it names the other writer
         raise RunnerError(str(err)) from None
-    for parent in sorted({(folder / job.key).parent for job in jobs}):
-        remove_temp_files(parent)  # one writer per folder at a time: a killed write's leftovers
-    rule = reuse if reuse is not None else (lambda stem, job: _saved_sidecar(stem, job, stale, exact))
-    before, todo = [], []
-    for job in jobs:
-        meta = rule(folder / job.key, job)
-        (todo.append(job) if meta is None else before.append(Done(job, meta, True)))
-    sources = _read_shared(shared)
-    return _stream(folder, before, todo, workers, backend, address, sources, progress, desc, log, describe)
+    try:
+        for parent in sorted({(folder / job.key).parent for job in jobs}):
+            remove_temp_files(parent)  # a killed write's leftovers (this run is the folder's one writer)
+        rule = reuse if reuse is not None else (lambda stem, job: _saved_sidecar(stem, job, stale, exact))
+        before, todo = [], []
+        for job in jobs:
+            meta = rule(folder / job.key, job)
+            (todo.append(job) if meta is None else before.append(Done(job, meta, True)))
+        sources = _read_shared(shared)
+        _check_writable(folder, todo, log)
+    except BaseException:
+        lock.release()
+        raise
+    stream = _stream(lock, folder, before, todo, workers, backend, address, sources, progress, desc, log, describe)
+    weakref.finalize(stream, lock.release)  # a stream dropped unstarted runs no finally of its own
+    return stream
+
+
+def _check_writable(folder: Path, todo: list[Job], log: str | None) -> None:
+    """Where the new jobs' products and the progress log go, writable (else a RunnerError naming it): found now,
+    not after the first job ran."""
+    first = {}  # each folder, and the first job written there
+    for job in todo:
+        first.setdefault((folder / job.key).parent, job.key)
+    for parent, key in first.items():
+        try:
+            check_out_folder(parent, f"folder of job {key!r}")
+        except (ValueError, TypeError) as err:
+            raise RunnerError(str(err)) from None
+    if not (log and todo):
+        return
+    path = folder / log
+    if path.is_dir():
+        raise RunnerError(f"the progress log {str(path)!r} is a folder: the runner appends a line to that file per "
+                          f"finished job; remove or rename the folder (or pass log=None)")
+    if path.exists() or path.is_symlink():  # one that is not there yet is made in the folder just checked
+        try:
+            with open(path, "a"):
+                pass
+        except OSError as err:
+            raise RunnerError(f"the progress log {str(path)!r} cannot be appended to ({err.strerror or err}); fix "
+                              f"it, remove it, or pass log=None") from None
 
 
 def _saved_sidecar(stem: Path, job: Job, stale: str, exact: int) -> dict | None:
@@ -567,12 +691,42 @@ def _saved_sidecar(stem: Path, job: Job, stale: str, exact: int) -> dict | None:
     return None if saved is None else saved.sidecar
 
 
-def _stream(folder, before, todo, workers, backend, address, sources, progress, desc, log, describe):
+def _stream(lock, folder, before, todo, workers, backend, address, sources, progress, desc, log, describe):
+    try:
+        yield from before
+        if todo:
+            with _sigterm_stops():
+                yield from _make(folder, before, todo, workers, backend, address, sources, progress, desc, log,
+                                 describe)
+    finally:
+        lock.release()
+
+
+@contextlib.contextmanager
+def _sigterm_stops():
+    """SIGTERM raises KeyboardInterrupt meanwhile, as the command line makes it: it stops the workers as
+    Ctrl-C does (its default ended this process at once and left them running). Only a SIGTERM nobody
+    handles (the default action), and only in the main thread, where Python handles signals."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL):
+        yield
+        return
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        if signal.getsignal(signal.SIGTERM) is stop:
+            with contextlib.suppress(ValueError):  # a stream closed from another thread: it stays
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _make(folder, before, todo, workers, backend, address, sources, progress, desc, log, describe):
     from tqdm.auto import tqdm
 
-    yield from before
-    if not todo:
-        return
     stream = (_run_ray(todo, workers, address, sources) if backend == "ray"
               else _run_local(todo, workers, sources))
     bar = tqdm(total=len(before) + len(todo), initial=len(before), desc=desc, unit="job",

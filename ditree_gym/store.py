@@ -22,7 +22,10 @@ strict JSON object; the npz's bytes are read once, hashed, compared with the rec
 the arrays are loaded from those same bytes (no pickles), their shapes compared with the recorded
 ones. The content checksum is checked: a sidecar edited after it was saved, or whose checksum entry
 is damaged (``null`` included), never counts as intact; one that records none (written before
-sidecars did) is accepted, and its owner vouches for its numbers only by recomputing them.
+sidecars did) is refused as unsealed, except by the one migration that seals such files after
+replaying their numbers (``ditree-gym seal``, :func:`seal`; it reads them with ``unsealed=True``).
+A checksum guards against accidental edits and mixed files, not against a forged number (anyone can
+recompute one): the numbers a table shows come from replayed arrays, which the owners rebuild.
 
 This module is the ground floor beside :mod:`ditree_gym._io`: it imports nothing else of the package.
 """
@@ -42,7 +45,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ditree_gym._io import SIDECAR_SHA256, content_check, json_safe, npz_bytes, read_json_object, write_pair
+from ditree_gym._io import (SIDECAR_SHA256, content_check, content_sha256, json_safe, npz_bytes, read_json_object,
+                            write_pair, write_text)
 
 #: The suffixes of a product's two files, which :meth:`Stem.of` drops.
 SUFFIXES = (".npz", ".json")
@@ -50,6 +54,12 @@ SUFFIXES = (".npz", ".json")
 
 class StoreError(ValueError):
     """A saved product that is missing, damaged, or whose arrays are not its own (the message names the file)."""
+
+
+class Unsealed(StoreError):
+    """A product whose sidecar records no content checksum (written before sidecars did, or with its
+    checksum removed): not damaged, but unvouched for. :func:`reuse` raises it rather than making
+    the product again over it (it may be someone's older result): ``ditree-gym seal`` replays and seals it."""
 
 
 class ProductClash(ValueError):
@@ -214,8 +224,9 @@ class Saved:
     file recorded them, and the owner's keys; None: JSON-only or bare); ``arrays``: name -> array as
     stored, dtype and shape included (None: JSON-only); ``sha256``: hex SHA-256 of the npz's bytes
     that were read (what a derived product records as its input; None: JSON-only); ``content``: the
-    sidecar's content checksum, True (it holds), None (none recorded: an older file) or False (edited
-    or damaged; :func:`reuse` never returns such a product, :meth:`check_content` raises for it).
+    sidecar's content checksum, True (it holds), None (none recorded: a bare npz, or an unsealed file
+    read by the migration with ``unsealed=True``) or False (edited or damaged; :func:`reuse` never
+    returns such a product, :meth:`check_content` raises for it).
     """
 
     stem: Stem
@@ -226,8 +237,8 @@ class Saved:
     content: bool | None
 
     def check_content(self, error: type[ValueError] = StoreError) -> bool:
-        """True when the sidecar's content checksum holds, False when it records none (written before
-        sidecars did: only numbers its owner recomputes are vouched for); ``error`` naming the sidecar
+        """True when the sidecar's content checksum holds, False when it records none (an unsealed file
+        read by the migration: only numbers its owner recomputes are vouched for); ``error`` naming the sidecar
         when it was edited after it was saved. Owners call it after their own checks of the numbers,
         whose messages say more."""
         if self.content is False:
@@ -284,16 +295,20 @@ def _npz_arrays(data: bytes, npz: Path, error: type[ValueError]) -> dict:
         raise error(f"{npz}: damaged array file, not a readable npz ({type(err).__name__}: {err})") from None
 
 
-def read(stem, what: str = "product", error: type[ValueError] = StoreError, *, bare: bool = False) -> Saved:
+def read(stem, what: str = "product", error: type[ValueError] = StoreError, *, bare: bool = False,
+         unsealed: bool = False) -> Saved:
     """The product saved at ``stem`` (a stem or either file), verified by the load rule (module
     docstring); ``error`` naming the file when it is missing, damaged or mixed.
 
-    Refused: no sidecar (beside an npz: an interrupted save, the sidecar is written last), a sidecar
+    Refused (``error``; :class:`Unsealed` for an unsealed one when ``error`` is the default): no
+    sidecar (beside an npz: an interrupted save, the sidecar is written last), a sidecar
     that is not a strict JSON object or whose arrays record is malformed, recorded arrays that are
     missing, unreadable, of another SHA-256 or other shapes. An edited sidecar is not refused here
     but reported (:attr:`Saved.content`), so that its owner names a number it contradicts first.
     ``bare``: an npz without a sidecar (or whose sidecar records none) is a product too, its arrays
-    unverified (a pool trajectory written by hand).
+    unverified (a pool trajectory written by hand). A sidecar without a content checksum (an
+    unsealed file, written before sidecars recorded one) is refused unless ``unsealed`` (the
+    migration that seals it, :func:`seal`, after its owner has replayed its numbers).
     """
     stem = Stem.of(stem)
     npz, js = stem.npz, stem.json
@@ -306,6 +321,11 @@ def read(stem, what: str = "product", error: type[ValueError] = StoreError, *, b
     elif not bare:
         raise error(f"{npz} has no {js.name} beside it: an interrupted save (the sidecar is written last)")
     content = None if sidecar is None else content_check(sidecar)
+    if content is None and sidecar is not None and not unsealed:
+        raise (Unsealed if error is StoreError else error)(f"{js}: an unsealed {what} (its sidecar records no content checksum: written before sidecars "
+                    f"did, or its checksum entry was removed): its numbers are not vouched for; if it is your own "
+                    f"older result, `ditree-gym seal {stem.parent}` replays and seals it, else remove both files "
+                    f"to make it again")
     if record is None and not (bare and npz.is_file()):
         return Saved(stem, sidecar, None, None, None, content)
     try:
@@ -325,11 +345,26 @@ def read(stem, what: str = "product", error: type[ValueError] = StoreError, *, b
     return Saved(stem, sidecar, record, arrays, sha, content)
 
 
+def seal(saved: Saved) -> Path:
+    """Write the content checksum of an unsealed sidecar (read with ``unsealed=True``), its content
+    otherwise unchanged and its npz untouched; returns the sidecar's path. The migration's last step:
+    its caller has replayed the product's numbers first (``ditree-gym seal``). Atomic: a reader sees
+    the unsealed or the sealed sidecar, never half of one."""
+    if saved.sidecar is None or saved.content is not None:
+        raise StoreError(f"{saved.stem.json}: only an unsealed sidecar is sealed (it "
+                         f"{'is missing' if saved.sidecar is None else 'records a content checksum already'})")
+    meta = dict(saved.sidecar)
+    meta[SIDECAR_SHA256] = content_sha256(meta)
+    write_text(saved.stem.json, json.dumps(meta, indent=2, allow_nan=False) + "\n")
+    return saved.stem.json
+
+
 def reuse(stem, identity: dict, *, stale: str = "refuse", exact: int = 0, what: str = "product") -> Saved | None:
     """The product saved at ``stem`` when it may stand for the one ``identity`` describes; else None (make it).
 
     The one reuse rule. Nothing there: None. Damaged (:func:`read` refuses it) or edited after it was
-    saved: named in a warning, None (it is made again). Intact but of another identity
+    saved: named in a warning, None (it is made again). Unsealed (no content checksum): an
+    :class:`Unsealed` error, before anything is made over it. Intact but of another identity
     (:func:`mismatch` with ``exact``): a :class:`ProductClash` with ``stale="refuse"`` (results:
     never overwrite another run's), None with ``stale="redo"`` (derived rows whose identity records
     their inputs). Otherwise the verified pair (:class:`Saved`), for its owner's ``from_saved``.
@@ -339,6 +374,8 @@ def reuse(stem, identity: dict, *, stale: str = "refuse", exact: int = 0, what: 
         return None
     try:
         saved = read(stem, what)
+    except Unsealed:
+        raise
     except StoreError as err:
         warnings.warn(f"{err}; it will be made again", stacklevel=2)
         return None
@@ -356,4 +393,4 @@ def reuse(stem, identity: dict, *, stale: str = "refuse", exact: int = 0, what: 
 
 
 __all__ = ["ProductClash", "Saved", "Stem", "StoreError", "describe", "encode", "mismatch", "plain", "read",
-           "read_json", "reuse", "write", "write_encoded"]
+           "read_json", "reuse", "seal", "Unsealed", "write", "write_encoded"]

@@ -1,4 +1,6 @@
 import os
+import socket
+import threading
 
 # Offscreen rendering on headless machines (CI has no display).
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -53,3 +55,28 @@ def counting_factory(calls):
 
     factory.name = "uniform"
     return factory
+
+
+class SilentServer:
+    """A TCP server on 127.0.0.1 that accepts connections and never says a word (a dead Ray endpoint):
+    ``with SilentServer() as port``."""
+
+    def __enter__(self):
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(16)
+        self.conns = []
+        threading.Thread(target=self._accept, daemon=True).start()
+        return self.sock.getsockname()[1]
+
+    def _accept(self):
+        try:
+            while True:
+                self.conns.append(self.sock.accept()[0])
+        except OSError:
+            pass
+
+    def __exit__(self, *exc):
+        self.sock.close()
+        for c in self.conns:
+            c.close()

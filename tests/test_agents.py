@@ -134,7 +134,7 @@ def test_a_pool_saves_each_candidate_and_resumes(tmp_path):
     assert len(calls) == 1  # only the missing candidate was planned
     for a, b in zip(pool.candidates, again.candidates):
         assert np.array_equal(a.actions, b.actions) and np.array_equal(a.tree_xy, b.tree_xy)
-    loaded = PoolResult.load(folder)
+    loaded = PoolResult.load(folder, scenario=TINY)  # each candidate replayed: a custom maze's needs its map
     assert [c.label for c in loaded.candidates] == [c.label for c in pool.candidates] and loaded.agent == "seed-only"
     calls.clear()
     # The whole folder is checked before anything is planned: every clashing candidate is named.

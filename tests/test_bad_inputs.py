@@ -8,16 +8,22 @@ damage a copy of the shipped artifact, never the artifact itself.
 
 import json
 import shutil
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
 
 from conftest import SMALL_MAP
+from ditree_gym import digests
+from ditree_gym._io import content_sha256
+from ditree_gym.cli import main
 from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
 from ditree_gym.envs.dynamics import ant_layout
 from ditree_gym.envs.maze import MazeError, MazeMap
-from ditree_gym.envs.scenarios import make_scenario
+from ditree_gym.envs.scenarios import get_scenario, make_scenario
 from ditree_gym.hybrid import HybridResult, PoolError, PoolTrajectory, load_trajectories, save_pool
 from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, MAZE_SCALE, SUCCESS_RADIUS
 from ditree_gym.sampler import FlowProposer, FlowSampler, SamplerLoadError
@@ -298,7 +304,8 @@ def test_a_damaged_candidate_sidecar_names_the_file(tmp_path, edit):
 
 def test_a_planner_sidecar_with_params_still_loads(tmp_path):
     side = _saved_candidate(tmp_path)
-    _edit_json(side, lambda m: {"success": True, "params": {"seed": 42}, "arrays": "a.npz"})
+    planner = {"success": True, "params": {"seed": 42}, "arrays": "a.npz"}
+    _edit_json(side, lambda m: dict(planner, sidecar_sha256=content_sha256(planner)))  # sealed, as every saved one is
     cand = PoolTrajectory.load(tmp_path / "a")
     assert cand.meta == {"params": {"seed": 42}} and cand.label == "a" and cand.success is True
 
@@ -328,3 +335,204 @@ def test_load_trajectories_names_a_damaged_index(tmp_path):
     (tmp_path / "study" / "summary.json").write_text(json.dumps({"results": [{"label": None}]}))
     with pytest.raises(PoolError, match=r"summary\.json"):
         load_trajectories(tmp_path / "study")
+
+
+# ===== issue 30 (helper C): command-line and API bad inputs =======================================
+# Each test fails on commit 81c6f11 for the reason its docstring's "before" names.
+
+RESULTS = Path(__file__).resolve().parent.parent / "results" / "study"
+
+
+def _study(tmp_path, fused: bool = True) -> Path:
+    """A study folder holding the committed Shapes2 factorial pool (with its fused results, or without)."""
+    root = tmp_path / "study"
+    (root / "factorial").mkdir(parents=True)
+    shutil.copy(RESULTS / "factorial" / "study.json", root / "factorial" / "study.json")
+    shutil.copytree(RESULTS / "factorial" / "Shapes2", root / "factorial" / "Shapes2",
+                    ignore=None if fused else shutil.ignore_patterns("hgraph*"))
+    return root
+
+
+def _snapshot(folder: Path) -> dict:
+    return {p.relative_to(folder): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_w8_study_from_with_out_writes_tables_and_fusions_only_under_out(tmp_path, capsys, monkeypatch, fused):
+    """Before: --out was ignored; DIR/tables was rewritten (a one-row Table I) and a re-fused pool saved in DIR."""
+    import ditree_gym.hybrid
+
+    root, out = _study(tmp_path, fused), tmp_path / "out"
+    before = _snapshot(root)
+    # Fusing a pool takes 15-25 CPU-seconds: the committed fused result stands in for it.
+    monkeypatch.setattr(ditree_gym.hybrid, "hybridize", lambda cands, scenario, *a, **k: HybridResult.load(
+        RESULTS / "factorial" / "Shapes2" / "hgraph", scenario=scenario))
+    code = main(["study", "factorial", "--from", str(root), "--out", str(out), "--scenarios", "Shapes2",
+                 "--no-progress"])
+    assert code == 0
+    assert _snapshot(root) == before  # DIR is only read
+    rows = (out / "tables" / "table1_factorial.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[1].startswith("Shapes2,")
+    refused = out / "fused" / "factorial" / "Shapes2" / "hgraph.json"
+    err = capsys.readouterr().err
+    assert f"tables written to {out / 'tables'}" in err
+    if fused:  # the committed fused results are reused from DIR, nothing fused again
+        assert not refused.exists() and "none written" in err
+    else:
+        assert refused.is_file() and f"saved under {out / 'fused'}" in err
+
+
+def test_w8_study_from_a_subset_without_out_is_refused(tmp_path, capsys):
+    """Before: exit 0, DIR/tables/table1_factorial.csv replaced by the subset's one row."""
+    root = _study(tmp_path)
+    before = _snapshot(root)
+    assert main(["study", "factorial", "--from", str(root), "--scenarios", "Shapes2", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--scenarios Shapes2" in err and "pass --out" in err and str(root / "tables") in err
+    assert _snapshot(root) == before
+
+
+def test_planning_a_subset_into_the_committed_study_is_refused_before_planning(capsys, monkeypatch):
+    """Before: `study factorial --scenarios Shapes2` planned into results/study, then replaced its 15-row tables by one."""
+    from ditree_gym import study
+
+    monkeypatch.setattr(study, "plan_study", lambda *a, **k: pytest.fail("planned"))
+    tables = RESULTS / "tables" / "table1_factorial.csv"
+    stamp = tables.stat().st_mtime_ns
+    assert main(["study", "factorial", "--scenarios", "Shapes2", "--iterations", "2", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "plans into the committed study" in err and "pass --out" in err
+    assert tables.stat().st_mtime_ns == stamp
+
+
+def test_w8_study_from_into_the_committed_study_folder_is_refused(tmp_path, capsys):
+    """Before: --out was ignored (DIR/tables written); as honoured, it would replace the committed tables."""
+    root = _study(tmp_path)
+    tables = RESULTS / "tables" / "table1_factorial.csv"
+    stamp = tables.stat().st_mtime_ns
+    assert main(["study", "factorial", "--from", str(root), "--out", str(RESULTS), "--scenarios", "Shapes2"]) == 2
+    assert "is a study folder of its own" in capsys.readouterr().err
+    assert tables.stat().st_mtime_ns == stamp and not (root / "tables").exists()
+
+
+def test_video_takes_no_progress_as_documented(tmp_path, monkeypatch):
+    """Before: "unrecognized arguments: --no-progress", though the README documents it for `video`."""
+    import ditree_gym.render
+
+    seen = {}
+
+    def write_video(path, frames, *args, progress=None, **kwargs):
+        seen["progress"] = progress  # the frames are not rendered: only what reaches the writer matters
+
+    monkeypatch.setattr(ditree_gym.render, "write_video", write_video)
+    stem = RESULTS / "factorial" / "Shapes2" / "seed42-dgb0.85-rs1"  # only read: the video goes to --out
+    assert main(["video", str(stem), "--out", str(tmp_path / "v.mp4"), "--no-progress"]) == 0
+    assert seen == {"progress": False}
+
+
+def test_video_of_a_custom_scenario_says_it_cannot_be_drawn(tmp_path, capsys):
+    """Before: "unknown scenario 'Custom-...' Known: ...", as if the name were a typo."""
+    from ditree_gym.agents import make_agent
+
+    custom = make_scenario(SMALL_MAP, (1, 1), (3, 1))
+    make_agent("baseline", proposer="uniform", progress=False).plan(custom, iterations=8, out=tmp_path / "runs")
+    stem = tmp_path / "runs" / custom.name / "seed42-dgb0.85-rs1"
+    assert main(["video", str(stem), "--out", str(tmp_path / "v.mp4")]) == 2
+    err = capsys.readouterr().err
+    assert "not one of the benchmark scenarios" in err and "does not store its map" in err and "write_plan_video" in err
+    assert not (tmp_path / "v.mp4").exists()
+
+
+def _no_drive(monkeypatch):
+    import ditree_gym.envs.dynamics
+
+    def drive(*args, **kwargs):
+        raise AssertionError("rollout drove before its arguments were checked")
+
+    monkeypatch.setattr(ditree_gym.envs.dynamics, "smooth_random_actions", drive)
+
+
+def test_rollout_negative_seed_names_the_flag(tmp_path, capsys, monkeypatch):
+    """Before: "expected non-negative integer" (numpy's words, no flag named)."""
+    _no_drive(monkeypatch)
+    assert main(["rollout", "--policy", "random", "--steps", "5", "--seed", "-1", "--out", str(tmp_path)]) == 2
+    assert "--seed must be a non-negative integer, got -1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("where", ["a file", "a file's child", "a folder at a video"])
+def test_rollout_out_that_cannot_be_written_is_refused_before_the_drive(tmp_path, capsys, monkeypatch, where):
+    """Before: the drive and the replay ran, then a raw FileExistsError / NotADirectoryError traceback."""
+    _no_drive(monkeypatch)
+    (tmp_path / "file").write_text("x")
+    out = {"a file": tmp_path / "file", "a file's child": tmp_path / "file" / "sub",
+           "a folder at a video": tmp_path / "ro"}
+    (tmp_path / "ro" / "rollout_top.mp4").mkdir(parents=True)
+    assert main(["rollout", "--policy", "random", "--steps", "5", "--out", str(out[where]), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and str(out[where]) in err
+
+
+def test_plan_refuses_a_folder_where_a_figure_or_video_goes_before_planning(tmp_path, capsys):
+    """Before: the run was planned and saved, then a raw IsADirectoryError traceback at its figure."""
+    (tmp_path / "Shapes2" / "seed42-dgb0.85-rs1.png").mkdir(parents=True)
+    code = main(["plan", "--scenario", "Shapes2", "--agent", "baseline", "--iterations", "8", "--proposer", "uniform",
+                 "--out", str(tmp_path), "--no-progress"])
+    assert code == 2
+    assert "seed42-dgb0.85-rs1.png" in capsys.readouterr().err
+    assert not list(tmp_path.rglob("*.npz"))  # nothing planned
+
+
+@pytest.fixture
+def no_digest_made(monkeypatch):
+    def made(*args, **kwargs):
+        raise AssertionError("a digest was made before the request was checked")
+
+    monkeypatch.setattr(digests, "make_plan", made)
+    monkeypatch.setattr(digests, "make_fusion", made)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--plans", "Shapes2", "--fusions", "--table", "{tmp}/missing.json"], "no such digest table"),
+    (["--plans", "Shapes2", "--fusions", "--table", "{tmp}/damaged.json"], "damaged digest table"),
+    (["--plans", "Nowhere", "--fusions"], "--plans: unknown scenario"),
+    (["--plans", "--fusions", "Nowhere"], "--fusions: unknown scenario"),
+    (["--plans", "--fusions"], "nothing to check"),
+    (["--plans", "--fusions", "Shapes"], "holds no digest of fusion:Shapes"),
+    (["--write", "--plans", "Shapes2", "--fusions"], "would replace"),
+])
+def test_digests_bad_requests_are_refused_before_anything_is_made(tmp_path, capsys, no_digest_made, argv, message):
+    """Before: raw tracebacks (a missing table's after every plan was made); nothing at all checked 0 and passed."""
+    damaged = json.loads(digests.TABLE.read_text())
+    damaged["entries"][0].pop("sha256")
+    (tmp_path / "damaged.json").write_text(json.dumps(damaged))
+    assert digests.main([a.format(tmp=tmp_path) for a in argv]) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"size": 0}, "size must be a positive integer"), ({"size": -3}, "size must be a positive integer"),
+    ({"size": 2.5}, "size must be a positive integer"), ({"resolution": 0.0}, "resolution must be a positive"),
+    ({"resolution": float("nan")}, "resolution must be a positive"), ({"resolution": -0.5}, "resolution must be"),
+    ({"xy": [float("nan"), 0.0]}, "xy must be finite"), ({"xy": [[0.0, float("inf")]]}, "xy must be finite"),
+    ({"xy": [0.0, 1.0, 2.0, 3.0]}, r"xy must have shape \(2,\) or \(N, 2\)"),
+    ({"yaw": float("nan")}, "yaw must be finite"),
+])
+def test_local_map_bad_arguments_are_refused(kwargs, match):
+    """Before: an empty, all-wall or one-cell-repeated map, returned silently."""
+    maze = get_scenario("Shapes2").maze
+    xy = kwargs.pop("xy", [0.0, 0.0])
+    with pytest.raises(ValueError, match=rf"^local_map {match}"):
+        maze.local_map(xy, **kwargs)
+    assert maze.local_map([0.0, 0.0], 0.3).shape == (20, 20)  # good arguments still work
+
+
+def test_evaluating_an_agent_in_another_scenario_is_refused():
+    """Before: a Shapes2 plan played in Narrow, silently (mean reward 0, as if the planner had failed there)."""
+    from ditree_gym.agents import make_agent
+
+    agent = make_agent("baseline", proposer="uniform", progress=False)
+    agent.plan("Shapes2", iterations=8)
+    noisy = Monitor(gym.make("DiTreeAntMaze-Shapes2", position_noise=0.8, max_episode_steps=5))
+    evaluate_policy(agent, noisy, n_eval_episodes=1)  # its own goal, moved by noise: played
+    with pytest.raises(ValueError, match=r"planned for the goal of Shapes2.*desired_goal.*another scenario"):
+        evaluate_policy(agent, Monitor(gym.make("DiTreeAntMaze-Narrow", max_episode_steps=5)), n_eval_episodes=1)

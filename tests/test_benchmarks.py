@@ -1,13 +1,15 @@
 """The benchmarks' own logic (:mod:`ditree_gym.bench`; benchmarks/*.py are thin scripts over it):
 the peers benchmark's per-planner seeds, its clock, its compact resumable runs."""
 
+import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 from conftest import SMALL_MAP
 
-from ditree_gym._io import SIDECAR_SHA256
+from ditree_gym import store
+from ditree_gym._io import SIDECAR_SHA256, content_sha256
 from ditree_gym.bench import ompl_steps, peer_pools, peers
 from ditree_gym.envs.scenarios import make_scenario
 from ditree_gym.planners import Budget, KinodynamicRRT, UniformControlProposer
@@ -113,9 +115,12 @@ def test_peer_pools_fuse_committed_runs_and_reuse_a_row_only_while_it_is_current
     assert peer_pools.main(args) == 0  # current: read back, not fused again
     capsys.readouterr()
     older = json.loads(saved.read_text())
-    older.pop(SIDECAR_SHA256)  # written as the committed rows were, before sidecars had a checksum
-    older["format"] = peer_pools.ROW_FORMAT - 1  # a row written before a field was added is made again
+    older.pop(SIDECAR_SHA256)  # written as the committed rows were, before sidecars had a checksum: unsealed
     saved.write_text(json.dumps(older))
+    with pytest.raises(store.Unsealed, match=r"ditree-gym seal"):  # refused, not made again over it
+        peer_pools.main(args)
+    older["format"] = peer_pools.ROW_FORMAT - 1  # a (sealed) row written before a field was added is made again
+    saved.write_text(json.dumps(dict(older, **{SIDECAR_SHA256: content_sha256(older)})))
     with pytest.raises(AssertionError, match="fused again"):
         peer_pools.main(args)
     with pytest.raises(SystemExit):  # no peers benchmark there: a clear error, not a traceback
@@ -205,3 +210,99 @@ def test_bad_unseen_settings_are_named_before_anything_runs(tmp_path, capsys):
             peers.main(["--planners", "rrt", "--out", str(tmp_path / "p"), *args])
         assert message in capsys.readouterr().err
     assert not (tmp_path / "p").exists()
+
+
+# ----- issue 30 (helper B): speed rows vouched for by a replan; settings named before any work -----
+
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def _script(name: str):
+    """``benchmarks/<name>.py`` as a module, so that its ``main`` runs in this process."""
+    spec = importlib.util.spec_from_file_location(f"benchmark_script_{name}", BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_speed_row_records_its_actions_digest_and_verify_replans_it(tmp_path, capsys):
+    """W7: a speed row stores no arrays; it records its actions' digest, and ``--verify`` replans it to
+    where its clock stopped it, so that an edited number is caught whether or not a checksum is left."""
+    from ditree_gym.bench import speed
+
+    out = tmp_path / "speed"
+    select = ["--arms", "rev2", "--scenarios", "Narrow", "--seeds", "42", "--unseen", "0", "--budget", "1",
+              "--out", str(out)]
+    assert speed.main(["--compare", *select]) == 0  # 1 CPU-s: stopped by its clock, an edge in flight
+    path = out / "runs" / "rev2" / "Narrow" / "seed42.json"
+    saved = json.loads(path.read_text())
+    row = saved["row"]
+    assert len(row["actions_sha256"]) == 64 and int(row["actions_sha256"], 16) >= 0
+    capsys.readouterr()
+
+    def verify_edited(checksum: bool, **edits) -> str:
+        edited = json.loads(json.dumps(saved))
+        edited["row"].update(edits)
+        if not checksum:
+            edited.pop(SIDECAR_SHA256)
+        path.write_text(json.dumps(edited))
+        assert speed.main(["--verify", "1", *select]) == 1
+        return capsys.readouterr().out
+
+    # The issue's edit: a short solved path found at once. Refused on its face, before any replan.
+    assert "edited after it was saved" in verify_edited(True, length=5.0)
+    assert "a solved run's TTS 0.0 is not within" in verify_edited(False, success=True, tts_cpu=0.0, length=5.0)
+    # A plausible length alone: the replan gives every other field again (its digest included), not this one.
+    text = verify_edited(False, length=5.0)
+    failure = next(line for line in text.splitlines() if line.startswith("FAIL runs/rev2/Narrow/seed42"))
+    assert f"the replan differs: length 5.0 in the row, {row['length']!r} replanned; no content checksum" in failure
+    assert "1 rows replanned" in text and "1 failed" in text
+
+
+def test_the_numerics_benchmark_refuses_a_run_without_timings(tmp_path, capsys):
+    """W9: ``--repeats 0`` made a table of NaN timings, exit 0, by default in the committed results/."""
+    numerics = _script("numerics")
+    out = tmp_path / "numerics"
+    with pytest.raises(SystemExit) as exc:
+        numerics.main(["--repeats", "0", "--scenarios", "Narrow", "--iterations", "1", "--out", str(out)])
+    assert exc.value.code == 2 and "argument --repeats: must be an integer of at least 1" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(SystemExit):
+        numerics.main(["--help"])
+    assert "(default: runs/benchmarks/numerics;" in capsys.readouterr().out  # results/numerics only when named
+
+
+@pytest.mark.parametrize("script, args, message", [
+    ("planner", ["--workers", "{many}", "--scenarios", "Narrow", "--seeds", "42", "--out", "{out}"],
+     "--workers {many}: workers={many} is more than this machine's"),
+    ("planner", ["--scenarios", "Narrow", "--seeds", "42", "--out", "{file}"],
+     "--out {file}: the output folder '{file}' exists and is not a folder"),
+    ("planner", ["--scenarios", "Nope", "--out", "{out}"], "--scenarios: unknown scenario 'Nope'"),
+    ("equal_compute", ["--study", "{study}", "--scenarios", "Narrow", "--workers", "{many}", "--out", "{out}"],
+     "--workers {many}: workers={many} is more than this machine's"),
+    ("equal_compute", ["--study", "{study}", "--scenarios", "Narrow", "--out", "{file}"],
+     "--out {file}: the output folder '{file}' exists and is not a folder"),
+    ("speed", ["--compare", "--scenarios", "Nope", "--seeds", "42", "--out", "{out}"],
+     "--scenarios: unknown scenario 'Nope'"),
+    ("speed", ["--compare", "--scenarios", "Narrow", "--seeds", "42", "--budget", "-1", "--out", "{out}"],
+     "--budget must be a positive number of CPU seconds, got -1.0"),
+    ("speed", ["--compare", "--scenarios", "Narrow", "--seeds", "42", "--dgb", "2", "--out", "{out}"],
+     "--dgb must be a number in [0, 1], got 2.0"),
+    ("hybrid", ["--pools", "{out}", "--out", "{out}"], "--pools: no such folder {out}"),
+    ("memory", ["--rs", "2", "--iterations", "5"], "--rs must be a number in [0, 1], got 2.0"),
+], ids=["planner-workers", "planner-out-file", "planner-scenario", "equal-compute-workers", "equal-compute-out-file",
+        "speed-scenario", "speed-budget", "speed-dgb", "hybrid-pools", "memory-rs"])
+def test_a_benchmarks_bad_setting_is_named_before_any_work(tmp_path, capsys, script, args, message):
+    """The issue's unclear cases: each a usage error naming the flag (exit 2), not a traceback from
+    the runner or from inside the first job, and nothing written."""
+    from ditree_gym import runner
+    from ditree_gym.bench import equal_compute, speed
+
+    (tmp_path / "file").write_text("not a folder")
+    fill = {"many": str(runner.max_workers() + 1), "out": str(tmp_path / "out"), "file": str(tmp_path / "file"),
+            "study": str(Path(__file__).resolve().parent.parent / "results" / "study")}
+    main = {"speed": speed.main, "equal_compute": equal_compute.main}.get(script) or _script(script).main
+    with pytest.raises(SystemExit) as exc:
+        main([a.format(**fill) for a in args])
+    assert exc.value.code == 2 and message.format(**fill) in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

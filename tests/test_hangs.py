@@ -16,7 +16,6 @@ import http.server
 import importlib.util
 import json
 import os
-import socket
 import subprocess
 import sys
 import textwrap
@@ -26,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SilentServer
 
 from ditree_gym.study import StudyError, plan_study
 from ditree_gym import runner
@@ -39,29 +39,6 @@ def files_under(root: Path) -> list[Path]:
 
 
 # ----- W4: a Ray address where no Ray cluster is --------------------------------------------------
-
-class _Silent:
-    """A TCP server on 127.0.0.1 that accepts connections and never says a word."""
-
-    def __enter__(self):
-        self.sock = socket.socket()
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.listen(16)
-        self.conns = []
-        threading.Thread(target=self._accept, daemon=True).start()
-        return self.sock.getsockname()[1]
-
-    def _accept(self):
-        try:
-            while True:
-                self.conns.append(self.sock.accept()[0])
-        except OSError:
-            pass
-
-    def __exit__(self, *exc):
-        self.sock.close()
-        for c in self.conns:
-            c.close()
 
 
 class _Http:
@@ -93,7 +70,7 @@ def no_ray_init(monkeypatch):
 
 
 @NO_RAY
-@pytest.mark.parametrize("service", [_Silent, _Http], ids=["silent-socket", "http-server"])
+@pytest.mark.parametrize("service", [SilentServer, _Http], ids=["silent-socket", "http-server"])
 def test_a_non_ray_service_at_the_address_is_refused_fast_before_anything_is_written(tmp_path, service, no_ray_init):
     with service() as port:
         address = f"127.0.0.1:{port}"
@@ -174,17 +151,16 @@ def test_workers_beyond_the_cpus_or_below_one_are_refused_before_anything_is_wri
 
 # ----- video --out and failed compact results ------------------------------------------------------------------
 
-def _plan_result(success=False, n=6):
-    from ditree_gym.envs.dynamics import AntDynamics, snapshot_xy
+def _plan_result(n=6):
+    """A failed run of ``n - 1`` zero torques in Narrow: its states are its actions' replay, as a saved run's must be."""
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.planners.results import PlanResult
+    from ditree_gym.robots import robot_spec
 
     scenario = get_scenario("Narrow")
-    dyn = AntDynamics()
-    snaps = np.stack([dyn.initial_snapshot(scenario.start_xy + [0.25 * i, 0.0]) for i in range(n)])
-    xy = snapshot_xy(snaps)
-    return PlanResult(success=success, status="iterations", snapshots=snaps, actions=np.zeros((n - 1, 8)),
-                      length=float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()), wall_time=0.1,
+    rep = robot_spec(None).build(scenario).replay(np.zeros((n - 1, 8)))
+    return PlanResult(success=False, status="iterations", snapshots=rep.snapshots, actions=np.zeros((n - 1, 8)),
+                      length=rep.length, wall_time=0.1,
                       time_to_solution=None, iterations=1, tree_size=1, time_breakdown={},
                       params={"scenario": "Narrow", "agent": "test", "seed": 1, "dgb": 0.5, "rs": 1,
                               "problem": scenario.identity()})

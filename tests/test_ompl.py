@@ -12,13 +12,18 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from ditree_gym._io import SIDECAR_SHA256, content_sha256
 from ditree_gym.envs.dynamics import AntDynamics, smooth_random_actions
 from ditree_gym.envs.planning import replay
-from ditree_gym.envs.scenarios import make_scenario
+from ditree_gym.envs.scenarios import get_scenario, make_scenario
 from ditree_gym.envs.validity import StateValidity
 from ditree_gym.agents import AGENTS, make_agent
+from ditree_gym.agents import registry
 from ditree_gym.agents.ompl import OMPL_AGENTS
-from ditree_gym.planners import PlanResult
+from ditree_gym.agents.registry import plan_job_of
+from ditree_gym.bench import peers
+from ditree_gym.params import SUCCESS_RADIUS
+from ditree_gym.planners import Budget, PlanResult
 from ditree_gym.planners import ompl as ompl_planners
 from ditree_gym.planners.ompl import OMPLPlanner, OMPLUnavailable, import_ompl, planner_class_name, probe_planners
 from ditree_gym.planners.params import REPLAY_ATOL
@@ -311,7 +316,7 @@ def test_the_cell_decomposition_maps_xy_to_its_maze_cell_and_keeps_walls_out(sce
     xy = rng.uniform(grid.lo, grid.hi, size=(4000, 2))
     for (x, y), cell in zip(xy, maze.xy_to_cell(xy)):
         rid = grid.region_of(x, y)
-        ix, iy = rid % grid.length, rid // grid.length  # OMPL's GridDecomposition order: x fastest
+        ix, iy = rid // grid.length, rid % grid.length  # C++'s GridDecomposition order: y fastest
         assert grid.lo[0] + ix * grid.cell <= x < grid.lo[0] + (ix + 1) * grid.cell
         assert grid.lo[1] + iy * grid.cell <= y < grid.lo[1] + (iy + 1) * grid.cell
         assert grid.blocked[rid] == maze.is_wall_cell(cell)
@@ -332,7 +337,8 @@ def test_the_cell_decomposition_maps_xy_to_its_maze_cell_and_keeps_walls_out(sce
     # The start and goal regions are free, and a full target drawn in a free region lies in it and is valid.
     start, goal = grid.region_of(*prob.scenario.start_xy), grid.region_of(*prob.scenario.goal_xy)
     assert not grid.blocked[start] and not grid.blocked[goal]
-    coord = [grid.lo[0] + (start % grid.length + 0.3) * grid.cell, grid.lo[1] + (start // grid.length + 0.6) * grid.cell]
+    ix, iy = divmod(start, grid.length)
+    coord = [grid.lo[0] + (ix + 0.3) * grid.cell, grid.lo[1] + (iy + 0.6) * grid.cell]
     prob.decomposition.sampleFullState(sampler, coord, state)
     assert grid.region_of(state[0][0], state[0][1]) == start and prob.si.isValid(state)
     prob.goal_region.sampleGoal(state)
@@ -351,3 +357,148 @@ def test_a_syclop_run_is_fixed_by_its_seed_and_its_tree_stays_in_free_cells(plan
         # SyclopRRT draws one target per extension (sampleFullState); SyclopEST none.
         assert (res.stats["syclop_targets"] > 0) == (planner == "syclop-rrt")
     assert runs[0].params["proposer_identity"]["decomposition"]["kind"] == "single"
+
+
+# ----- issue 30: the peers table is replayed; its clear errors; Syclop on ompl 1.7.0 (the side environment) ---
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The interpreter of `make ompl-legacy`'s side environment (ompl 1.7.0), which CI does not build.
+SIDE_PYTHON = ROOT / ".venv-ompl17" / "bin" / "python"
+needs_side = pytest.mark.skipif(not SIDE_PYTHON.exists(), reason="the ompl 1.7.0 side environment of the Syclop peers "
+                                "is not built here (`make ompl-legacy`; CI does not build it)")
+#: A committed peers success with a short trajectory (1091 steps): its replay is cheap.
+PEERS_RUN = ("ompl-est", "RandHugeMedium", "seed42-dgb0.05")
+
+
+def _side(script: str) -> dict:
+    """Run ``script`` in the side environment; the JSON it prints last. It leaves by os._exit: ompl 1.7.0's
+    bindings crash the interpreter's own exit."""
+    code = f"import json, os, sys\n{script}\nsys.stdout.flush()\nos._exit(0)\n"
+    proc = subprocess.run([str(SIDE_PYTHON), "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _edited_peers_folder(tmp_path) -> tuple[Path, PlanResult, float]:
+    """An --out folder holding a copy of PEERS_RUN whose sidecar says 0.53 of the geodesic bound, re-sealed
+    with its content checksum as anyone can: ``(folder, the genuine result, the edited length)``."""
+    planner, scenario, label = PEERS_RUN
+    src = ROOT / "results" / "peers" / "runs" / planner / scenario / label
+    genuine = PlanResult.load(src, replay=True)
+    out = tmp_path / "peers"
+    dst = out / "runs" / planner / scenario
+    dst.mkdir(parents=True)
+    (dst / f"{label}.npz").write_bytes(src.parent.joinpath(f"{label}.npz").read_bytes())
+    meta = json.loads(src.parent.joinpath(f"{label}.json").read_text())
+    edited = 0.53 * (get_scenario(scenario).geodesic_lower_bound() - SUCCESS_RADIUS)
+    meta["length"] = edited
+    meta[SIDECAR_SHA256] = content_sha256(meta)
+    (dst / f"{label}.json").write_text(json.dumps(meta))
+    return out, genuine, edited
+
+
+@needs_ompl
+def test_w6_the_peers_table_shows_the_replayed_length_not_an_edited_sidecars(tmp_path, monkeypatch):
+    # W6: a committed success's sidecar edited to 0.53 of the lower bound (and re-sealed) was published as the
+    # "replayed length". Now the benchmark replays every saved run it reuses: the edited one does not replay to
+    # what its sidecar says, so it is named and planned again (here: the genuine run, instead of 120 s of OMPL).
+    out, genuine, edited = _edited_peers_folder(tmp_path)
+    planner, scenario, label = PEERS_RUN
+    monkeypatch.setattr(registry, "plan_job", lambda **kw: genuine.product(compact=True))
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        rc = peers.main(["--planners", planner, "--scenarios", scenario, "--seeds", "42", "--workers", "1",
+                         "--out", str(out)])
+    assert rc == 0
+    (row,) = json.loads((out / "peers.json").read_text())["runs"]
+    assert row["success"] and row["length"] == round(genuine.length, 3) != round(edited, 3)
+    assert row["length_over_bound"] > 1.0  # no success is shorter than the bound
+    assert "saved without its trajectory" in (out / "summary.md").read_text()  # the failures' rows say what they are
+
+
+@needs_ompl
+def test_w6_the_peers_reuse_rule_refuses_an_edited_sidecar(tmp_path):
+    out, genuine, _ = _edited_peers_folder(tmp_path)
+    planner, scenario, label = PEERS_RUN
+    agent = peers._agent(planner, 42)
+    key = f"runs/{planner}/{scenario}/{label}"
+    job = plan_job_of(agent, get_scenario(scenario), agent.candidates()[0], Budget(120.0, None, "cpu"), key)
+    with pytest.warns(UserWarning, match="replay to status .* planned again"):
+        assert peers.reuse_timed("cpu")(out / key, job) is None
+    # The genuine files are reused, their row's length that of the replayed states.
+    (out / f"{key}.json").write_text((ROOT / "results" / "peers" / f"{key}.json").read_text())
+    loaded = {}
+    assert peers.reuse_timed("cpu", None, loaded)(out / key, job) is not None
+    row = peers.row_of(planner, scenario, 42, loaded[key], Budget(120.0, None, "cpu"))
+    assert row["length"] == round(float(np.sum(np.linalg.norm(np.diff(genuine.xy, axis=0), axis=1))), 3)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--workers", "4096"], "--workers 4096 is more than this machine's"),
+    (["--out", "FILE"], "exists and is not a folder"),
+    (["--syclop-python", "/nonexistent/python"], "make ompl-legacy"),
+])
+def test_peers_bad_workers_out_and_side_environment_are_clear_errors_before_any_work(tmp_path, args, message):
+    # Too many workers or a file as --out ended in a runner traceback after every agent was built.
+    (tmp_path / "FILE").write_text("not a folder")
+    args = [str(tmp_path / "FILE") if a == "FILE" else a for a in args]
+    out = [] if "--out" in args else ["--out", str(tmp_path / "peers")]
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "peers.py"), "--planners", "ompl-syclop-rrt",
+                           "--scenarios", "Narrow", "--seeds", "42", "--budget", "1", *out, *args],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "peers" / "runs").exists()
+
+
+@needs_side
+def test_ompl_1_7_0_puts_points_of_different_maze_cells_into_different_regions():
+    # With 2.0.1 every state is located in one region (test_ompl_2_0_1_drops_...); with 1.7.0 the maze
+    # decomposition's project() reaches C++: each cell's centre is located in its own region, the one
+    # _SyclopGrid.region_of names.
+    got = _side("""
+from ditree_gym.planners import ompl as m
+from ditree_gym.robots import as_robot
+ob, oc, ou = m.import_ompl()
+prob = m._ControlProblem(as_robot("Narrow"), ob, oc, m.resolve_decomposition("auto"))
+g, st = prob.grid, prob.space.allocState()
+pairs = []
+for iy in range(g.length):
+    for ix in range(g.length):
+        x, y = g.lo[0] + (ix + 0.5) * g.cell, g.lo[1] + (iy + 0.5) * g.cell
+        st[0][0], st[0][1] = x, y
+        pairs.append([g.region_of(x, y), prob.decomposition.locateRegion(st)])
+print(json.dumps({"version": m.ompl_version(), "kind": g.kind, "reaches": m.syclop_projection_reaches_cpp(),
+                  "pairs": pairs}))
+""")
+    assert got["version"] == "1.7.0" and got["kind"] == "cells" and got["reaches"]
+    want, located = zip(*got["pairs"])
+    assert list(located) == list(want) and len(set(located)) == len(located) == 81
+
+
+@needs_side
+@pytest.mark.parametrize("planner", ["syclop-rrt", "syclop-est"])
+def test_a_short_syclop_run_on_ompl_1_7_0_uses_the_maze_cells_and_replays(planner):
+    got = _side(f"""
+from ditree_gym.planners.ompl import OMPLPlanner
+res = OMPLPlanner("Narrow", {planner!r}, seed=42).plan(None, iterations=300)
+print(json.dumps({{"status": res.status, "stats": res.stats, "identity": res.params["proposer_identity"],
+                  "tree": len(res.tree_xy), "identical": res.replay_identical}}))
+""")
+    assert got["status"] in ("goal", "iterations")  # not "replay_mismatch": OMPL's states are the env's
+    assert got["identical"] and got["stats"]["replay_max_diff"] == 0.0 and got["tree"] > 1
+    assert got["stats"]["syclop_decomposition"] == "cells" and got["stats"]["syclop_regions"] == 81
+    assert got["identity"]["ompl"] == "1.7.0" and got["identity"]["decomposition"]["kind"] == "cells"
+    assert (got["stats"]["syclop_targets"] > 0) == (planner == "syclop-rrt")
+
+
+@needs_side
+def test_the_peers_benchmark_states_its_syclop_runs_as_the_side_environments():
+    # A 2.0.1 "single" row and a 1.7.0 "cells" row are two runs: the identity the driver states comes from the
+    # side environment, so a saved row of the other wheel is never reused for it.
+    (ident,) = peers.side_identities(str(SIDE_PYTHON), [("ompl-syclop-est", "Narrow", 42)], Budget(120.0, None, "cpu"))
+    assert ident["proposer_identity"]["ompl"] == "1.7.0"
+    assert ident["proposer_identity"]["decomposition"]["kind"] == "cells"
+    if HAVE_OMPL:
+        here = OMPLPlanner("Narrow", "syclop-est", seed=42).identity()
+        assert here["ompl"] == ompl_planners.ompl_version() and here != ident["proposer_identity"]

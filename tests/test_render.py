@@ -210,13 +210,17 @@ def test_comparison_video_is_a_synchronised_grid(tmp_path, rollout):
 
 
 def _saved_plan(stem, walk, seed):
+    """A failed run saved in full: ``walk``'s zero torques replayed in Narrow (a saved file's states must be its
+    actions' replay, which every load checks), as many states as ``walk``."""
     from ditree_gym.planners.results import PlanResult
+    from ditree_gym.robots import robot_spec
 
-    snaps, xy, actions = walk
-    res = PlanResult(success=False, status="iterations", snapshots=snaps, actions=actions,
-                     length=float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()), wall_time=0.1,
-                     time_to_solution=None, iterations=1, tree_size=1, time_breakdown={},
-                     params={"scenario": "Narrow", "agent": "test", "seed": seed, "dgb": 0.5, "rs": 1})
+    scenario = get_scenario("Narrow")
+    rep = robot_spec(None).build(scenario).replay(walk[2])
+    res = PlanResult(success=False, status="iterations", snapshots=rep.snapshots, actions=walk[2], length=rep.length,
+                     wall_time=0.1, time_to_solution=None, iterations=1, tree_size=1, time_breakdown={},
+                     params={"scenario": "Narrow", "agent": "test", "seed": seed, "dgb": 0.5, "rs": 1,
+                             "problem": scenario.identity()})
     res.save(stem)
     return res
 

@@ -43,7 +43,7 @@ def test_two_custom_problems_under_one_name_never_share_a_result(tmp_path):
 
 def test_a_result_records_the_problem_proposer_and_revision_it_is_matched_on(tmp_path):
     res = Baseline(proposer="uniform").plan(TINY, iterations=2, out=tmp_path)
-    saved = PlanResult.load(tmp_path / "Tiny" / res.label)
+    saved = PlanResult.load(tmp_path / "Tiny" / res.label, scenario=TINY)  # replayed: a custom maze's needs its map
     ident = saved.identity
     assert ident["problem"]["fingerprint"] == TINY.fingerprint and ident["env_revision"] == 1
     assert ident["proposer_identity"] == {"name": "uniform", "chunk": 64, "hold_steps": 8, "action_horizon": 64}
@@ -189,7 +189,7 @@ def test_damaged_files_are_named_and_a_pool_replans_only_them(tmp_path, damage):
 def test_a_killed_saves_temporaries_are_cleaned_and_never_read(tmp_path):
     pool = SeedOnly(proposer="uniform", seeds=[1, 2]).plan(TINY, iterations=2, out=tmp_path)
     folder = tmp_path / "Tiny"
-    stale = [folder / ".seed1-dgb0.85-rs1.x1y2z3.npz", folder / ".summary.abc.json"]
+    stale = [folder / ".seed1-dgb0.85-rs1.ditree-tmp-x1y2z3.npz", folder / ".summary.ditree-tmp-abc.json"]
     for p in stale:
         p.write_bytes(b"half")
     again = SeedOnly(proposer="uniform", seeds=[1, 2]).plan(TINY, iterations=2, out=tmp_path)

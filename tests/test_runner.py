@@ -101,7 +101,7 @@ def test_damaged_products_are_named_and_made_again(tmp_path):
     (out / "Sc1/s1.npz").write_bytes(b"not an npz")  # mixed pair: the recorded SHA-256 differs
     (out / "Sc0/s2.json").unlink()  # a lone npz: an interrupted save
     (out / "Sc1/s3.json").write_text("{not json")
-    (out / "Sc1/.s3.abc.json").write_text("a killed write's temporary")
+    (out / "Sc1/.s3.ditree-tmp-abc.json").write_text("a killed write's temporary")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = runner.run_all(jobs(range(4)), out, progress=False)

@@ -73,7 +73,7 @@ def test_a_null_content_checksum_is_an_edit_of_a_plan(tmp_path, solved):
     with pytest.raises(ResultLoadError, match="edited after it was saved"):
         PlanResult.load(stem, scenario=TINY)
     with pytest.raises(ResultLoadError, match="edited after it was saved"):
-        PlanResult.load(stem, replay=False, verify=False)
+        PlanResult.load(stem, replay=False)
 
 
 def test_a_null_content_checksum_is_an_edit_of_a_fused_result(tmp_path, solved):
@@ -184,15 +184,18 @@ def test_the_older_layouts_are_read_and_verified(tmp_path, solved):
     fused = store.read(RESULTS / "study" / "factorial" / "Shapes2" / "hgraph")  # "arrays": "hgraph.npz" + arrays_sha256
     assert fused.record["file"] == "hgraph.npz" and fused.record["sha256"] == fused.sha256 and fused.record["compact"]
     assert HybridResult.from_saved(fused).success
-    # A pool trajectory of before the store: {"file", "sha256"}, no shapes.
+    # A pool trajectory of before the store: {"file", "sha256"}, no shapes (sealed, as `ditree-gym seal` leaves it).
     side = PoolTrajectory(solved.actions, solved.snapshots, label="c").save(tmp_path / "cand")
     meta = json.loads(side.read_text())
     meta["arrays"] = {"file": "cand.npz", "sha256": meta["arrays"]["sha256"]}
-    side.write_text(json.dumps({k: v for k, v in meta.items() if k != SIDECAR_SHA256}))
+    side.write_text(json.dumps(dict(meta, **{SIDECAR_SHA256: content_sha256(meta)})))
     assert np.array_equal(PoolTrajectory.load(tmp_path / "cand").actions, solved.actions)
     meta["arrays"]["sha256"] = "0" * 64
-    side.write_text(json.dumps({k: v for k, v in meta.items() if k != SIDECAR_SHA256}))
+    side.write_text(json.dumps(dict(meta, **{SIDECAR_SHA256: content_sha256(meta)})))
     with pytest.raises(PoolError, match="checksum differs"):  # verified, as every product is
+        PoolTrajectory.load(tmp_path / "cand")
+    side.write_text(json.dumps({k: v for k, v in meta.items() if k != SIDECAR_SHA256}))
+    with pytest.raises(PoolError, match="an unsealed candidate"):  # no content checksum: refused outside the migration
         PoolTrajectory.load(tmp_path / "cand")
 
 
@@ -210,11 +213,11 @@ def test_committed_results_of_every_layout_load_and_are_reused_unchanged():
     from ditree_gym import store
     from ditree_gym.agents.base import reusable
 
-    plan = RESULTS / "study" / "factorial" / "Shapes2" / "seed42-dgb0.85-rs1"  # a sidecar without content checksum
-    peer = RESULTS / "peers" / "runs" / "ditree" / "Unseen2-corridors" / "seed242-dgb0.85-rs1"  # one with it
+    plan = RESULTS / "study" / "factorial" / "Shapes2" / "seed42-dgb0.85-rs1"  # sealed by the migration
+    peer = RESULTS / "peers" / "runs" / "ditree" / "Unseen2-corridors" / "seed242-dgb0.85-rs1"  # sealed when saved
     before = {p: p.read_bytes() for stem in (plan, peer) for p in (store.Stem(stem).npz, store.Stem(stem).json)}
-    for stem, content in ((plan, None), (peer, True)):
+    for stem, content in ((plan, True), (peer, True)):
         saved = reusable(stem, _sidecar(stem)["params"])
         assert saved is not None and saved.content is content and saved.sha256 == saved.record["sha256"]
-        assert PlanResult.from_saved(saved, replay=False, verify=False).success
+        assert PlanResult.from_saved(saved, replay=False).success
     assert {p: p.read_bytes() for p in before} == before  # never rewritten

@@ -38,15 +38,16 @@ def study_copy(tmp_path_factory):
 
 
 def test_study_from_saved_results_fuses_through_the_cli_and_the_output_replays(study_copy, capsys):
-    code = main(["study", "ablation", "--from", str(study_copy), "--scenarios", "Narrow", "--no-progress"])
+    # Every scenario (the folder holds Narrow's only): a --scenarios subset would need --out (issue 30, W8).
+    code = main(["study", "ablation", "--from", str(study_copy), "--no-progress"])
     assert code == 0
     capsys.readouterr()
-    code = main(["study", "factorial", "--from", str(study_copy), "--scenarios", "Narrow", "--no-progress"])
+    code = main(["study", "factorial", "--from", str(study_copy), "--no-progress"])
     assert code == 0
     digest = json.loads(capsys.readouterr().out)
     scenario = get_scenario("Narrow")
     rows = json.loads((study_copy / "tables" / "table1_factorial.json").read_text())["rows"]
-    row = rows[0]
+    row = next(r for r in rows if r["env_name"] == "Narrow")
     cands = [PlanResult.load(study_copy / "factorial" / "Narrow" / f"{c}", replay=False)
              for c in analysis.pool_labels("factorial")[0]]
     ok = [c for c in cands if c.success]

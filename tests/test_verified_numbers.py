@@ -12,7 +12,7 @@ import pytest
 from conftest import SMALL_MAP
 
 from ditree_gym import store
-from ditree_gym._io import SIDECAR_SHA256, SaveError
+from ditree_gym._io import SIDECAR_SHA256, SaveError, content_sha256
 from ditree_gym.cli import main
 from ditree_gym.envs.scenarios import get_scenario, make_scenario
 from ditree_gym.hybrid.result import HybridResult, HybridResultError
@@ -53,27 +53,30 @@ def _tiny(tmp_path, compact=True, name="c"):
 # ----- W2: an edited candidate length -------------------------------------------------------------
 
 def test_w2_an_edited_committed_length_is_refused_even_without_a_replay(shapes2):
-    """Before: PlanResult.load(replay=False) returned the sidecar's 35.0."""
+    """Before: PlanResult.load(replay=False) returned the sidecar's 35.0. (The committed files are
+    sealed now: without a replay the edit is named by the content checksum, with one by the length.)"""
     stem = shapes2 / "factorial" / "Shapes2" / REF
     assert PlanResult.load(stem, replay=False).length == pytest.approx(41.635, abs=1e-3)
     _edit(Stem.of(stem).json, length=35.0)
-    with pytest.raises(ResultLoadError, match=rf"{REF}\.json.*length"):
+    with pytest.raises(ResultLoadError, match=rf"{REF}\.json: edited after it was saved"):
         PlanResult.load(stem, replay=False)
     with pytest.raises(ResultLoadError, match=rf"{REF}\.json.*length"):
         PlanResult.load(stem)
 
 
-def test_w2_an_edited_length_never_reaches_the_ablation(shapes2, capsys):
+def test_w2_an_edited_length_never_reaches_the_ablation(shapes2, tmp_path, capsys):
     """Before: `study ablation --from` showed Best ind. and Baseline 35.0 (below the bound 39.4), exit 0."""
     _edit(Stem.of(shapes2 / "factorial" / "Shapes2" / REF).json, length=35.0)
+    out = tmp_path / "out"  # a --scenarios subset's tables need --out (issue 30, W8)
     with pytest.warns(UserWarning, match=rf"{REF}\.json.*left out"):
-        code = main(["study", "ablation", "--from", str(shapes2), "--scenarios", "Shapes2", "--no-progress"])
+        code = main(["study", "ablation", "--from", str(shapes2), "--scenarios", "Shapes2", "--out", str(out),
+                     "--no-progress"])
     assert code == 0
     for arm in ("seed-only", "dgb-only"):
-        row = json.loads((shapes2 / "tables" / f"ablation_{arm}.json").read_text())["rows"][0]
+        row = json.loads((out / "tables" / f"ablation_{arm}.json").read_text())["rows"][0]
         assert not row["complete"] and not row["pool_formed"] and row["planned"] == row["candidates"] - 1
         assert row["best_ind"] is None and row["baseline_len"] is None and row["hgraph"] is None
-    assert "35.0" not in (shapes2 / "tables" / "ablation_seed-only.md").read_text()
+    assert "35.0" not in (out / "tables" / "ablation_seed-only.md").read_text()
 
 
 def test_w2_a_new_sidecar_records_its_content_checksum_and_an_edit_is_refused(tmp_path):
@@ -100,7 +103,7 @@ def test_w2_a_full_file_length_is_recomputed_from_its_states(tmp_path):
     assert PlanResult.load(stem, scenario=TINY).length == res.length  # a full success is checked at its goal
     meta = json.loads(Stem.of(stem).json.read_text())
     meta["length"] = 1.0
-    meta.pop(SIDECAR_SHA256)  # as an older sidecar: only the recomputation can tell
+    meta[SIDECAR_SHA256] = content_sha256(meta)  # forged: only the recomputation can tell
     Stem.of(stem).json.write_text(json.dumps(meta))
     with pytest.raises(ResultLoadError, match="its states have length"):
         PlanResult.load(stem, scenario=TINY)
@@ -112,10 +115,10 @@ def test_a_summary_that_contradicts_itself_is_refused(tmp_path, changes):
     _, stem = _tiny(tmp_path)
     meta = json.loads(Stem.of(stem).json.read_text())
     meta.update(changes)
-    meta.pop(SIDECAR_SHA256)
+    meta[SIDECAR_SHA256] = content_sha256(meta)  # forged, as anyone can
     Stem.of(stem).json.write_text(json.dumps(meta))
     with pytest.raises(ResultLoadError, match="(contradicts itself|do not match)"):
-        PlanResult.load(stem, replay=False, verify=False)
+        PlanResult.load(stem, replay=False)
 
 
 # ----- W1: an edited fused sidecar ------------------------------------------------------------------
@@ -235,7 +238,7 @@ def test_from_a_folder_that_cannot_be_written_is_refused(shapes2, capsys, monkey
 
     monkeypatch.setattr(tempfile, "mkstemp", read_only)
     before = _files(shapes2)
-    assert main(["study", "factorial", "--from", str(shapes2), "--scenarios", "Shapes2"]) == 2
+    assert main(["study", "factorial", "--from", str(shapes2)]) == 2  # every scenario: it writes into shapes2
     assert "cannot be written (Permission denied)" in capsys.readouterr().err
     assert _files(shapes2) - before <= {Path("tables")}
 

@@ -35,7 +35,7 @@ from typing import ClassVar
 import gymnasium as gym
 import numpy as np
 
-from ditree_gym._io import check_out_folder, read_json_object, remove_temp_files, write_json
+from ditree_gym._io import FolderLock, check_out_folder, read_json_object, remove_temp_files, write_json
 from ditree_gym.budget import Budget
 from ditree_gym.checks import check_positive_int, check_seed, check_unit_interval
 from ditree_gym.envs.scenarios import Scenario, get_scenario
@@ -44,8 +44,8 @@ from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, GUIDED_EULER_ST
 from ditree_gym.planners.presets import PresetError, load_preset
 from ditree_gym.planners.proposer import (DEFAULT_PROPOSER, FLOW, FLOW_TORCH, ProposerFactory, check_proposer,
                                           proposer_factory, with_euler_steps)
-from ditree_gym.planners.results import (PlanResult, PoolResult, ResultLoadError, candidate_label, describe_mismatch,
-                                         identity_of)
+from ditree_gym.planners.results import (OtherFormat, PlanResult, PoolResult, ResultLoadError, candidate_label,
+                                         describe_mismatch, identity_of)
 from ditree_gym.planners.rrt import KinodynamicRRT, check_batch, check_revision
 from ditree_gym.robots.base import RobotSpec, robot_spec
 from ditree_gym.store import ProductClash, Saved, Stem, reuse
@@ -203,20 +203,22 @@ def reusable(stem, wanted: dict) -> Saved | None:
                           f"folder or remove it", differ) from None
 
 
-def result_of(saved: Saved, scenario: Scenario | None = None, *, replay: bool = True,
-              verify: bool = True) -> PlanResult | None:
+def result_of(saved: Saved, scenario: Scenario | None = None, *, replay: bool = True) -> PlanResult | None:
     """The result of a pair :func:`reusable` returned, after a plan's own checks
     (:meth:`PlanResult.from_saved`: format, summary against arrays, with ``replay`` the replay from
-    the start); None, named in a warning, when they fail (the caller plans the run again)."""
+    the start); None, named in a warning, when they fail (the caller plans the run again). A result
+    of another format (:class:`~ditree_gym.planners.results.OtherFormat`) is raised instead: it is
+    another version's run, never planned over."""
     try:
-        return PlanResult.from_saved(saved, scenario=scenario, replay=replay, verify=verify)
+        return PlanResult.from_saved(saved, scenario=scenario, replay=replay)
+    except OtherFormat:
+        raise
     except ResultLoadError as err:
         warnings.warn(f"{err}; it will be planned again", stacklevel=3)
         return None
 
 
-def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay: bool = True,
-                 verify: bool = True) -> PlanResult | None:
+def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay: bool = True) -> PlanResult | None:
     """The result saved at ``stem`` when it is the run ``wanted`` (a planner's ``params``) describes.
 
     ``None`` when nothing is saved there, or when the saved files are damaged (named in a warning:
@@ -224,12 +226,11 @@ def saved_result(stem, wanted: dict, *, scenario: Scenario | None = None, replay
     naming what differs. ``replay=False`` checks the sidecar, checksum and shapes only (enough to
     decide what to plan); otherwise the result is replayed as :meth:`PlanResult.load` does. The one
     resume rule of agents and studies: :func:`reusable`, then :func:`result_of`, so each file is
-    read and hashed once. ``verify=False`` (with ``replay=False``): an older sidecar's numbers are
-    not verified by a replay either (:meth:`PlanResult.from_saved`), for a caller that only decides
-    what to plan and shows none of them.
+    read and hashed once. An unsealed result raises :class:`~ditree_gym.store.Unsealed`, one of
+    another format :class:`~ditree_gym.planners.results.OtherFormat`: neither is planned over.
     """
     saved = reusable(stem, wanted)
-    return None if saved is None else result_of(saved, scenario, replay=replay, verify=verify)
+    return None if saved is None else result_of(saved, scenario, replay=replay)
 
 
 def plan_run(config: RunConfig, budget: Budget, *, stem=None, compact: bool = False) -> PlanResult:
@@ -344,12 +345,23 @@ class Agent(ABC):
         other runs under these candidates' names, is refused (:class:`ResultClash`); a damaged
         candidate file is named in a warning and replanned. A pool also writes
         ``out/<scenario>/summary.json``. Ctrl-C (or SIGTERM through the command line) stops a pool
-        cleanly: the finished candidates are kept and the result says ``interrupted``.
+        cleanly: the finished candidates are kept and the result says ``interrupted``. ``out`` is
+        locked to this process meanwhile (:class:`~ditree_gym._io.FolderLock`): a second writer there
+        (another process planning, a study) is refused before anything is planned, naming the holder.
         """
-        from tqdm.auto import tqdm
-
         scenario = resolve_problem(problem)
         budget = self._budget(budget, iterations)
+        if out is None:
+            return self._plan_into(scenario, budget, None, progress)
+        # Its one writer: a second one would remove this one's temporaries mid-save (re-entrant, so the command
+        # line's `plan`, which holds it until its last figure, plans through here).
+        with FolderLock(check_out_folder(out)):
+            return self._plan_into(scenario, budget, out, progress)
+
+    def _plan_into(self, scenario: Scenario, budget: Budget, out, progress: bool | None) -> "PlanResult | PoolResult":
+        """:meth:`plan`, ``out`` (None: no files) held by this process."""
+        from tqdm.auto import tqdm
+
         cands = self.candidates()
         folder, reusable_runs = (None, {}) if out is None else self._prepare_folder(scenario, cands, budget, out)
         show = self.progress if progress is None else progress
@@ -397,7 +409,7 @@ class Agent(ABC):
         folder and, by label, the verified pair of each candidate saved there as the same run."""
         folder = check_out_folder(out) / scenario.name
         check_out_folder(folder)
-        remove_temp_files(folder)  # a killed save's leftovers; never results
+        remove_temp_files(folder)  # a killed save's leftovers (out is locked: no other writer's)
         summary = folder / "summary.json"
         if self.pool and summary.is_file():
             try:
@@ -487,9 +499,13 @@ class Agent(ABC):
         by the agent; ``episode_start`` (per env) restarts the plan. Once the plan is exhausted the
         actions are zero torques. Returns ``(actions, state)``: actions (8,) or (n_envs, 8) float64
         (the exact values planned, so the replay is bit-identical), state (n_envs,) the next index.
+
+        An observation whose ``desired_goal`` lies outside the goal cell of the benchmark scenario
+        planned in (an environment of another scenario) raises a ValueError: the plan leads elsewhere.
         """
         del deterministic  # the plan is deterministic
         actions = self.planned_actions
+        self._check_goal(observation)
         obs = observation.get("observation") if isinstance(observation, dict) else observation
         obs = np.asarray(obs)
         batched = obs.ndim >= 2
@@ -508,6 +524,27 @@ class Agent(ABC):
         cursor = cursor + 1
         self._cursor = cursor
         return (out if batched else out[0]), cursor
+
+    def _check_goal(self, observation) -> None:
+        """The ValueError of :meth:`predict` for an observation of another goal than the one planned for.
+
+        Checked where the plan's scenario is a benchmark one (its map known by name; a custom
+        scenario's is not kept with the result); position noise keeps a goal inside its cell."""
+        if not isinstance(observation, dict) or "desired_goal" not in observation:
+            return
+        res = self.result
+        name = res.params.get("scenario") if isinstance(res, PlanResult) else getattr(res, "scenario", None)
+        try:
+            scenario = get_scenario(name)
+        except (KeyError, TypeError):
+            return
+        goals = np.asarray(observation["desired_goal"], dtype=float).reshape(-1, 2)
+        wrong = np.any(scenario.maze.xy_to_cell(goals) != np.asarray(scenario.goal_cell), axis=-1)
+        if wrong.any():
+            shown = np.round(goals[np.argmax(wrong)], 2).tolist()
+            raise ValueError(f"agent {self.name!r} planned for the goal of {scenario.name} (cell {scenario.goal_cell}, "
+                             f"at {np.round(scenario.goal_xy, 2).tolist()}), but the observation's desired_goal is "
+                             f"{shown}: an environment of another scenario; plan in it first (agent.plan(env))")
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(proposer={self.proposer_name!r}, candidates={[c.label for c in self.candidates()]})"

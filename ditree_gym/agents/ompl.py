@@ -3,8 +3,8 @@
 Each agent makes one run of an ``ompl.control`` planner through
 :class:`~ditree_gym.planners.ompl.OMPLPlanner`; how the Ant's problem is posed to OMPL (state
 space, controls, propagation, goal, replay check, budgets and seeds, why SST and PDST are not
-reachable, and what of Syclop ompl 2.0.1 can run) is written in :mod:`ditree_gym.planners.ompl`. ``ompl`` itself is imported only when one
-of them plans::
+reachable, and what of Syclop ompl 2.0.1 and 1.7.0 can run) is written in :mod:`ditree_gym.planners.ompl`.
+``ompl`` itself is imported only when one of them plans::
 
     agent = make_agent("ompl-kpiece")                 # planners/ompl-kpiece.toml
     result = agent.plan("Narrow", budget=120, out="runs/ompl")
@@ -90,7 +90,7 @@ class OMPLEST(OMPLPeer):
 
 class OMPLSyclopPeer(OMPLPeer):
     """Base of the Syclop agents: ``decomposition`` (``"auto"``, ``"cells"`` or ``"single"``, see
-    :func:`~ditree_gym.planners.ompl.resolve_decomposition`; ompl 2.0.1 runs ``"single"`` only) besides
+    :func:`~ditree_gym.planners.ompl.resolve_decomposition`; ompl 2.0.1 runs ``"single"`` only, 1.7.0 both) besides
     :class:`OMPLPeer`'s arguments. ``dgb`` is recorded as OMPL's 0.05 and used by no Syclop planner."""
 
     def __init__(self, seed: int = 42, dgb: float = OMPL_GOAL_BIAS, *, decomposition: str = "auto", proposer=None,

@@ -99,9 +99,9 @@ def plan_job_of(agent: Agent, scenario: Scenario, cand: RunSpec, budget: Budget,
 def reuse_plan(stem, job: Job) -> dict | None:
     """The runner's ``reuse=`` for plan jobs: the saved run's summary when it is the job's run, else None.
 
-    The resume rule of agents (:func:`~ditree_gym.agents.base.saved_result`), without a replay and
-    without verifying older sidecars' numbers (what to plan, not the numbers: the tables verify
-    those): a damaged result is named and planned again, another run's refused (:class:`ResultClash`).
+    The resume rule of agents (:func:`~ditree_gym.agents.base.saved_result`), without a replay (what
+    to plan, not the numbers: a sealed sidecar is trusted for that, and the tables replay what they
+    show): a damaged result is named and planned again, another run's refused (:class:`ResultClash`).
     """
-    done = saved_result(stem, job.identity["params"], replay=False, verify=False)
+    done = saved_result(stem, job.identity["params"], replay=False)
     return None if done is None else done.summary()

@@ -15,10 +15,15 @@ Modules: :mod:`~ditree_gym.bench.peers` (DiTree against OMPL's planners), :mod:`
 Row jobs that read saved results (the study's pools, the peers' runs, the plan jobs' products just
 written) read them from disk, where the driver wrote or found them: they run on the local backend
 (this machine's processes), not on a Ray cluster without shared storage.
+
+:func:`check_run_settings` refuses a ``--workers`` or ``--out`` the runner could not use as a
+command-line error, before any work, instead of a traceback from the runner; :func:`at_least_one`
+is the argparse type of a count that must not be zero.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 
 from ditree_gym.envs.scenarios import load_scenarios
@@ -27,6 +32,34 @@ from ditree_gym.envs.scenarios import load_scenarios
 def table_scenarios() -> list[str]:
     """The 15 benchmark scenarios in the paper's table order (the registry's order)."""
     return list(load_scenarios())
+
+
+def at_least_one(text: str) -> int:
+    """An argparse ``type``: an integer of at least 1 (a count of repeats, plans, rows), else a usage error."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer of at least 1, got {text!r}")
+    return value
+
+
+def check_run_settings(parser, workers, out) -> None:
+    """``parser.error`` (exit 2, with the usage) for a ``--workers`` this machine cannot run side by side
+    (:func:`ditree_gym.runner.check_settings`' rule) or an ``--out`` that is not a folder that can be
+    written (created if missing). Called after the benchmark's other checks, before anything runs."""
+    from ditree_gym import runner
+    from ditree_gym._io import check_out_folder
+
+    try:
+        runner.check_settings([], workers, "local", None)
+    except runner.RunnerError as err:
+        parser.error(f"--workers {workers}: {err}")
+    try:
+        check_out_folder(out)
+    except (TypeError, ValueError) as err:
+        parser.error(f"--out {out}: {err}")
 
 
 def fmt(x, digits: int = 3, *, missing: str = "-", infinite: str | None = None) -> str:

@@ -275,6 +275,9 @@ def main(argv=None) -> int:
     rounds = SHORTCUT_ROUNDS if args.rounds is None else args.rounds
     if rounds < 1:
         parser.error("--rounds must be at least 1")
+    from ditree_gym.bench import check_run_settings
+
+    check_run_settings(parser, args.workers, args.out)
 
     out = Path(args.out)
     from ditree_gym import runner, store

@@ -81,6 +81,9 @@ def main(argv=None) -> int:
     for s in args.scenarios:
         get_scenario(s)
     from ditree_gym import runner
+    from ditree_gym.bench import check_run_settings
+
+    check_run_settings(parser, args.workers, args.out)
 
     out = Path(args.out)
     jobs = [runner.Job(f"rows/{s}/{p}", "ditree_gym.bench.ompl_steps:row_job", config, {"config": config})

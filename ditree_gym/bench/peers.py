@@ -4,7 +4,7 @@ planners, Syclop's included (a benchmark, not a test).
     python benchmarks/peers.py [--planners ditree guided policy-mpc rrt ompl-rrt ...] [--scenarios Narrow ...]
                                [--seeds 42 142 242] [--planner-seeds ompl-rrt=42 ...] [--unseen 5]
                                [--budget 120] [--clock cpu|wall] [--proposer flow|flow-torch] [--workers 2]
-                               [--out runs/benchmarks/peers]
+                               [--syclop-python .venv-ompl17/bin/python|here] [--out runs/benchmarks/peers]
 
 Planners: ``ditree`` (the baseline agent, ``planners/baseline.toml``: the learned flow sampler, DGB
 0.85, RS 1), ``guided`` (``planners/guided.toml``: the same sampler and RRT with workspace
@@ -12,12 +12,20 @@ guidance, beyond the paper), ``policy-mpc`` (``planners/policy-mpc.toml``: the s
 closed loop toward the goal, restarted on failure), ``rrt`` (``planners/rrt.toml``: uniform
 controls, DGB 0.05) and the OMPL agents (``ompl-rrt``, ``ompl-kpiece``, ``ompl-est`` and the
 workspace-guided ``ompl-syclop-rrt``, ``ompl-syclop-est``; ``ditree_gym/planners/ompl.py``; SST is
-not reachable with ompl 2.0.1, see there). ``--proposer`` is the learned agents' sampler (the
+not reachable with ompl 2.0.1, see there). The Syclop peers plan in a side environment with ompl
+1.7.0, whose bindings pass their maze-cell decomposition to C++ (2.0.1's run Syclop around one
+region): ``make ompl-legacy`` makes it at ``.venv-ompl17``, ``--syclop-python`` names another
+interpreter, or ``here`` for this one's ompl. Each Syclop run is then one process of that
+interpreter; its identity (the ompl version and decomposition in ``proposer_identity``) is the
+side environment's, stated before any work, so a run of the other wheel is never reused for it.
+``--proposer`` is the learned agents' sampler (the
 committed ``results/peers`` runs used ``flow-torch``). ``--unseen K`` adds the first K generated
 mazes of ``benchmarks/postprocess.py`` (mazes no model saw), summarised apart from the 15
 scenarios. Every planner runs each scenario x seed once with
 ``--budget`` seconds on ``--clock`` and stops at its first solution; every success is a trajectory
-replayed from the start in a fresh environment. ``--planner-seeds`` gives a planner fewer (or
+replayed from the start in a fresh environment, and the tables are made from the replays: a saved
+run is loaded with its replay (one whose actions do not replay to what its sidecar says is named
+and planned again), its success and length are the replayed arrays'. ``--planner-seeds`` gives a planner fewer (or
 other) seeds than ``--seeds``, for planners too slow for every seed (stated in the summary). Runs
 are planned planner by planner in the order given, so an interrupted benchmark has whole planners'
 rows first. ``--workers`` runs side by side, one process each.
@@ -55,12 +63,16 @@ from __future__ import annotations
 
 import argparse
 import io
+import json
 import math
 import os
 import platform
 import socket
+import subprocess
 import sys
+import tempfile
 import time
+import warnings
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -78,6 +90,15 @@ PLANNERS = {"ditree": ("baseline", "ditree_flow"), "rrt": ("rrt", "ditree_RRT_un
 LEARNED = ("ditree", "guided", "policy-mpc")
 #: The planners others are compared with, run for run, in the summary ("<reference> vs" tables).
 REFERENCES = ("ditree", "guided")
+#: The planners that plan in the side environment of ``make ompl-legacy`` (ompl 1.7.0), where Syclop's maze
+#: decomposition reaches C++; with ompl 2.0.1 they would run around one region
+#: (:data:`~ditree_gym.planners.ompl.SYCLOP_PROJECTION_DEFECT`). ``--syclop-python`` chooses.
+SIDE_PLANNERS = ("ompl-syclop-rrt", "ompl-syclop-est")
+#: The side environment's interpreter as ``make ompl-legacy`` makes it, from the repository root (where the
+#: benchmark is run from, as its default ``--out``).
+SIDE_PYTHON = ".venv-ompl17/bin/python"
+#: ``--syclop-python`` value that plans the Syclop peers with this interpreter's own ompl instead.
+HERE = "here"
 COLUMNS = ["planner", "scenario", "seed", "success", "status", "time_to_solution", "wall_time_to_solution", "wall_time",
            "budget_s", "clock",
            "iterations", "tree_size", "length", "geodesic_to_goal_region", "length_over_bound", "steps", "env_steps",
@@ -98,37 +119,60 @@ def is_unseen(row: dict) -> bool:
     return unseen_index(row["scenario"]) is not None
 
 
-def row_of(planner: str, scenario, seed: int, res: dict, budget) -> dict:
-    """The table row of one run, from its sidecar (:meth:`~ditree_gym.planners.PlanResult.summary`);
-    ``scenario``: a :class:`~ditree_gym.envs.scenarios.Scenario` or a registered scenario's name."""
+def row_of(planner: str, scenario, seed: int, res, budget) -> dict:
+    """The table row of one run, from its replayed load (a :class:`~ditree_gym.planners.PlanResult` that
+    :func:`load_replayed` returned); ``scenario``: a :class:`~ditree_gym.envs.scenarios.Scenario` or a
+    registered scenario's name.
+
+    Success and length are the arrays': a success is a run whose actions replayed from the start to the
+    goal region (the load refuses any other), its length that of the replayed states. A failure is
+    saved without its trajectory, so nothing of it is replayed: its row is unsolved, with no length.
+    """
     from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.metrics import path_length
     from ditree_gym.params import SUCCESS_RADIUS
     from ditree_gym.planners.results import clock_times
 
     scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
     bound = scenario.geodesic_lower_bound()
     bound = max(0.0, bound - SUCCESS_RADIUS) if math.isfinite(bound) else None  # no success is shorter
-    tts, search = clock_times(res, budget.clock)
-    steps_sim = int(res["stats"].get("env_steps", 0))
+    summary = res.summary()
+    tts, search = clock_times(summary, budget.clock)
+    steps_sim = int(summary["stats"].get("env_steps", 0))
+    success = bool(res.success)
+    length = path_length(res.xy) if success else None
     return {
-        "planner": planner, "scenario": scenario.name, "seed": seed, "success": bool(res["success"]), "status": res["status"],
+        "planner": planner, "scenario": scenario.name, "seed": seed, "success": success, "status": res.status,
         "time_to_solution": None if tts is None else round(tts, 3),
-        "wall_time_to_solution": None if res["time_to_solution"] is None else round(res["time_to_solution"], 3),
-        "wall_time": round(res["wall_time"], 3), "budget_s": budget.seconds, "clock": budget.clock,
-        "iterations": res["iterations"], "tree_size": res["tree_size"],
-        "length": round(res["length"], 3) if res["success"] else None,
+        "wall_time_to_solution": None if res.time_to_solution is None else round(res.time_to_solution, 3),
+        "wall_time": round(res.wall_time, 3), "budget_s": budget.seconds, "clock": budget.clock,
+        "iterations": res.iterations, "tree_size": res.tree_size,
+        "length": None if length is None else round(length, 3),
         "geodesic_to_goal_region": None if bound is None else round(bound, 3),
-        "length_over_bound": round(res["length"] / bound, 3) if res["success"] and bound else None,
-        "steps": res["steps"], "env_steps": steps_sim, "search_s": round(search, 3),
-        "env_steps_per_s": round(steps_sim / search, 1), "replay_identical": res["replay_identical"],
+        "length_over_bound": round(length / bound, 3) if success and bound else None,
+        "steps": res.steps, "env_steps": steps_sim, "search_s": round(search, 3),
+        "env_steps_per_s": round(steps_sim / search, 1), "replay_identical": res.replay_identical,
     }
 
 
-def reuse_timed(clock: str):
-    """The runner's ``reuse=`` of this benchmark: the agents' rule, and a run saved before its CPU time to
-    solution was recorded is planned again (its row needs it)."""
+def load_replayed(stem, scenario):
+    """The run saved at ``stem`` loaded with its replay (:meth:`PlanResult.load
+    <ditree_gym.planners.PlanResult.load>`, ``replay=True``): its actions replayed from the start of
+    ``scenario`` (a :class:`~ditree_gym.envs.scenarios.Scenario`) in a fresh environment must end as its
+    sidecar says, whatever else the sidecar records; a ResultLoadError naming the file otherwise."""
+    from ditree_gym.planners.results import PlanResult
+
+    return PlanResult.load(stem, scenario=scenario, replay=True)
+
+
+def reuse_timed(clock: str, scenarios: dict | None = None, loaded: dict | None = None):
+    """The runner's ``reuse=`` of this benchmark: the agents' rule with the replay (:func:`load_replayed`),
+    so a saved run whose actions do not replay to what its sidecar says is named in a warning and planned
+    again; a run saved before its CPU time to solution was recorded is planned again too (its row needs
+    it). ``scenarios``: job key -> Scenario (default: the registered one the sidecar names); ``loaded``:
+    filled with job key -> the replayed :class:`~ditree_gym.planners.PlanResult`, for the rows."""
     from ditree_gym.agents.registry import reuse_plan
-    from ditree_gym.planners.results import clock_times
+    from ditree_gym.planners.results import ResultLoadError, clock_times
 
     def reuse(stem, job):
         done = reuse_plan(stem, job)
@@ -138,9 +182,95 @@ def reuse_timed(clock: str):
             clock_times(done, clock)
         except ValueError:
             return None
-        return done
+        try:
+            result = load_replayed(stem, (scenarios or {}).get(job.key))
+        except ResultLoadError as err:
+            warnings.warn(f"{err}; it will be planned again", stacklevel=2)
+            return None
+        if loaded is not None:
+            loaded[job.key] = result
+        return result.summary()
 
     return reuse
+
+
+# ----- the Syclop peers in the side environment ---------------------------------------------------------
+
+def _side_call(python: str, request: dict) -> dict:
+    """Run ``request`` (:func:`side_main`) in the interpreter ``python``; its answer, or a RuntimeError with
+    the tail of what it printed."""
+    with tempfile.TemporaryDirectory(prefix="peers-side-") as tmp:
+        answer = Path(tmp) / "answer.json"
+        request = dict(request, out=tmp)
+        call = "import sys; from ditree_gym.bench.peers import side_main; side_main(sys.argv[1])"
+        proc = subprocess.run([python, "-c", call, json.dumps(request)], capture_output=True, text=True)
+        if proc.returncode != 0 or not answer.exists():
+            tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-12:])
+            raise RuntimeError(f"the side environment {python} failed on {request['do']!r} (exit status "
+                               f"{proc.returncode}):\n{tail}")
+        out = json.loads(answer.read_text())
+        if request["do"] == "plan":
+            with np.load(Path(tmp) / "arrays.npz") as npz:
+                out["arrays"] = {k: npz[k] for k in npz.files}
+        return out
+
+
+def side_main(request: str) -> None:
+    """The side environment's end of :func:`_side_call` (``request``: JSON). ``{"do": "identities", "runs":
+    [[planner, scenario, seed], ...], "budget": ...}`` answers each run's identity and the ompl there;
+    ``{"do": "plan", "planner", "scenario", "seed", "budget", "identity"}`` plans one run
+    (:func:`~ditree_gym.agents.registry.plan_job`, which refuses a run whose identity is not ``identity``)
+    and writes its product. Leaves by ``os._exit``: ompl 1.7.0's bindings crash the interpreter's exit."""
+    from ditree_gym._io import json_safe, write_json
+    from ditree_gym.agents.registry import plan_job
+    from ditree_gym.planners import Budget
+    from ditree_gym.planners.ompl import ompl_version
+    from ditree_gym.planners.results import identity_of
+
+    req = json.loads(request)
+    out = Path(req["out"])
+    budget = Budget.of(req["budget"])
+
+    def config_of(planner, scenario, seed):
+        agent = _agent(planner, seed)
+        return agent.run_config(problem_scenario(scenario), agent.candidates()[0])
+
+    if req["do"] == "identities":
+        ids = [identity_of(config_of(*run).build().params(budget)) for run in req["runs"]]
+        answer = {"ompl": ompl_version(), "identities": ids}
+    else:
+        product = plan_job(config=config_of(req["planner"], req["scenario"], req["seed"]), budget=req["budget"],
+                           identity=req["identity"], compact=True)
+        np.savez(out / "arrays.npz", **product.arrays)
+        answer = {"sidecar": product.sidecar}
+    write_json(out / "answer.json", json_safe(answer))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def side_identities(python: str, runs: list[tuple[str, str, int]], budget) -> list[dict]:
+    """The identities (:func:`~ditree_gym.planners.results.identity_of`) of ``runs`` ((planner, scenario name,
+    seed)) as the side environment ``python`` plans them under ``budget``; a ValueError when that
+    environment would not run Syclop on the maze decomposition."""
+    answer = _side_call(python, {"do": "identities", "runs": [list(r) for r in runs], "budget": budget.as_dict()})
+    for (planner, scenario, _), ident in zip(runs, answer["identities"]):
+        kind = ident["proposer_identity"].get("decomposition", {}).get("kind")
+        if kind != "cells":
+            raise ValueError(f"the side environment {python} (ompl {answer['ompl']}) would plan {planner} on "
+                             f"{scenario} with the {kind!r} decomposition, not the maze cells: rebuild it with "
+                             f"`make ompl-legacy`")
+    return answer["identities"]
+
+
+def side_plan_job(*, python: str, planner: str, scenario: str, seed: int, budget: dict, identity: dict):
+    """A runner job function: plan one Syclop run in the side environment ``python`` (one process per run,
+    its CPU time the budget's) and return its :class:`~ditree_gym.runner.Product`."""
+    from ditree_gym.runner import Product
+
+    answer = _side_call(python, {"do": "plan", "planner": planner, "scenario": scenario, "seed": seed, "budget": budget,
+                                 "identity": identity})
+    return Product(answer["arrays"], answer["sidecar"])
 
 
 # ----- tables, figure, OMPL log ------------------------------------------------------------------------
@@ -220,10 +350,18 @@ def summary_markdown(summary: dict, config: dict) -> str:
         lines += _group_markdown(summary["unseen"], b)
     clock = "CPU" if config["clock"] == "cpu" else "wall-clock"
     lines += ["", f"TTS: {clock} seconds to the first solution; quartiles over all runs, an unsolved run counting as "
-                  f"never solved (>{b:g}). Length / bound: the replayed length over the geodesic lower bound to the goal "
-                  "region (no success can be shorter). Env steps/s: env steps simulated per second of search; for the "
-                  "OMPL planners the steps their propagator served to OMPL, fewer than it simulated "
+                  f"never solved (>{b:g}). Success and length are the saved arrays', replayed when the table is made: "
+                  "a success is a run whose actions replay from the start to the goal region, its length that of the "
+                  "replayed states. A failure is saved without its trajectory, so nothing of it is replayed: it counts "
+                  "as unsolved from its summary. Length / bound: the replayed length over the geodesic lower bound to "
+                  "the goal region (no success can be shorter). Env steps/s: env steps simulated per second of search; "
+                  "for the OMPL planners the steps their propagator served to OMPL, fewer than it simulated "
                   "(benchmarks/ompl_steps.py measures both)."]
+    if config.get("syclop_ompl"):
+        syclop = ", ".join(p for p in SIDE_PLANNERS if p in config["planners"])
+        lines += ["", f"The Syclop peers ({syclop}) are planned with ompl {config['syclop_ompl']} in the side "
+                      "environment of `make ompl-legacy`, on the maze-cell decomposition; the other OMPL peers with "
+                      "ompl 2.0.1 (docs/peers.md, \"Syclop on two wheels\")."]
     return "\n".join(lines) + "\n"
 
 
@@ -395,10 +533,20 @@ def main(argv=None) -> int:
                         help="DiTree's sampler: flow (portable numerics, default) or flow-torch (float32 torch, as "
                              "the committed results/peers runs)")
     parser.add_argument("--workers", type=int, default=2, help="runs side by side, one process each (default 2)")
+    parser.add_argument("--syclop-python", default=SIDE_PYTHON, metavar="PYTHON",
+                        help=f"the interpreter of the ompl 1.7.0 side environment the Syclop peers plan in (default "
+                             f"{SIDE_PYTHON}, made by `make ompl-legacy`), or {HERE!r}: this one's ompl (2.0.1 runs "
+                             f"Syclop around one region)")
     parser.add_argument("--out", default="runs/benchmarks/peers")
     args = parser.parse_args(argv)
+    from ditree_gym._io import check_out_folder
+    from ditree_gym.runner import max_workers
+
     if not (args.budget > 0 and math.isfinite(args.budget)) or args.workers < 1:
         parser.error("--budget must be a positive number of seconds and --workers at least 1")
+    if args.workers > max_workers():
+        parser.error(f"--workers {args.workers} is more than this machine's {max_workers()} CPUs: each run is budgeted "
+                     f"in its own CPU time, so more side by side only take longer; use at most {max_workers()}")
     from ditree_gym.bench.postprocess import UNSEEN_SPECS
 
     if not 0 <= args.unseen <= len(UNSEEN_SPECS):
@@ -435,6 +583,10 @@ def main(argv=None) -> int:
     except (KeyError, ValueError, ProposerUnavailable) as err:
         print(f"peers benchmark: {err.args[0] if err.args else err}", file=sys.stderr)
         return 2
+    try:  # last of the checks: it makes the folder
+        check_out_folder(args.out, "--out folder")
+    except (ValueError, TypeError) as err:
+        parser.error(f"{err}; give a folder (made if missing)")
 
     from ditree_gym import runner
     from ditree_gym.agents.registry import plan_job_of
@@ -448,27 +600,56 @@ def main(argv=None) -> int:
     registered = [get_scenario(s) for s in args.scenarios]
     unseen = [problem_scenario(f"{UNSEEN_PREFIX}{k}") for k in range(args.unseen)]
     budget = Budget(args.budget, None, args.clock)
-    jobs, what = [], {}
+    side = [p for p in args.planners if p in SIDE_PLANNERS] if args.syclop_python != HERE else []
+    side_ids: dict[tuple, dict] = {}
+    if side:  # the side environment states its runs' identities now: a missing or wrong one fails before any work
+        python = os.path.abspath(args.syclop_python)
+        if not (os.path.isfile(python) and os.access(python, os.X_OK)):
+            print(f"peers benchmark: {', '.join(side)} plan in the ompl 1.7.0 side environment, but its interpreter "
+                  f"{python} is not there: make it with `make ompl-legacy`, pass --syclop-python PYTHON, or "
+                  f"--syclop-python {HERE} to plan them with this environment's ompl", file=sys.stderr)
+            return 2
+        wanted = [(p, scen.name, seed) for p in side for seed in seeds_of[p]
+                  for scen in registered + (unseen if p in unseen_planners else [])]
+        try:
+            side_ids = dict(zip(wanted, side_identities(python, wanted, budget)))
+        except (RuntimeError, ValueError) as err:
+            print(f"peers benchmark: {err}", file=sys.stderr)
+            return 2
+        config["syclop_ompl"] = next(iter(side_ids.values()))["proposer_identity"]["ompl"]
+    jobs, what, scenario_of = [], {}, {}
     for p in args.planners:  # planner by planner: an interrupted benchmark has whole planners' rows first
         for seed in seeds_of[p]:
             agent = _agent(p, seed, args.proposer)
             cand = agent.candidates()[0]
             for scen in registered + (unseen if p in unseen_planners else []):
-                job = plan_job_of(agent, scen, cand, budget, f"runs/{p}/{scen.name}/{cand.label}")
-                if scen.name not in args.scenarios:  # a generated maze is not registered: the job carries it
-                    job = runner.Job(job.key, job.fn, {**job.kwargs, "scenario": scen}, job.identity)
+                key = f"runs/{p}/{scen.name}/{cand.label}"
+                if p in side:
+                    ident = side_ids[(p, scen.name, seed)]
+                    job = runner.Job(key, "ditree_gym.bench.peers:side_plan_job",
+                                     {"python": python, "planner": p, "scenario": scen.name, "seed": seed,
+                                      "budget": budget.as_dict(), "identity": ident}, {"params": ident})
+                else:
+                    job = plan_job_of(agent, scen, cand, budget, key)
+                    if scen.name not in args.scenarios:  # a generated maze is not registered: the job carries it
+                        job = runner.Job(job.key, job.fn, {**job.kwargs, "scenario": scen}, job.identity)
                 jobs.append(job)
                 what[job.key] = (p, scen, seed)
+                scenario_of[job.key] = scen
     rows: list[dict] = []
+    loaded: dict = {}
 
     def add(done):
-        rows.append(row_of(*what[done.job.key], done.sidecar, budget))
+        key = done.job.key
+        # The row is a replayed load's, never the sidecar's word (a reused run's load is the reuse rule's).
+        result = loaded.pop(key) if key in loaded else load_replayed(folder / key, scenario_of[key])
+        rows.append(row_of(*what[key], result, budget))
         if not done.reused:
             write_outputs(rows, folder, config)
 
     t0 = time.perf_counter()
-    res = runner.run_all(jobs, folder, workers=args.workers, reuse=reuse_timed(args.clock), on_done=add,
-                         desc="peers benchmark")
+    res = runner.run_all(jobs, folder, workers=args.workers, reuse=reuse_timed(args.clock, scenario_of, loaded),
+                         on_done=add, desc="peers benchmark")
     print(f"peers benchmark: {res['reused']} runs already in {folder}, {res['made']} planned", file=sys.stderr)
     if res["interrupted"]:
         print(f"\ninterrupted; {len(rows)} finished runs kept in {folder} (rerun to resume)", file=sys.stderr)

@@ -264,9 +264,13 @@ def main(argv=None) -> int:
     out = Path(args.out)
     from ditree_gym import runner, store
     from ditree_gym.agents.registry import reuse_plan
-    from ditree_gym.bench import table_scenarios
+    from ditree_gym.bench import check_run_settings, table_scenarios
 
     scenarios = table_scenarios() if args.scenarios is None else list(args.scenarios)
+    unknown = sorted(set(scenarios) - set(table_scenarios()))
+    if unknown:
+        ap.error(f"--scenarios: unknown {unknown}; the benchmark scenarios are {', '.join(table_scenarios())}")
+    check_run_settings(ap, args.workers, args.out)
     problems = scenarios + [f"Unseen{k}" for k in range(args.unseen)]
     identity = {"config": config}
     todo = [p for p in problems if store.reuse(out / "rows" / p, identity, stale="redo") is None]

@@ -6,7 +6,9 @@
 * :mod:`~ditree_gym.cli.artifacts`: the figures, videos and summaries ``plan`` writes beside the results;
 * :mod:`~ditree_gym.cli.study`: ``study`` (the paper's study, :mod:`ditree_gym.study`);
 * :mod:`~ditree_gym.cli.video`: ``video``, from saved results;
-* :mod:`~ditree_gym.cli.saved`: saved results read back by name, for ``video``.
+* :mod:`~ditree_gym.cli.saved`: saved results read back by name, for ``video``;
+* :mod:`~ditree_gym.cli.seal`: ``seal``, the migration that replays and seals results saved before
+  sidecars recorded their content checksum (every other command refuses them).
 
 Each command imports what it needs when it runs; every error it raises as a ValueError, KeyError or
 TypeError is printed as ``ditree-gym: error: ...`` with exit status 2.

@@ -75,6 +75,27 @@ def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | Hybrid
     return written
 
 
+def check_artifact_paths(out, scenarios: list[Scenario], agent, *, video: bool = True, post: bool = False) -> None:
+    """A ValueError naming every file :func:`write_artifacts` (and ``--post shortcut``, with ``post``)
+    would write for ``agent`` on ``scenarios`` into ``out`` that is a folder; ``plan`` calls it before
+    planning, so that no planned result waits for a figure or video that cannot be written."""
+    from ditree_gym.agents import HGraphAgent
+
+    labels = [c.label for c in agent.candidates()]
+    names = [f"{label}.png" for label in labels] + (["pool.png"] if agent.pool else []) + ["summary.json"]
+    names += [f"{label}.mp4" for label in labels] if video else []
+    if isinstance(agent, HGraphAgent):
+        names += [f"{agent.name}.{ext}" for ext in ("npz", "json", "png", *(["mp4"] if video else []))]
+    if post:
+        names += [f"{agent.name}+shortcut.{ext}" for ext in ("npz", "json", "png", *(["mp4"] if video else []))]
+    folders = [str(Path(out) / sc.name / name) for sc in scenarios for name in names
+               if (Path(out) / sc.name / name).is_dir()]
+    if folders:
+        raise ValueError(f"plan writes {'a file' if len(folders) == 1 else 'files'} where there "
+                         f"{'is a folder' if len(folders) == 1 else 'are folders'}: {', '.join(folders)}; remove or "
+                         f"rename {'it' if len(folders) == 1 else 'them'}, or plan into another --out")
+
+
 def planning_times(runs) -> dict:
     """Elapsed and CPU seconds of planning ``runs`` (PlanResults), summed, as each run recorded them
     (a resumed run reports the times it was planned in); CPU None if a run did not record it."""

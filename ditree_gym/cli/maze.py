@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from ditree_gym._io import atomic_path, write_json
+from ditree_gym._io import atomic_path, check_out_folder, write_json
+
+#: What ``rollout`` writes into ``--out``.
+ROLLOUT_FILES = ("rollout.npz", "trajectory.png", "rollout_top.mp4", "rollout_follow.mp4", "summary.json")
 
 
 def cmd_scenarios(args) -> int:
@@ -43,7 +45,14 @@ def cmd_rollout(args) -> int:
     from ditree_gym.render import plot_trajectories, write_rollout_video
 
     scenario = get_scenario(args.scenario)
-    out = Path(args.out)
+    if args.seed < 0:  # numpy's and the env's seeds are non-negative; their error names no flag
+        raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
+    # The output folder and files are checked before the drive, which takes minutes at the default --steps.
+    out = check_out_folder(args.out, "--out folder")
+    folders = [name for name in ROLLOUT_FILES if (out / name).is_dir()]
+    if folders:
+        raise ValueError(f"--out {out}: {', '.join(folders)} {'is a folder' if len(folders) == 1 else 'are folders'} "
+                         f"where rollout writes a file; remove or rename it, or give another --out")
     rng = np.random.default_rng(args.seed)
     progress = False if args.no_progress else None  # the bars: none, or on a terminal
     say = (lambda text: None) if args.no_progress else (lambda text: print(f"ditree-gym: {text}", file=sys.stderr))
@@ -74,7 +83,6 @@ def cmd_rollout(args) -> int:
         f"two videos of {len(actions) + 1} frames each")
     result = replay(scenario, actions, seed=args.seed)
     xy = result.xy
-    out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "rollout.npz") as tmp:
         np.savez_compressed(tmp, snapshots=result.snapshots, actions=result.actions)
     plot_trajectories(scenario, {args.policy: xy}, highlight=args.policy,
@@ -85,7 +93,7 @@ def cmd_rollout(args) -> int:
         "scenario": scenario.name, "policy": args.policy, "seed": args.seed, "steps": len(result.actions),
         "status": result.status, "length": result.length,
         "geodesic_lower_bound": scenario.geodesic_lower_bound(), "drive_seconds": drive_seconds,
-        "files": ["rollout.npz", "trajectory.png", "rollout_top.mp4", "rollout_follow.mp4"],
+        "files": list(ROLLOUT_FILES[:-1]),  # all but summary.json, which holds this list
     }
     write_json(out / "summary.json", summary)
     print(json.dumps(summary, indent=2))

@@ -8,6 +8,7 @@ import argparse
 
 from ditree_gym.cli.maze import cmd_rollout, cmd_scenarios
 from ditree_gym.cli.plan import cmd_plan
+from ditree_gym.cli.seal import cmd_seal
 from ditree_gym.cli.study import cmd_study
 from ditree_gym.cli.video import cmd_video
 
@@ -16,7 +17,8 @@ DESCRIPTION = """ditree-gym: DiTree kinodynamic planning and H-Graph path hybrid
 
 Subcommands: scenarios (list the 15 benchmark scenarios), rollout (walk the ant through a scenario and
 film it), plan (plan with an agent and write results, figures and a video), study (the paper's study:
-plan, fuse and tabulate), video (videos from saved results). "python -m ditree_gym" works too; each
+plan, fuse and tabulate), video (videos from saved results), seal (replay and seal results saved
+before sidecars recorded their checksum). "python -m ditree_gym" works too; each
 subcommand has its own --help.
 """
 
@@ -151,9 +153,12 @@ def build_parser() -> argparse.ArgumentParser:
     planned_first = sorted(STUDIES, key=lambda name: STUDIES[name].preset is None)  # as --help has always listed them
     p.add_argument("study", choices=[*planned_first, ALL],
                    help="; ".join([*(f"{s.name}: {s.about}" for s in STUDIES.values()), f"{ALL}: every one"]))
-    p.add_argument("--out", default=DEFAULT_ROOT, help=f"study folder (default {DEFAULT_ROOT}); a rerun resumes")
+    p.add_argument("--out", default=None,
+                   help=f"study folder (default {DEFAULT_ROOT}); a rerun resumes. With --from: write the tables into "
+                        f"OUT/tables and any pool fused again into OUT/fused, DIR is only read")
     p.add_argument("--from", dest="from_", default=None, metavar="DIR",
-                   help="only regenerate the tables and figures from the study folder DIR (plans nothing)")
+                   help="only regenerate the tables and figures from the study folder DIR (plans nothing); without "
+                        "--out into DIR/tables, for all 15 scenarios only (a --scenarios subset needs --out)")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all 15)")
     p.add_argument("--budget", type=float, default=None,
                    help="seconds per candidate (default: the preset's, 120 factorial, 500 RS as the paper)")
@@ -165,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                               "1 to this machine's CPU count")
     p.add_argument("--backend", choices=BACKEND_CHOICES, type=_one_of("backend", BACKEND_CHOICES), default="local",
                    help="local (a process pool) or ray (the distributed extra)")
-    p.add_argument("--address", default=None, help="with --backend ray: address of a running Ray cluster")
+    p.add_argument("--address", default=None, help="with --backend ray: address of a running Ray cluster (host:port, "
+                                                 "ray://host:port, or auto: RAY_ADDRESS, else Ray's current-cluster file)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_study)
     p = add("video", "videos from saved results, without planning: whole maze with the growing trail "
@@ -186,5 +192,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=int, default=9, help="--compare: at most this many results, the shortest (default 9)")
     p.add_argument("--all", action="store_true", help="--compare: include failed results too (those saved "
                                                           "compact keep no trajectory and are left out)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_video)
+    p = add("seal", "the migration of results saved before sidecars recorded their content checksum: replay every "
+                    "unsealed result and seal it (every other command refuses an unsealed file)")
+    p.add_argument("paths", nargs="+", help="result files or folders (searched recursively)")
+    p.add_argument("--dry-run", action="store_true", help="replay and report, seal nothing")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_seal)
     return parser

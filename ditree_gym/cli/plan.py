@@ -12,12 +12,10 @@ import numpy as np
 
 
 def cmd_plan(args) -> int:
+    from ditree_gym._io import FolderLock, check_out_folder
     from ditree_gym.agents import AGENTS, hgraph_names, make_agent
     from ditree_gym.budget import resolve_budget
-    from ditree_gym.cli.artifacts import result_row, write_artifacts
     from ditree_gym.envs.scenarios import get_scenario
-    from ditree_gym.planners.results import PlanResult, PoolResult
-    from ditree_gym.store import Stem
 
     started_wall, started_cpu = time.perf_counter(), time.process_time()
     # Every argument is checked before torch is imported, the sampler loaded or anything planned (no
@@ -53,7 +51,21 @@ def cmd_plan(args) -> int:
     agent = make_agent(args.agent, **overrides)
     if given is None:  # the preset's budget, counted on --clock
         given = resolve_budget(None, None, args.clock, preset=agent.budget, who=f"agent {args.agent!r}")
+    from ditree_gym.cli.artifacts import check_artifact_paths
+
+    check_artifact_paths(args.out, scenarios, agent, video=not args.no_video, post=args.post == "shortcut")
+    # One writer of --out until its last figure: a second driver there (another plan, a study, a benchmark)
+    # would remove this one's temporaries mid-write; it is refused before anything is planned, naming this process.
+    with FolderLock(check_out_folder(args.out)):
+        return _plan(args, agent, scenarios, given, started_wall, started_cpu)
+
+
+def _plan(args, agent, scenarios, given, started_wall: float, started_cpu: float) -> int:
     import torch
+
+    from ditree_gym.cli.artifacts import result_row, write_artifacts
+    from ditree_gym.planners.results import PlanResult, PoolResult
+    from ditree_gym.store import Stem
 
     # One torch thread by default, as the planner benchmarks run it: beside other load, torch's default
     # of one thread per core oversubscribes the CPU (measured while a study loaded both cores:

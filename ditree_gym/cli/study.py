@@ -1,6 +1,13 @@
 """``ditree-gym study``: plan the paper's study (:mod:`ditree_gym.study.planning`), fuse it and write
 its tables (:mod:`ditree_gym.study.analysis`), or with ``--from`` only the tables; which studies
-there are is :mod:`ditree_gym.study.catalogue`'s."""
+there are is :mod:`ditree_gym.study.catalogue`'s.
+
+``--from DIR`` alone writes the tables into ``DIR/tables`` (and a pool fused again beside its
+candidates), for the whole scenario set only: the tables of a ``--scenarios`` subset would replace
+those of all 15, so it needs ``--out X``. With ``--out X``, ``DIR`` is only read: the tables go into
+``X/tables``, a pool fused again into ``X/fused/<study>/<Scenario>/``; an ``X`` that is a study folder
+of its own (the committed ``results/study``, say) is refused. Planning a ``--scenarios`` subset
+likewise needs ``--out``: the default is the committed study, whose tables are of all 15."""
 
 from __future__ import annotations
 
@@ -10,9 +17,10 @@ from pathlib import Path
 
 
 def cmd_study(args) -> int:
-    from ditree_gym.budget import DEFAULT_CLOCK
-    from ditree_gym.study import plan_study, write_tables
-    from ditree_gym.study.catalogue import MANIFEST, expand
+    from ditree_gym._io import FolderLock, check_out_folder
+    from ditree_gym.envs.scenarios import load_scenarios
+    from ditree_gym.study.analysis import read_manifest
+    from ditree_gym.study.catalogue import DEFAULT_ROOT, MANIFEST, expand
     from ditree_gym.study.planning import resolve_scenarios
 
     # What the studies asked for plan, first (the catalogue's: the ablation's candidates are the
@@ -20,7 +28,8 @@ def cmd_study(args) -> int:
     chosen = expand(args.study)
     plans = list(dict.fromkeys(p for s in chosen for p in s.plans))
     tables = [s.name for s in chosen]
-    root = args.from_ if args.from_ is not None else args.out
+    root = args.from_ if args.from_ is not None else (args.out or DEFAULT_ROOT)
+    tables_out = fused = None  # the study folder's own: root/tables, and beside the candidates
     if args.from_ is not None:
         if not Path(root).is_dir():
             raise ValueError(f"--from {root!r}: no such study folder")
@@ -33,8 +42,27 @@ def cmd_study(args) -> int:
                              f"{'it' if len(ignored) == 1 else 'them'} out, or plan with --out")
         plans = []  # tables and figures from saved results only
     scenarios = [s.name for s in resolve_scenarios(args.scenarios)]  # unknown or repeated names: refused now
+    if args.from_ is not None:
+        for study in dict.fromkeys(st for s in chosen for st in s.reads):  # a folder that is no study: named first
+            read_manifest(root, study)
+        tables_out, fused = _from_destination(root, args.out, args.scenarios, scenarios)
+    elif args.out is None and args.scenarios is not None and set(scenarios) != set(load_scenarios()):
+        # Planning a subset into the committed study would replace its tables of all 15 by these.
+        raise ValueError(f"--scenarios {' '.join(scenarios)} without --out plans into the committed study "
+                         f"{DEFAULT_ROOT} and would replace its tables (of every scenario) by those of "
+                         f"{len(scenarios)}: pass --out FOLDER")
+    # One writer per folder: held from before study.json is written to the last table (the runner's
+    # own lock, on each study's sub-folder, is taken inside this one by the same process).
+    with FolderLock(check_out_folder(args.out or root, "study folder")):
+        return _plan_and_tabulate(args, root, plans, tables, scenarios, tables_out, fused)
+
+
+def _plan_and_tabulate(args, root, plans, tables, scenarios, tables_out, fused) -> int:
+    from ditree_gym.budget import DEFAULT_CLOCK
+    from ditree_gym.study import plan_study, write_tables
+
     for study in plans:  # its budget: --budget / --iterations, else the preset's (budget.resolve_budget, as `plan`'s)
-        res = plan_study(study, args.out, scenarios=scenarios, budget=args.budget, iterations=args.iterations,
+        res = plan_study(study, root, scenarios=scenarios, budget=args.budget, iterations=args.iterations,
                          clock=args.clock or DEFAULT_CLOCK, workers=args.workers, backend=args.backend,
                          address=args.address, progress=not args.no_progress)
         print(json.dumps(dict(res, study=study)), file=sys.stderr)
@@ -43,9 +71,34 @@ def cmd_study(args) -> int:
                   file=sys.stderr)
             return 130
     try:
-        report = write_tables(root, scenarios, studies=tables)
+        report = write_tables(root, scenarios, out=tables_out, studies=tables, fused=fused)
     except OSError as err:  # checked before anything is written; what is left: a disk that fills up meanwhile
-        raise ValueError(f"cannot write the study's tables or fused results under {root} ({err.strerror or err}"
-                         f"{': ' + str(err.filename) if err.filename else ''})") from None
+        raise ValueError(f"cannot write the study's tables or fused results under {args.out or root} "
+                         f"({err.strerror or err}{': ' + str(err.filename) if err.filename else ''})") from None
+    made = report["fused"]["written"]
+    print(f"ditree-gym: tables written to {tables_out or Path(root) / 'tables'}; "
+          + (f"{len(made)} pool(s) fused again, saved under {report['fused']['folder']}" if made
+             else "every fused result reused, none written"), file=sys.stderr)
     print(json.dumps(report["digest"], indent=2))
     return 0
+
+
+def _from_destination(root, out, asked, scenarios) -> tuple[Path | None, Path | None]:
+    """Where ``--from root`` writes its tables and the pools it fuses again: (None, None) for ``root``'s
+    own (``root/tables``, beside the candidates), else ``(out/tables, out/fused)``; a ValueError when
+    that would replace tables of another scenario set, or another study folder's, by these."""
+    from ditree_gym.envs.scenarios import load_scenarios
+    from ditree_gym.study.catalogue import MANIFEST, PLANNED_STUDIES
+
+    if out is not None and Path(out).resolve() != Path(root).resolve():
+        # Another study folder (the committed results/study, say) keeps the tables of its own results.
+        own = [Path(out) / st / MANIFEST for st in PLANNED_STUDIES if (Path(out) / st / MANIFEST).is_file()]
+        if own:
+            raise ValueError(f"--out {out} is a study folder of its own ({own[0]}), whose tables are those of its "
+                             f"results; --from {root} writes {root}'s tables: name another --out")
+        return Path(out) / "tables", Path(out) / "fused"
+    if asked is not None and set(scenarios) != set(load_scenarios()):
+        raise ValueError(f"--scenarios {' '.join(scenarios)} with --from {root} would replace {Path(root) / 'tables'} "
+                         f"(the tables of every scenario) by those of {len(scenarios)}: pass --out FOLDER to write "
+                         f"them to FOLDER/tables (and any pool fused again to FOLDER/fused); {root} is then only read")
+    return None, None

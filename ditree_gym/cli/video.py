@@ -24,6 +24,8 @@ def cmd_video(args) -> int:
     named = saved_results(args.compare or args.results)
     if not named:
         raise ValueError("no results: name result files or folders (see `ditree-gym video --help`)")
+    for _, stem in named:  # before any loading or rendering
+        _check_benchmark_scenario(stem)
     suffix = "." + args.format if args.format else None
     jobs = []  # (out path, frames, n states)
     if args.compare:
@@ -87,9 +89,27 @@ def cmd_video(args) -> int:
                 yield f
 
         t0 = time.perf_counter()
-        write_video(out, counted(), total=frame_count(n_states, every))
+        write_video(out, counted(), total=frame_count(n_states, every), progress=False if args.no_progress else None)
         seconds = time.perf_counter() - t0
         report.append({"out": str(out), "states": int(n_states), "every": every, "frames": count[0],
                        "seconds": round(seconds, 2), "frames_per_s": round(count[0] / seconds, 2)})
     print(json.dumps(report if len(report) > 1 else report[0], indent=2))
     return 0
+
+
+def _check_benchmark_scenario(stem: Path) -> None:
+    """A ValueError unless the result saved at ``stem`` was planned in one of the benchmark scenarios:
+    a result records its scenario's name and fingerprint, not its map, and a video draws the map."""
+    from ditree_gym._io import read_json_object
+    from ditree_gym.envs.scenarios import load_scenarios
+    from ditree_gym.store import Stem
+
+    side = read_json_object(Stem.of(stem).json, "result sidecar")
+    params = side.get("params") if isinstance(side.get("params"), dict) else {}
+    name = params.get("scenario", side.get("scenario"))
+    if not isinstance(name, str) or name.removeprefix("DiTreeAntMaze-") not in load_scenarios():
+        raise ValueError(f"{stem}: planned in scenario {name!r}, which is not one of the benchmark scenarios "
+                         f"(`ditree-gym scenarios`); a result does not store its map, so `ditree-gym video` cannot "
+                         f"draw it. Render it from Python with the scenario it was planned in: "
+                         f"ditree_gym.render.write_plan_video(path, scenario, PlanResult.load(stem, "
+                         f"scenario=scenario).snapshots)")

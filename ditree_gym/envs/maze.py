@@ -21,6 +21,7 @@ from typing import Mapping, Sequence, Union
 
 import numpy as np
 
+from ditree_gym.checks import check_number, check_positive_int
 from ditree_gym.params import LOCAL_MAP_RESOLUTION, LOCAL_MAP_SIZE, MAZE_SCALE
 
 MapLike = Union["MazeMap", np.ndarray, Sequence[Sequence[int]], str, PathLike]
@@ -273,8 +274,20 @@ class MazeMap:
         ``((i + 0.5 - size/2) * resolution, (j + 0.5 - size/2) * resolution)`` in the robot frame:
         axis 0 along the robot's heading (forward), axis 1 to its left. With ``yaw=None`` the frame
         is the world's (axis 0 = +x, axis 1 = +y). The default covers 10 x 10 units (see ``params``).
+
+        ``size`` must be a positive integer, ``resolution`` a positive finite number, ``xy`` and the
+        yaw or heading finite: a ValueError names the argument otherwise (a NaN position would read as
+        off the map, all walls, and a zero resolution as one cell repeated).
         """
+        size = check_positive_int("local_map size", size)
+        resolution = check_number("local_map resolution", resolution, "a positive number of maze units")
+        if not (math.isfinite(resolution) and resolution > 0):
+            raise ValueError(f"local_map resolution must be a positive finite number of maze units, got {resolution!r}")
         p = np.asarray(xy, dtype=float)
+        if p.ndim not in (1, 2) or p.shape[-1] != 2:
+            raise ValueError(f"local_map xy must have shape (2,) or (N, 2), got {p.shape}")
+        if not np.isfinite(p).all():
+            raise ValueError(f"local_map xy must be finite, got {p.tolist() if p.size <= 8 else 'a NaN or inf entry'}")
         single = p.ndim == 1
         p = p.reshape(-1, 2)
         offsets = (np.arange(size) + 0.5 - size / 2) * resolution
@@ -288,6 +301,8 @@ class MazeMap:
         else:
             theta = np.broadcast_to(np.asarray(yaw, dtype=float), (len(p),))
             cos, sin = np.cos(theta), np.sin(theta)
+        if not (np.isfinite(cos).all() and np.isfinite(sin).all()):
+            raise ValueError(f"local_map {'heading' if heading is not None else 'yaw'} must be finite")
         wx = p[:, 0, None, None] + cos[:, None, None] * fwd - sin[:, None, None] * left
         wy = p[:, 1, None, None] + sin[:, None, None] * fwd + cos[:, None, None] * left
         cells = self.xy_to_cell(np.stack([wx, wy], axis=-1))

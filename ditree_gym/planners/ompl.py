@@ -1,7 +1,8 @@
 """OMPL's control planners as classical peers of DiTree, in this project's harness.
 
 Agents ``ompl-rrt``, ``ompl-kpiece`` and ``ompl-est`` run ``ompl.control.RRT``, ``KPIECE1`` and
-``EST`` (and ``ompl-syclop-rrt`` / ``ompl-syclop-est`` Syclop, below) from OMPL's Python bindings (``pip install 'ditree-gym[ompl]'``, the ``ompl==2.0.1`` wheel)
+``EST`` (and ``ompl-syclop-rrt`` / ``ompl-syclop-est`` Syclop, below) from OMPL's Python bindings
+(``pip install 'ditree-gym[ompl]'``, the ``ompl==2.0.1`` wheel; Syclop also on ``ompl==1.7.0``, below)
 on the same problem as every other agent: the same true dynamics, the same collision disk and flip
 test at every physics sub-step, the same goal disk, and the same replay check from the start in a
 fresh full-maze environment. This module holds the planner (:class:`OMPLPlanner`, one run on one
@@ -62,8 +63,20 @@ targets there: a wrong planner, not a weak one. :func:`syclop_projection_reaches
   toward uniform targets in the box with no goal bias, SyclopEST EST from a uniformly chosen tree
   state: Syclop's loop around its low-level planner, with no workspace lead.
 * ``"auto"`` (the presets): ``"cells"`` where the wheel passes projections, else ``"single"``. The
-  resolved decomposition is in each result's ``proposer_identity``, and ``stats`` give
-  ``syclop_decomposition``, ``syclop_regions`` and ``syclop_targets`` (SyclopRRT's target draws).
+  resolved decomposition is in each result's ``proposer_identity``, with the installed wheel's
+  version (``ompl``), and ``stats`` give ``syclop_decomposition``, ``syclop_regions`` and
+  ``syclop_targets`` (SyclopRRT's target draws).
+
+*Two wheels.* ompl 1.7.0 (Boost.Python bindings; a CPython 3.11 wheel) does pass the override to
+C++: on Narrow each of the 81 cells' centres is located in its own region, the one
+``_SyclopGrid.region_of`` names (``tests/test_ompl.py``), so there ``"auto"`` is ``"cells"``. One
+environment cannot hold both wheels: the peers benchmark plans its Syclop rows in a side
+environment with 1.7.0 (``make ompl-legacy``, see :mod:`ditree_gym.bench.peers`) and the other
+peers with 2.0.1. This module runs on both; where their bindings differ it asks what the installed
+ones define, not their version: 1.7.0 takes OMPL's ``std::function`` arguments (propagator,
+validity test, termination condition) only in its ``...Fn`` wrapper types and fills a
+``vectorUint`` passed to ``PlannerData.getEdges``. Its interpreter crashes at exit (a segfault or a
+double free, after the run's results are out), so the side process leaves by ``os._exit``.
 
 For Syclop the goal is a ``GoalSampleableRegion`` (Syclop locates the goal region from one goal
 sample: the goal point, the rest zero), tested as the others' goal. An iteration of the budget is one
@@ -173,7 +186,8 @@ from ditree_gym.robots.base import Robot, RobotSpec, as_robot
 # ----- tuning constants (each with its reason) -------------------------------------------------------
 
 #: The OMPL release these peers are written and tested against (the ``ompl`` extra pins it): the
-#: Python bindings change between releases (2.0.1 binds no SST constructor, no parameter sets).
+#: Python bindings change between releases (2.0.1 binds no SST constructor, no parameter sets). The
+#: Syclop peers also run on 1.7.0 (module docstring, "Two wheels"); a run records the installed version.
 OMPL_VERSION = "2.0.1"
 
 #: Shortest and longest time a sampled control is held, in env steps of 0.05 s (OMPL samples the
@@ -257,6 +271,15 @@ def import_ompl():
         raise OMPLUnavailable(f"the OMPL peers need OMPL's Python bindings, which are not installed here ({err}); "
                               f"install them with: pip install 'ditree-gym[ompl]' (ompl=={OMPL_VERSION})") from None
     return ob, oc, ou
+
+
+def _callable(module, wrapper: str, fn):
+    """``fn`` as the bindings take it where OMPL wants a ``std::function``: ompl 1.7.0's Boost.Python bindings
+    take only their wrapper type (``module.<wrapper>``, e.g. ``ompl.control.StatePropagatorFn``), 2.0.1's
+    nanobind bindings have no such type and take the Python callable itself. Keyed on what the installed
+    bindings define, so a wheel is run by what it binds, whatever its version string says."""
+    wrap = getattr(module, wrapper, None)
+    return fn if wrap is None else wrap(fn)
 
 
 def ompl_version() -> str | None:
@@ -415,8 +438,9 @@ class _SyclopGrid:
 
     ``"cells"``: a ``GridDecomposition`` needs one number of regions per axis, so it covers the
     square ``[lo, lo + n s]^2`` from the lower-left corner of the maze's free box, n the larger of
-    its sides in cells, with ``SYCLOP_CELL_SPLIT`` regions per cell and axis; region ``ix + iy L``
-    (OMPL's order) holds ``x`` in column ``ix`` and ``y`` in row ``iy`` from the bottom. ``blocked``
+    its sides in cells, with ``SYCLOP_CELL_SPLIT`` regions per cell and axis; region ``ix L + iy``
+    holds ``x`` in column ``ix`` and ``y`` in row ``iy`` from the bottom, the number C++ gives it
+    (``GridDecomposition::coordToRegion`` runs the last axis fastest; measured with ompl 1.7.0). ``blocked``
     marks regions in a wall cell or outside the map. ``"single"``: one region over the free box,
     widened to hold the origin, where ompl 2.0.1 locates every state.
     """
@@ -440,7 +464,7 @@ class _SyclopGrid:
             self.lo = np.asarray(box_lo, dtype=float)
             self.hi = self.lo + n * maze.scale
             centres = np.array([[self.lo[0] + (ix + 0.5) * self.cell, self.lo[1] + (iy + 0.5) * self.cell]
-                                for iy in range(self.length) for ix in range(self.length)])
+                                for ix in range(self.length) for iy in range(self.length)])
             cells = maze.xy_to_cell(centres)
             self.blocked = tuple(bool(maze.is_wall_cell(c)) for c in cells)
         x0, y0, inv, last = float(self.lo[0]), float(self.lo[1]), 1.0 / self.cell, self.length - 1
@@ -449,7 +473,7 @@ class _SyclopGrid:
         def region_of(x: float, y: float) -> int:
             ix = min(max(int(math.floor((x - x0) * inv)), 0), last)
             iy = min(max(int(math.floor((y - y0) * inv)), 0), last)
-            return ix + iy * length
+            return ix * length + iy
 
         self.region_of = region_of
 
@@ -514,7 +538,7 @@ class _ControlProblem:
         self.space = self._state_space(ob)
         self.cspace = self._control_space(ob, oc)
         self.projection = self._projection(ob)
-        self.si = self._space_information(oc)
+        self.si = self._space_information(ob, oc)
         self.goal_region = self._goal(ob)
         self.decomposition = self.grid.make(ob, oc) if self.grid is not None else None
         # calls: env steps served to OMPL; simulated_steps: env steps the physics ran (look-ahead
@@ -598,12 +622,12 @@ class _ControlProblem:
         self.space.registerDefaultProjection(projection)
         return projection
 
-    def _space_information(self, oc):
+    def _space_information(self, ob, oc):
         """The control space information: the propagator, the validity checker, one env step per
         propagation step, the controls' durations."""
         si = oc.SpaceInformation(self.space, self.cspace)
-        si.setStatePropagator(self._propagator())
-        si.setStateValidityChecker(self._validity_checker())
+        si.setStatePropagator(_callable(oc, "StatePropagatorFn", self._propagator()))
+        si.setStateValidityChecker(_callable(ob, "StateValidityCheckerFn", self._validity_checker()))
         si.setPropagationStepSize(self.robot.control_dt)
         si.setMinMaxControlDuration(MIN_DURATION_STEPS, MAX_DURATION_STEPS)
         si.setup()
@@ -773,7 +797,10 @@ class OMPLPlanner:
 
     def identity(self) -> dict:
         """The ``proposer_identity`` of this planner's results: what, besides seed and budget, makes its runs."""
-        out = {"name": "ompl", "planner": self.planner, "ompl": OMPL_VERSION, "min_duration_steps": MIN_DURATION_STEPS,
+        # The installed wheel's version: its bindings decide what runs (Syclop's decomposition with 1.7.0, one
+        # region with 2.0.1), so runs under two wheels are two runs. Without ompl nothing plans here.
+        out = {"name": "ompl", "planner": self.planner, "ompl": ompl_version() or OMPL_VERSION,
+               "min_duration_steps": MIN_DURATION_STEPS,
                "max_duration_steps": MAX_DURATION_STEPS, "projection_cell": PROJECTION_CELL,
                "metric": "torso xy (full integration state held, weight 0)"}
         if self.planner in SYCLOP:
@@ -831,12 +858,13 @@ class OMPLPlanner:
                 return False
 
             t_solve = meter.elapsed()
-            status = planner.solve(ob.PlannerTerminationCondition(terminate))
+            condition = ob.PlannerTerminationCondition(_callable(ob, "PlannerTerminationConditionFn", terminate))
+            status = planner.solve(condition)
             t_end_solve, cpu_end_solve = meter.elapsed(), meter.cpu()
             exact = bool(pdef.hasExactSolution())
             path = pdef.getSolutionPath() if pdef.hasSolution() else None
             controls, durations, boundary = self._path_arrays(prob, path)
-            tree_xy, tree_parent = self._tree(prob, planner, ob)
+            tree_xy, tree_parent = self._tree(prob, planner, ob, ou)
 
         t_solution = t_end_solve if exact else None
         actions = np.repeat(controls, durations, axis=0) if len(controls) else np.empty((0, self.robot.action_dim))
@@ -894,11 +922,20 @@ class OMPLPlanner:
         return controls, durations, boundary
 
     @staticmethod
-    def _tree(prob: _ControlProblem, planner, ob) -> tuple[np.ndarray, np.ndarray]:
+    def _tree(prob: _ControlProblem, planner, ob, ou) -> tuple[np.ndarray, np.ndarray]:
         """Tree node xy (N, 2) and parents (N,), the root first (parent -1), from OMPL's planner data.
 
         OMPL keeps a motion's end state only, so the figures draw each edge straight from its parent.
         """
+        vector = getattr(ou, "vectorUint", None)  # ompl 1.7.0's bindings fill one passed in; 2.0.1's return a list
+
+        def edges(v):
+            if vector is None:
+                return data.getEdges(v)
+            out = vector()
+            data.getEdges(v, out)
+            return list(out)
+
         data = ob.PlannerData(prob.si)
         planner.getPlannerData(data)
         n = data.numVertices()
@@ -915,7 +952,7 @@ class OMPLPlanner:
                     continue
                 seen.add(v)
                 order.append(v)
-                for child in data.getEdges(v):
+                for child in edges(v):
                     if child not in seen:
                         parent_of[child] = v
                         stack.append(child)

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ditree_gym import store
-from ditree_gym._io import content_sha256, exact_float32, json_safe
+from ditree_gym._io import exact_float32, json_safe
 from ditree_gym.metrics import path_length
 from ditree_gym.robots.base import robot_spec
 from ditree_gym.runner import Product
@@ -64,6 +64,11 @@ IDENTITY_KEYS = ("problem", "proposer_identity", "seed", "dgb", "rs", "budget_se
 
 class ResultLoadError(ValueError):
     """A result file that is missing, damaged, of another format, or whose arrays are not its own."""
+
+
+class OtherFormat(ResultLoadError):
+    """A result written by another version of ditree-gym (another ``format_version``): not damaged, so
+    a resume refuses it rather than planning over it."""
 
 
 def identity_of(params: dict) -> dict:
@@ -117,8 +122,9 @@ def checked_sidecar(saved: Saved) -> dict:
     ResultLoadError naming it."""
     js, meta = saved.stem.json, saved.sidecar
     if meta.get("format_version") != FORMAT_VERSION:
-        raise ResultLoadError(f"{js}: format_version {meta.get('format_version')!r}, this code reads {FORMAT_VERSION} "
-                              f"(written by another version of ditree-gym: replan it into a new folder)")
+        raise OtherFormat(f"{js}: format_version {meta.get('format_version')!r}, this code reads {FORMAT_VERSION} "
+                          f"(written by another version of ditree-gym): plan into another folder, or remove its two "
+                          f"files to plan it here again")
     missing = [k for k in _SIDECAR_FIELDS if k not in meta]
     if missing:
         raise ResultLoadError(f"{js}: damaged result sidecar, missing {missing}")
@@ -160,10 +166,6 @@ def _check_finite(npz: Path, arrays: dict) -> None:
     if bad:
         raise ResultLoadError(f"{npz}: {', '.join(sorted(bad))} hold NaN or inf: not a valid result")
 
-
-#: Compact results whose summary was verified by a replay in this process: (npz, npz sha256, sidecar
-#: content) -> the replayed xy. A summary-only load of the same files then needs no second replay.
-_VERIFIED: dict = {}
 
 
 @dataclass
@@ -287,35 +289,36 @@ class PlanResult:
         return store.write(stem, *self.product(compact))
 
     @classmethod
-    def load(cls, stem, *, scenario=None, replay: bool = True, verify: bool = True) -> "PlanResult":
+    def load(cls, stem, *, scenario=None, replay: bool = True) -> "PlanResult":
         """Read ``stem.{npz,json}`` (:func:`ditree_gym.store.read`: each file read and hashed once) and
         check it (:meth:`from_saved`, whose arguments these are); a :class:`ResultLoadError` naming
         the file when it is damaged or mixed."""
         saved = store.read(stem, "result", ResultLoadError)
-        return cls.from_saved(saved, scenario=scenario, replay=replay, verify=verify)
+        return cls.from_saved(saved, scenario=scenario, replay=replay)
 
     @classmethod
-    def from_saved(cls, saved: Saved, *, scenario=None, replay: bool = True, verify: bool = True) -> "PlanResult":
+    def from_saved(cls, saved: Saved, *, scenario=None, replay: bool = True) -> "PlanResult":
         """The result of a pair the store read and verified (:func:`ditree_gym.store.read` or
         :func:`~ditree_gym.store.reuse`: its arrays are the recorded ones), after a plan's own checks;
         a :class:`ResultLoadError` naming the file otherwise.
 
-        A compact file's snapshots are rebuilt by replaying its actions from the start of
-        ``scenario`` (default: the registered scenario of its ``params``, whose fingerprint must
-        match) in a fresh environment; the replay must end as saved (at the goal for a success)
-        with the saved number of steps and exactly the saved length (and xy, in older files that
-        hold it). ``replay=False`` skips that: ``snapshots`` is then None and ``xy`` too unless the
-        file holds it, for tables that need only the summary and the actions.
+        ``replay`` (the default; what every table, figure and benchmark summary loads): the actions
+        are replayed from the start of ``scenario`` (default: the registered scenario of its
+        ``params``, whose fingerprint must match) in a fresh environment, and the result counts only
+        if the replay ends as saved (at the goal for a success) with the saved steps, exactly the
+        saved length, and the saved states bit for bit (a full file) or xy (older compact files
+        that hold it); a compact file's snapshots are the replay's. Whatever the sidecar says, a
+        success is then a path that reaches the goal and its length is the executed one.
 
-        Every number of the summary is checked before it is returned: a success is a run that ended
-        in the goal region (a full file's last state is checked against ``scenario``'s goal, so a
-        full success of an unregistered scenario needs ``scenario``); the length is the executed
-        xy's (recomputed from the states of a full file, from the replay of a compact one); no array
-        holds NaN or inf; a sidecar that records its content checksum (every one saved since it was
-        added) must match it, so an edited one is refused, as is one whose checksum entry is null.
-        Without ``replay``, an older sidecar (no content checksum) of a compact success is verified
-        by one replay all the same (its xy kept, its states not); ``verify=False`` skips that replay,
-        for callers that only ask whether a run is saved and show none of its numbers.
+        ``replay=False`` (resuming: is this run saved?): a sealed sidecar (its content checksum
+        holds) is trusted for the numbers it records, without a replay; ``snapshots`` is then None
+        for a compact file, and ``xy`` too unless the file holds it. Every load checks the rest
+        before it returns: no array holds NaN or inf, a full file's length is its states' and a
+        full success's last state is in ``scenario``'s goal region (a full success of an
+        unregistered scenario needs ``scenario``), and an edited sidecar, or one whose checksum
+        entry is null or removed, is refused (:func:`ditree_gym.store.read`). Only the migration
+        that seals older files reads an unsealed one (``store.read(..., unsealed=True)``), with
+        ``replay``: without it an unsealed result is refused.
         """
         stem, npz, js = saved.stem, saved.stem.npz, saved.stem.json
         meta = checked_sidecar(saved)
@@ -341,21 +344,12 @@ class PlanResult:
             xy, actions = arrays.get("xy"), arrays["actions"].astype(np.float64)
             if xy is not None and xy.shape != (steps + 1, 2):
                 raise ResultLoadError(f"{npz}: xy has shape {xy.shape}, expected {(steps + 1, 2)}")
-            key = (str(npz.resolve()), saved.sha256, content_sha256(meta))
             if replay:
-                snapshots = _replay_compact(stem, meta, actions, xy, scenario)
+                snapshots = _replay_saved(stem, meta, actions, scenario, xy=xy)
                 saved.check_content(ResultLoadError)
-                _VERIFIED[key] = robot.layout.xy(snapshots)
                 return cls(**fields, snapshots=snapshots, actions=actions)
-            # Without a replay the summary's numbers are the sidecar's: trusted when its content
-            # checksum holds (written by this code); an older sidecar has none, so its length and
-            # steps are verified by one replay (its xy kept), unless the caller only asks what is saved.
-            stored = None if xy is None else xy.astype(np.float64)
-            if not saved.check_content(ResultLoadError) and verify:
-                if key not in _VERIFIED:
-                    _VERIFIED[key] = robot.layout.xy(_replay_compact(stem, meta, actions, xy, scenario))
-                stored = _VERIFIED[key]
-            return cls(**fields, snapshots=None, actions=actions, stored_xy=stored)
+            _check_sealed(saved)  # without a replay the summary's numbers are the sidecar's: sealed ones only
+            return cls(**fields, snapshots=None, actions=actions, stored_xy=None if xy is None else xy.astype(np.float64))
         if arrays["snapshots"].shape[0] != steps + 1:
             raise ResultLoadError(f"{npz}: {arrays['snapshots'].shape[0]} states for {steps} actions")
         xy = robot.layout.xy(arrays["snapshots"])
@@ -365,8 +359,19 @@ class PlanResult:
                                   f"valid result")
         if meta["success"]:
             _check_at_goal(js, _saved_robot(stem, meta, scenario), xy[-1])
-        saved.check_content(ResultLoadError)
+        if replay:  # states anyone could have written: only the actions that replay to them make them a path
+            _replay_saved(stem, meta, arrays["actions"].astype(np.float64), scenario, snapshots=arrays["snapshots"])
+            saved.check_content(ResultLoadError)
+        else:
+            _check_sealed(saved)
         return cls(**fields, **{k: arrays[k] for k in _ARRAYS})
+
+
+def _check_sealed(saved: Saved) -> None:
+    """A result loaded without its replay must be sealed (its content checksum holds): an unsealed one,
+    which only the migration reads (``store.read(..., unsealed=True)``), is vouched for by its replay alone."""
+    if not saved.check_content(ResultLoadError):
+        raise ResultLoadError(f"{saved.stem.json}: an unsealed result is loaded only with its replay (replay=True)")
 
 
 def _check_at_goal(js: Path, robot, xy: np.ndarray) -> None:
@@ -432,14 +437,20 @@ def mujoco_hint(params: dict) -> str:
 REPRODUCE_MUJOCO = "4.0.1"
 
 
-def _replay_compact(stem, meta: dict, actions: np.ndarray, xy: np.ndarray | None, scenario) -> np.ndarray:
-    """The snapshots of a compact result, rebuilt by replay and checked against what was saved."""
+def _replay_saved(stem, meta: dict, actions: np.ndarray, scenario, *, xy: np.ndarray | None = None,
+                  snapshots: np.ndarray | None = None) -> np.ndarray:
+    """The snapshots of a saved result, rebuilt by replaying ``actions`` (T, A) from the start in a
+    fresh environment and checked against what was saved: the status its summary claims (the goal
+    for a success), its steps and length, and its ``xy`` (T + 1, 2) or ``snapshots`` (T + 1, S)
+    where the file holds them, bit for bit; a ResultLoadError naming the file otherwise."""
     js = Stem.of(stem).json
     rep = _saved_robot(stem, meta, scenario).replay(actions)
     expected = "goal" if meta["success"] else "running"
     same = len(rep.snapshots) == meta["steps"] + 1 and rep.length == meta["length"]
     if xy is not None:
         same = same and np.array_equal(rep.xy.astype(xy.dtype), xy)
+    if snapshots is not None:
+        same = same and np.array_equal(np.asarray(rep.snapshots, dtype=snapshots.dtype), snapshots)
     if rep.status != expected or not same:
         raise ResultLoadError(f"{js}: its actions replay to status {rep.status!r}, {len(rep.snapshots)} states and length "
                               f"{rep.length!r}, not the saved {expected!r}, {meta['steps'] + 1} and {meta['length']!r}: "
@@ -547,5 +558,5 @@ def candidate_label(params: dict) -> str:
     return "-".join(parts)
 
 
-__all__ = ["IDENTITY_KEYS", "PlanResult", "PoolResult", "ResultLoadError", "candidate_label", "exact_number",
+__all__ = ["IDENTITY_KEYS", "OtherFormat", "PlanResult", "PoolResult", "ResultLoadError", "candidate_label", "exact_number",
            "checked_sidecar", "clock_times", "identity_mismatch", "identity_of", "read_sidecar"]

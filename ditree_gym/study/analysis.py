@@ -190,9 +190,12 @@ def fused_path(root, pool: str, scenario: Scenario) -> Path:
     return Path(root) / POOLS[pool].study / scenario.name / POOLS[pool].fused
 
 
-def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, force: bool = False):
+def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, force: bool = False, into=None):
     """The H-Graph result of ``pool`` on ``scenario`` (a :class:`~ditree_gym.hybrid.HybridResult`), or None
-    when the pool is incomplete or has no successful candidate. Reused from disk while its inputs are unchanged."""
+    when the pool is incomplete or has no successful candidate. Reused from disk while its inputs are unchanged.
+
+    A result fused here is saved under ``into`` (default ``root``) at ``<study>/<Scenario>/<fused name>``;
+    one saved there or beside the candidates is reused, so with ``into`` the study folder is only read."""
     from ditree_gym.hybrid import HybridConfig, hybridize
     from ditree_gym.hybrid.core import made_with
     from ditree_gym.hybrid.result import saved_hybrid
@@ -200,24 +203,28 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
     data = data or load_study_pool(root, pool, scenario)
     if not data.complete or not data.successes:
         return None
-    stem = fused_path(root, pool, scenario)
+    stem = fused_path(root if into is None else into, pool, scenario)
     inputs, config = data.inputs(), HybridConfig()
     key = made_with(config)
     # Made from these candidates by the same code, config and MuJoCo: reused (verified; its candidates'
     # labels and lengths must be the replayed pool's, so a saved result of more candidates is not).
     identity = {"inputs": inputs, "made_with": key}
-    side = Stem(stem).json
+    stems = list(dict.fromkeys([stem, fused_path(root, pool, scenario)]))
     if not force:
-        done = saved_hybrid(stem, identity, scenario=scenario,
-                            candidate_lengths={c.label: c.length for c in data.successes})
-        if done is not None:
-            return done
-    previous = None
-    if side.is_file():  # read for the warning below only: a sidecar that is not reused is never trusted
-        try:
-            previous = read_json_object(side, "fused result")
-        except ValueError:
-            pass
+        for saved in stems:
+            done = saved_hybrid(saved, identity, scenario=scenario,
+                                candidate_lengths={c.label: c.length for c in data.successes})
+            if done is not None:
+                return done
+    previous, side = None, Stem(stem).json
+    for saved in stems:  # read for the warning below only: a sidecar that is not reused is never trusted
+        if Stem(saved).json.is_file():
+            side = Stem(saved).json
+            try:
+                previous = read_json_object(side, "fused result")
+            except ValueError:
+                pass
+            break
     # The candidates with their states, rebuilt by replay (and so verified) from the compact files.
     ref = data.results.get(data.reference)
     baseline = ref.length if ref is not None and ref.success else None
@@ -238,9 +245,10 @@ def _r(x, nd=2):
     return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else round(float(x), nd)
 
 
-def pool_row(root, pool: str, scenario: Scenario, *, fuse_now: bool = True, figure_dir=None) -> dict:
+def pool_row(root, pool: str, scenario: Scenario, *, fuse_now: bool = True, figure_dir=None, fused_into=None) -> dict:
     """One row of Table I / II / the ablation for ``scenario`` (see the module docstring); with
-    ``figure_dir``, the pool's figure (candidates, fused path, bridges) is drawn there too."""
+    ``figure_dir``, the pool's figure (candidates, fused path, bridges) is drawn there too; a pool fused
+    here is saved under ``fused_into`` (default ``root``, :func:`fuse`)."""
     min_successes = POOLS[pool].min_successes
     data = load_study_pool(root, pool, scenario)
     ok = data.successes
@@ -256,7 +264,7 @@ def pool_row(root, pool: str, scenario: Scenario, *, fuse_now: bool = True, figu
     if row["pool_formed"]:
         best, mean = float(lengths.min()), float(lengths.mean())
         row.update(best_ind=_r(best), pool_mean=_r(mean), baseline_len=_r(baseline))
-        res = fuse(root, pool, scenario, data=data) if fuse_now else None
+        res = fuse(root, pool, scenario, data=data, into=fused_into) if fuse_now else None
         if res is not None:
             row.update(hgraph=_r(res.length), vs_best_pct=_r(gain_pct(best, res.length)),
                        vs_pool_mean_pct=_r(gain_pct(mean, res.length)), vs_baseline_pct=_r(gain_pct(baseline, res.length)),
@@ -417,12 +425,13 @@ def scenario_list(names=None) -> list[Scenario]:
     return list(load_scenarios().values()) if names is None else [get_scenario(n) for n in names]
 
 
-def pool_table(root, pool: str, scenarios: list[Scenario], out: Path) -> dict:
-    """Rows, average, CSV and markdown of one pool kind (Table I, II or one ablation arm) into ``out``."""
+def pool_table(root, pool: str, scenarios: list[Scenario], out: Path, fused_into=None) -> dict:
+    """Rows, average, CSV and markdown of one pool kind (Table I, II or one ablation arm) into ``out``;
+    pools fused here are saved under ``fused_into`` (default ``root``, :func:`fuse`)."""
     # One figure per pool of Tables I and II (the ablation's subsets are drawn in the factorial's).
     kind = POOLS[pool]
     figures = out / "figures" if kind.headline is not None else None
-    rows = [pool_row(root, pool, sc, figure_dir=figures) for sc in scenarios]
+    rows = [pool_row(root, pool, sc, figure_dir=figures, fused_into=fused_into) for sc in scenarios]
     summary = summarise(rows)
     paper = paper_table(kind.paper)
     stem = kind.table
@@ -505,9 +514,14 @@ def study_timing(root, study: str, scenarios: list[Scenario]) -> dict:
     return {"planned": n, "of": len(labels) * len(scenarios), "sum_wall_s": _r(wall, 1), "sum_cpu_s": _r(cpu, 1)}
 
 
-def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES)) -> dict:
+def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES), fused=None) -> dict:
     """Every table and figure of ``studies`` (names in :data:`~ditree_gym.study.catalogue.STUDIES`) from the
-    files under ``root`` into ``out`` (default ``root/tables``)."""
+    files under ``root`` into ``out`` (default ``root/tables``).
+
+    A pool whose fused result is missing or stale is fused again and saved under ``fused`` as
+    ``<study>/<Scenario>/hgraph*.{npz,json}``: by default beside its candidates in ``root`` when ``out``
+    is None, else in ``out/fused``, so that with ``out`` nothing under ``root`` is written. The report's
+    ``fused`` says where, and which results were fused (not reused) this time."""
     from ditree_gym.study import figures
 
     scs = scenario_list(scenarios)
@@ -517,26 +531,31 @@ def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES)) -> dict
     unknown = [t for t in studies if t not in STUDIES]
     if unknown:
         raise ValueError(f"unknown tables {unknown}; known: {', '.join(STUDIES)}")
+    if fused is None:
+        fused = root if out is None else Path(out) / "fused"
     planned = [st for st in PLANNED_STUDIES if any(st in STUDIES[t].reads for t in studies)]
     for st in planned:
         read_manifest(root, st)
-        check_out_folder(Path(root) / st, f"{st} study folder (fused results are saved there)")
+        check_out_folder(Path(fused) / st, f"{st} fused results folder")
     out = check_out_folder(Path(out) if out is not None else Path(root) / "tables", "tables folder")
+    # Which fused results this call writes: those whose sidecar is new or rewritten when it is done.
+    sidecars = [Stem(fused_path(fused, p.name, sc)).json for t in studies for p in STUDIES[t].pools for sc in scs]
+    before = {js: js.stat().st_mtime_ns if js.is_file() else None for js in sidecars}
     report: dict = {}
     if "factorial" in studies:
-        report["factorial"] = pool_table(root, "factorial", scs, out)
+        report["factorial"] = pool_table(root, "factorial", scs, out, fused)
         report["factorial_timing"] = study_timing(root, "factorial", scs)
         report["baseline_success"] = baseline_success(root, scs)
         figures.gain_overview(report["factorial"]["rows"], paper_table(POOLS["factorial"].paper), "Table I: factorial pools",
                               out / "overview_factorial.png")
     if "ablation" in studies:
-        report["ablation"] = {arm.name: pool_table(root, arm.name, scs, out)["summary"]
+        report["ablation"] = {arm.name: pool_table(root, arm.name, scs, out, fused)["summary"]
                               for arm in STUDIES["ablation"].pools}
         write_json(out / "ablation.json", report["ablation"])
         fact = report["factorial"]["summary"] if "factorial" in report else None
         write_text(out / "ablation.md", ablation_markdown(report["ablation"], fact))
     if "rs" in studies:
-        report["rs"] = pool_table(root, "rs", scs, out)
+        report["rs"] = pool_table(root, "rs", scs, out, fused)
         report["rs_timing"] = study_timing(root, "rs", scs)
         t3 = straightness_rows(root, scs)
         write_csv(out / "table3_straightness.csv", t3)
@@ -550,7 +569,8 @@ def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES)) -> dict
     if "homotopy" in studies:
         hrows = []
         for pool in (p.name for p in STUDIES["homotopy"].pools):
-            rows = report[pool]["rows"] if pool in report else [pool_row(root, pool, sc) for sc in scs]
+            rows = (report[pool]["rows"] if pool in report
+                    else [pool_row(root, pool, sc, fused_into=fused) for sc in scs])
             gains = {r["env_name"]: r["vs_best_pct"] for r in rows}
             for sc in scs:
                 h = homotopy_row(root, pool, sc, gains.get(sc.name))
@@ -575,6 +595,8 @@ def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES)) -> dict
     write_text(out / "tables.md", "# Study tables (generated by `ditree-gym study`; ours beside the paper's)\n\n"
                 + "\n".join(parts))
     report["digest"] = json_safe(digest)
+    made = [js for js in dict.fromkeys(sidecars) if js.is_file() and js.stat().st_mtime_ns != before[js]]
+    report["fused"] = {"folder": str(fused), "written": [str(js.with_suffix("")) for js in made]}
     _LOADED.clear()  # the replayed states are large; the tables are written
     write_json(out / f"report-{'-'.join(studies)}.json", digest)
     return report
