@@ -212,6 +212,21 @@ def test_bad_unseen_settings_are_named_before_anything_runs(tmp_path, capsys):
     assert not (tmp_path / "p").exists()
 
 
+def test_the_generated_mazes_are_planned_from_their_run_configuration(tmp_path, capsys):
+    """Before: the peers' and the post-processing benchmark's unseen-maze jobs passed the scenario to the plan
+    job a second time, which it no longer takes (TypeError in the first job); the RunConfig carries it."""
+    from ditree_gym import runner
+    from ditree_gym.bench import postprocess
+
+    job = postprocess.pool_jobs(0, 0.5)[0]
+    done = runner.run_all([job], tmp_path / "pp", workers=1, progress=False)["done"]
+    assert [d.job.key for d in done] == [job.key] and done[0].sidecar["params"]["scenario"] == "Unseen0-corridors"
+    assert peers.main(["--planners", "rrt", "--scenarios", "Narrow", "--seeds", "42", "--budget", "0.5", "--unseen", "1",
+                       "--unseen-planners", "rrt", "--workers", "1", "--out", str(tmp_path / "p")]) == 0
+    assert (tmp_path / "p" / "runs" / "rrt" / "Unseen0-corridors" / "seed42-dgb0.05.json").is_file()
+    capsys.readouterr()
+
+
 # ----- issue 30 (helper B): speed rows vouched for by a replan; settings named before any work -----
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"

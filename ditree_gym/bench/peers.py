@@ -630,9 +630,7 @@ def main(argv=None) -> int:
                                      {"python": python, "planner": p, "scenario": scen.name, "seed": seed,
                                       "budget": budget.as_dict(), "identity": ident}, {"params": ident})
                 else:
-                    job = plan_job_of(agent, scen, cand, budget, key)
-                    if scen.name not in args.scenarios:  # a generated maze is not registered: the job carries it
-                        job = runner.Job(job.key, job.fn, {**job.kwargs, "scenario": scen}, job.identity)
+                    job = plan_job_of(agent, scen, cand, budget, key)  # its RunConfig carries a generated maze whole
                 jobs.append(job)
                 what[job.key] = (p, scen, seed)
                 scenario_of[job.key] = scen

@@ -124,15 +124,13 @@ def pool_agent():
 def pool_jobs(k: int, pool_budget: float) -> list:
     """The plan jobs of the k-th unseen maze's pool (keys ``pools/<maze>/<label>``), ``pool_budget`` CPU s each.
 
-    The maze is generated, not registered: each job carries the scenario itself."""
+    The maze is generated, not registered: each job's run configuration carries the scenario itself."""
     from ditree_gym.agents.registry import plan_job_of
     from ditree_gym.budget import Budget
-    from ditree_gym.runner import Job
 
     agent, scen = pool_agent(), unseen_scenario(k)
     budget = Budget(pool_budget, None, "cpu")
-    jobs = [plan_job_of(agent, scen, c, budget, f"pools/{scen.name}/{c.label}") for c in agent.candidates()]
-    return [Job(j.key, j.fn, {**j.kwargs, "scenario": scen}, j.identity) for j in jobs]
+    return [plan_job_of(agent, scen, c, budget, f"pools/{scen.name}/{c.label}") for c in agent.candidates()]
 
 
 def row_job(*, problem: str, study: str, pool: list[str], pool_budget: float, rounds: int, config: dict):
