@@ -322,10 +322,10 @@ def read(stem, what: str = "product", error: type[ValueError] = StoreError, *, b
         raise error(f"{npz} has no {js.name} beside it: an interrupted save (the sidecar is written last)")
     content = None if sidecar is None else content_check(sidecar)
     if content is None and sidecar is not None and not unsealed:
-        raise (Unsealed if error is StoreError else error)(f"{js}: an unsealed {what} (its sidecar records no content checksum: written before sidecars "
-                    f"did, or its checksum entry was removed): its numbers are not vouched for; if it is your own "
-                    f"older result, `ditree-gym seal {stem.parent}` replays and seals it, else remove both files "
-                    f"to make it again")
+        raise (Unsealed if error is StoreError else error)(
+            f"{js}: an unsealed {what} (its sidecar records no content checksum: written before sidecars did, or "
+            f"its checksum entry was removed): its numbers are not vouched for; if it is your own older result, "
+            f"`ditree-gym seal {stem.parent}` replays and seals it, else remove both files to make it again")
     if record is None and not (bare and npz.is_file()):
         return Saved(stem, sidecar, None, None, None, content)
     try:

@@ -393,7 +393,8 @@ def test_w8_study_from_a_subset_without_out_is_refused(tmp_path, capsys):
 
 
 def test_planning_a_subset_into_the_committed_study_is_refused_before_planning(capsys, monkeypatch):
-    """Before: `study factorial --scenarios Shapes2` planned into results/study, then replaced its 15-row tables by one."""
+    """Before: `study factorial --scenarios Shapes2` planned into results/study, then replaced its 15-row tables
+    by one."""
     from ditree_gym import study
 
     monkeypatch.setattr(study, "plan_study", lambda *a, **k: pytest.fail("planned"))

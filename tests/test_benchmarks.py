@@ -221,8 +221,8 @@ def test_the_generated_mazes_are_planned_from_their_run_configuration(tmp_path, 
     job = postprocess.pool_jobs(0, 0.5)[0]
     done = runner.run_all([job], tmp_path / "pp", workers=1, progress=False)["done"]
     assert [d.job.key for d in done] == [job.key] and done[0].sidecar["params"]["scenario"] == "Unseen0-corridors"
-    assert peers.main(["--planners", "rrt", "--scenarios", "Narrow", "--seeds", "42", "--budget", "0.5", "--unseen", "1",
-                       "--unseen-planners", "rrt", "--workers", "1", "--out", str(tmp_path / "p")]) == 0
+    assert peers.main(["--planners", "rrt", "--scenarios", "Narrow", "--seeds", "42", "--budget", "0.5", "--unseen",
+                       "1", "--unseen-planners", "rrt", "--workers", "1", "--out", str(tmp_path / "p")]) == 0
     assert (tmp_path / "p" / "runs" / "rrt" / "Unseen0-corridors" / "seed42-dgb0.05.json").is_file()
     capsys.readouterr()
 

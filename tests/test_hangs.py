@@ -152,7 +152,8 @@ def test_workers_beyond_the_cpus_or_below_one_are_refused_before_anything_is_wri
 # ----- video --out and failed compact results ------------------------------------------------------------------
 
 def _plan_result(n=6):
-    """A failed run of ``n - 1`` zero torques in Narrow: its states are its actions' replay, as a saved run's must be."""
+    """A failed run of ``n - 1`` zero torques in Narrow: its states are its actions' replay, as a saved run's
+    must be."""
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.planners.results import PlanResult
     from ditree_gym.robots import robot_spec

@@ -116,7 +116,8 @@ def test_w1_a_failure_edited_into_a_success_with_its_checksum_removed_is_refused
 @pytest.mark.parametrize("field", ["wall_time", "time_to_solution"])
 def test_w2_timing_never_comes_from_an_unsealed_sidecar(tmp_path, field):
     """Before: study timing and `plan` read an edited wall_time / time_to_solution once the checksum was removed."""
-    shutil.copytree(RESULTS / "study" / "factorial" / "Narrow", tmp_path / "Narrow", ignore=shutil.ignore_patterns("hgraph*"))
+    shutil.copytree(RESULTS / "study" / "factorial" / "Narrow", tmp_path / "Narrow",
+                    ignore=shutil.ignore_patterns("hgraph*"))
     stem = tmp_path / "Narrow" / "seed42-dgb0.85-rs1"
     meta = json.loads(Path(f"{stem}.json").read_text())
     _forge(stem, seal=False, **{field: 100000.0})

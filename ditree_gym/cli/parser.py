@@ -171,7 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=BACKEND_CHOICES, type=_one_of("backend", BACKEND_CHOICES), default="local",
                    help="local (a process pool) or ray (the distributed extra)")
     p.add_argument("--address", default=None, help="with --backend ray: address of a running Ray cluster (host:port, "
-                                                 "ray://host:port, or auto: RAY_ADDRESS, else Ray's current-cluster file)")
+                                                 "ray://host:port, or auto: RAY_ADDRESS, else Ray's current-cluster "
+                                                 "file)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_study)
     p = add("video", "videos from saved results, without planning: whole maze with the growing trail "

@@ -77,7 +77,8 @@ def _verify(saved: store.Saved, kind: str, scenarios: dict) -> str:
         scenario = scenarios[name] if name in scenarios else problem_scenario(name) if isinstance(name, str) else None
     except KeyError as err:
         raise ResultLoadError(f"{saved.stem.json}: planned in {name!r}, which is neither registered nor a generated "
-                              f"maze of the benchmarks ({err.args[0]}): it cannot be replayed here") from None
+                              f"maze of the benchmarks ({err.args[0]}): seal it from Python with its scenario, "
+                              f"ditree_gym.cli.seal.seal_results([path], scenarios={{{name!r}: scenario}})") from None
     res = PlanResult.from_saved(saved, scenario=scenario, replay=True)
     return "replayed" if res.steps or res.success else "failure-without-trajectory"
 

@@ -167,7 +167,6 @@ def _check_finite(npz: Path, arrays: dict) -> None:
         raise ResultLoadError(f"{npz}: {', '.join(sorted(bad))} hold NaN or inf: not a valid result")
 
 
-
 @dataclass
 class PlanResult:
     """One planner run.
@@ -349,7 +348,8 @@ class PlanResult:
                 saved.check_content(ResultLoadError)
                 return cls(**fields, snapshots=snapshots, actions=actions)
             _check_sealed(saved)  # without a replay the summary's numbers are the sidecar's: sealed ones only
-            return cls(**fields, snapshots=None, actions=actions, stored_xy=None if xy is None else xy.astype(np.float64))
+            stored = None if xy is None else xy.astype(np.float64)
+            return cls(**fields, snapshots=None, actions=actions, stored_xy=stored)
         if arrays["snapshots"].shape[0] != steps + 1:
             raise ResultLoadError(f"{npz}: {arrays['snapshots'].shape[0]} states for {steps} actions")
         xy = robot.layout.xy(arrays["snapshots"])
@@ -558,5 +558,5 @@ def candidate_label(params: dict) -> str:
     return "-".join(parts)
 
 
-__all__ = ["IDENTITY_KEYS", "OtherFormat", "PlanResult", "PoolResult", "ResultLoadError", "candidate_label", "exact_number",
-           "checked_sidecar", "clock_times", "identity_mismatch", "identity_of", "read_sidecar"]
+__all__ = ["IDENTITY_KEYS", "OtherFormat", "PlanResult", "PoolResult", "ResultLoadError", "candidate_label",
+           "exact_number", "checked_sidecar", "clock_times", "identity_mismatch", "identity_of", "read_sidecar"]
