@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ditree_gym import store
 from ditree_gym._io import check_out_folder, read_json_object, write_json
 from ditree_gym.numerics import platform_record
 from ditree_gym.study.catalogue import DEFAULT_ROOT, MANIFEST, POOLS
@@ -91,7 +92,8 @@ def make_fusion(scenario: str, root: Path = POOL_ROOT) -> Entry:
     from ditree_gym.planners.results import PlanResult
 
     folder = Path(root) / scenario
-    manifest = read_json_object(Path(root) / MANIFEST, "study manifest")
+    path = Path(root) / MANIFEST
+    manifest = store.sealed(read_json_object(path, "study manifest"), path, "study manifest")
     cands = [PlanResult.load(folder / label, scenario=scenario) for label in manifest["candidates"]]
     res = hybridize([c for c in cands if c.success], scenario)
     return Entry("fusion", scenario, actions_digest(res.actions), len(res.actions), round(float(res.length), 9))

@@ -322,10 +322,7 @@ def read(stem, what: str = "product", error: type[ValueError] = StoreError, *, b
         raise error(f"{npz} has no {js.name} beside it: an interrupted save (the sidecar is written last)")
     content = None if sidecar is None else content_check(sidecar)
     if content is None and sidecar is not None and not unsealed:
-        raise (Unsealed if error is StoreError else error)(
-            f"{js}: an unsealed {what} (its sidecar records no content checksum: written before sidecars did, or "
-            f"its checksum entry was removed): its numbers are not vouched for; if it is your own older result, "
-            f"`ditree-gym seal {stem.parent}` replays and seals it, else remove both files to make it again")
+        raise _unsealed(js, what, error)
     if record is None and not (bare and npz.is_file()):
         return Saved(stem, sidecar, None, None, None, content)
     try:
@@ -343,6 +340,26 @@ def read(stem, what: str = "product", error: type[ValueError] = StoreError, *, b
     if record is not None and record.get("shapes") is not None and record["shapes"] != shapes:
         raise error(f"{npz}: array shapes {shapes} do not match the sidecar's {record['shapes']}")
     return Saved(stem, sidecar, record, arrays, sha, content)
+
+
+def _unsealed(js: Path, what: str, error: type[ValueError]) -> ValueError:
+    """The refusal of a sidecar without a content checksum (:class:`Unsealed` where ``error`` is the default)."""
+    return (Unsealed if error is StoreError else error)(
+        f"{js}: an unsealed {what} (its sidecar records no content checksum: written before sidecars did, or its "
+        f"checksum entry was removed): its numbers are not vouched for; if it is your own older result, "
+        f"`ditree-gym seal {js.parent}` replays and seals it, else remove both files to make it again")
+
+
+def sealed(sidecar: dict, path, what: str, error: type[ValueError] = StoreError) -> dict:
+    """``sidecar`` (the JSON object read from ``path``, a JSON-only file such as a study manifest) when its
+    content checksum holds; else ``error``: unsealed (none recorded) or edited after it was written."""
+    content = content_check(sidecar)
+    if content is None:
+        raise _unsealed(Path(path), what, error)
+    if not content:
+        raise error(f"{path}: edited after it was saved (its content checksum differs): its numbers are not the "
+                    f"ones saved; restore it from the study's copy or remove it")
+    return sidecar
 
 
 def seal(saved: Saved) -> Path:
@@ -393,4 +410,4 @@ def reuse(stem, identity: dict, *, stale: str = "refuse", exact: int = 0, what: 
 
 
 __all__ = ["ProductClash", "Saved", "Stem", "StoreError", "describe", "encode", "mismatch", "plain", "read",
-           "read_json", "reuse", "seal", "Unsealed", "write", "write_encoded"]
+           "read_json", "reuse", "seal", "sealed", "Unsealed", "write", "write_encoded"]

@@ -148,6 +148,22 @@ def test_w2_study_timing_sums_sealed_sidecars_only(tmp_path):
     assert edited["sum_cpu_s"] < honest["sum_cpu_s"]
 
 
+@pytest.mark.parametrize("edit", ["unsealed", "edited"])
+def test_a_study_manifest_is_sealed_and_an_edit_of_its_budget_is_refused(tmp_path, capsys, edit):
+    """Before: study.json, which pins the budget every candidate is checked against, could be edited unseen."""
+    (tmp_path / "factorial").mkdir()
+    path = tmp_path / "factorial" / "study.json"
+    meta = json.loads((RESULTS / "study" / "factorial" / "study.json").read_text())
+    meta["budget"] = dict(meta["budget"], seconds=500.0)
+    if edit == "unsealed":
+        meta.pop(SIDECAR_SHA256)
+    path.write_text(json.dumps(meta))
+    assert main(["study", "factorial", "--from", str(tmp_path), "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    why = "an unsealed study manifest" if edit == "unsealed" else "edited after it was saved"
+    assert "study.json" in err and why in err
+
+
 def test_every_committed_result_is_sealed():
     """Before: 300 of the 360 study sidecars and 165 of the 345 peers sidecars recorded no content checksum.
 
@@ -159,8 +175,8 @@ def test_every_committed_result_is_sealed():
     unsealed = []
     for path in _sidecars([RESULTS]):
         meta = json.loads(path.read_text())
-        if isinstance(meta, dict) and _kind(meta) is not None and store.read(path, bare=True,
-                                                                                  unsealed=True).content is not True:
+        product = path.name == "study.json" or _kind(meta) is not None  # a study manifest, or a product
+        if isinstance(meta, dict) and product and store.read(path, bare=True, unsealed=True).content is not True:
             unsealed.append(str(path.relative_to(RESULTS)))
     assert unsealed == []
 

@@ -13,7 +13,9 @@ its content and its npz as they were:
 * a fused or shortcut result (:class:`~ditree_gym.hybrid.HybridResult`) is replayed by its own load;
 * a benchmark's row (a JSON-only runner product holding a ``row`` or ``result`` object, as every
   benchmark of :mod:`ditree_gym.bench` writes them) holds numbers derived from other products,
-  whose inputs its identity names; it is sealed as it is.
+  whose inputs its identity names; it is sealed as it is;
+* a study's manifest (``study.json``: the candidates, budget and sampler every candidate is checked
+  against when the tables are made) is sealed as it is.
 
 A file that fails its replay, was edited after it was sealed, or is of no known kind is never
 sealed: it is reported, and the command exits with status 1. Files that are sealed already are
@@ -28,6 +30,7 @@ from pathlib import Path
 
 from ditree_gym import store
 from ditree_gym._io import is_temp_file
+from ditree_gym.study.catalogue import MANIFEST
 
 #: The keys under which the benchmarks' JSON-only products (runner products without arrays) hold their numbers.
 ROW_KEYS = ("row", "result")
@@ -67,8 +70,8 @@ def _verify(saved: store.Saved, kind: str, scenarios: dict) -> str:
     from ditree_gym.hybrid.result import HybridResult
     from ditree_gym.planners.results import PlanResult, ResultLoadError
 
-    if kind == "row":
-        return "row"
+    if kind in ("row", "manifest"):
+        return kind
     if kind == "hybrid":
         HybridResult.from_saved(saved)
         return "replayed"
@@ -101,7 +104,7 @@ def seal_results(paths, *, dry_run: bool = False, progress: bool | None = True, 
         except store.StoreError as err:
             report["refused"].append((str(path), str(err)))
             continue
-        kind = _kind(sidecar)
+        kind = "manifest" if path.name == MANIFEST else _kind(sidecar)
         if kind is None:
             continue  # a summary, a manifest, a table: no product
         try:

@@ -108,7 +108,7 @@ def read_manifest(root, study: str) -> dict:
         raise StudyFolderError(f"{root} is not a study folder: it has no {study}/{MANIFEST} (give the folder that "
                                f"`ditree-gym study --out` planned into, e.g. results/study)")
     try:
-        m = read_json_object(path, "study manifest")
+        m = store.sealed(read_json_object(path, "study manifest"), path, "study manifest")
     except ValueError as err:
         raise StudyFolderError(f"{err}; restore it from the study's copy") from None
     budget = m.get("budget")

@@ -23,13 +23,14 @@ from __future__ import annotations
 from collections.abc import Iterable
 from pathlib import Path
 
-from ditree_gym import runner
-from ditree_gym._io import check_out_folder, json_safe, read_json_object, write_json
+from ditree_gym import runner, store
+from ditree_gym._io import check_out_folder, json_safe, read_json_object
 from ditree_gym.agents import Agent, make_agent
 from ditree_gym.agents.registry import plan_job_of, reuse_plan
 from ditree_gym.budget import DEFAULT_CLOCK, Budget, resolve_budget
 from ditree_gym.envs.scenarios import Scenario, get_scenario, load_scenarios
 from ditree_gym.runner import BACKENDS, Job  # noqa: F401  (BACKENDS: what --backend accepts)
+from ditree_gym.store import Stem
 from ditree_gym.study.catalogue import MANIFEST, PLANNED_STUDIES
 
 
@@ -80,7 +81,7 @@ def open_study_folder(out, study: str, agent: Agent, budget: Budget) -> Path:
     path = folder / MANIFEST
     if path.is_file():
         try:
-            saved = read_json_object(path, "study manifest")
+            saved = store.sealed(read_json_object(path, "study manifest"), path, "study manifest")
         except ValueError as err:
             raise StudyError(f"{err}; restore it or remove it to adopt the folder") from None
         differ = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
@@ -95,7 +96,7 @@ def open_study_folder(out, study: str, agent: Agent, budget: Budget) -> Path:
             raise StudyError(f"{folder} holds another study's results ({detail}); use another --out, or the folder's "
                              f"settings (e.g. its --budget).{why}")
     else:
-        write_json(path, wanted)
+        store.write(Stem.of(path), None, wanted)  # sealed: its checksum shows an edit of the budget it pins
     return folder
 
 
