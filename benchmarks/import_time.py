@@ -36,7 +36,7 @@ from ditree_gym._io import write_json  # noqa: E402
 TARGET_S = 1.5
 #: Packages the bare environment does not need; each is imported by the code that uses it.
 OPTIONAL = ("torch", "ompl", "matplotlib", "networkx", "stable_baselines3", "scipy", "minari", "h5py", "ray", "tqdm",
-            "moviepy")
+            "moviepy", "numba", "llvmlite")
 
 
 def snippet(env_id: str) -> str:

@@ -7,7 +7,9 @@ committed ``results/numerics`` is rewritten only when named). Everything runs in
 one thread (OpenBLAS and torch limited to one), alternating the two numerics call by call so that a
 change of machine load hits both alike; figures are medians. The plans use an iteration budget, so both
 numerics do the same number of sampler calls (their trees differ: a plan's digest depends on its
-numerics); what is compared is CPU seconds per sampler call and per plan.
+numerics); what is compared is CPU seconds per sampler call and per plan. The portable sampler is
+also timed on numpy's product kernel beside the default one (``ditree_gym.numerics.set_kernel``:
+the same bits), and the report names the kernel every portable figure was made on.
 """
 
 from __future__ import annotations
@@ -38,8 +40,10 @@ def _median_cpu(fn, repeats: int) -> float:
 
 
 def sampler_rows(batches, repeats: int) -> list[dict]:
+    from ditree_gym import numerics as nx
     from ditree_gym.sampler.sampler import FlowSampler
 
+    kernel = nx.prepare_kernel()  # numba's import and code load stay outside the timings
     torch_s = FlowSampler.load(numerics="torch")
     port_s = torch_s.with_numerics("portable")
     rng = np.random.default_rng(0)
@@ -47,14 +51,19 @@ def sampler_rows(batches, repeats: int) -> list[dict]:
     for b in batches:
         cond = rng.standard_normal((b, torch_s.net.config["cond_dim"])).astype(np.float32)
         maps = (rng.random((b, 20, 20)) < 0.25).astype(np.float32)
-        t_torch, t_port, t_cached = [], [], []
+        t_torch, t_port, t_cached, t_numpy = [], [], [], []
         for _ in range(repeats):  # alternate: the two see the same machine
             t_torch.append(_median_cpu(lambda: torch_s.sample(cond, maps, np.random.default_rng(1)), 1))
             port_s.portable_net._map_cache.clear()
             t_port.append(_median_cpu(lambda: port_s.sample(cond, maps, np.random.default_rng(1)), 1))
             t_cached.append(_median_cpu(lambda: port_s.sample(cond, maps, np.random.default_rng(1)), 1))
+            nx.set_kernel("numpy")
+            port_s.portable_net._map_cache.clear()
+            t_numpy.append(_median_cpu(lambda: port_s.sample(cond, maps, np.random.default_rng(1)), 1))
+            nx.set_kernel(kernel)
         rows.append({"batch": b, "torch_ms": 1e3 * float(np.median(t_torch)), "portable_ms": 1e3 * float(np.median(t_port)),
-                     "portable_cached_maps_ms": 1e3 * float(np.median(t_cached))})
+                     "portable_cached_maps_ms": 1e3 * float(np.median(t_cached)), "kernel": kernel,
+                     "portable_numpy_kernel_ms": 1e3 * float(np.median(t_numpy))})
     return rows
 
 
@@ -120,16 +129,19 @@ def main(argv=None) -> int:
     sampler = sampler_rows((1, 16, 64), args.repeats)
     expert = expert_row(args.repeats)
     plans = plan_rows(args.scenarios, args.iterations)
-    report = {"machine": platform_record(), "threads": 1, "sampler": sampler, "expert": expert, "plans": plans}
+    report = {"machine": platform_record(), "threads": 1, "kernel": sampler[0]["kernel"], "sampler": sampler,
+              "expert": expert, "plans": plans}
     write_json(args.out / "numerics.json", report)
     lines = ["# The cost of portable numerics", "",
              f"Made by `python benchmarks/numerics.py --out {args.out}` on {report['machine']['cpu']} "
-             f"({report['machine']['machine']}, one thread, CPU time, medians of {args.repeats}).", "",
-             "| sampler call, batch | torch ms | portable ms | portable, maps seen before | portable / torch |",
-             "|---|---|---|---|---|"]
+             f"({report['machine']['machine']}, one thread, CPU time, medians of {args.repeats}; portable products on the "
+             f"{report['kernel']} kernel).", "",
+             f"| sampler call, batch | torch ms | portable ms ({sampler[0]['kernel']} kernel) | portable, maps seen before | "
+             "portable / torch | portable ms, numpy kernel |",
+             "|---|---|---|---|---|---|"]
     for r in sampler:
         lines.append(f"| {r['batch']} | {r['torch_ms']:.2f} | {r['portable_ms']:.2f} | {r['portable_cached_maps_ms']:.2f} | "
-                     f"{r['portable_ms'] / r['torch_ms']:.2f} |")
+                     f"{r['portable_ms'] / r['torch_ms']:.2f} | {r['portable_numpy_kernel_ms']:.2f} |")
     lines += ["", f"Expert action (batch 1): torch {expert['torch_us']:.0f} us, portable {expert['portable_us']:.0f} us "
               f"(portable / torch {expert['portable_us'] / expert['torch_us']:.2f}).", "",
               f"| plan ({args.iterations} edges, seed 42, DGB 0.85) | numerics | sampler calls | proposer ms per call | "

@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import importlib.util
 import math
+import os
 import platform
 import sys
 
@@ -70,14 +72,141 @@ def check_numerics(numerics) -> str:
     return numerics
 
 
+# ----- the kernel of the integer product ----------------------------------------------------------
+#: How :func:`exact_matmul` multiplies its quantised operands. ``"compiled"``: the fixed-order numba
+#: kernel of :mod:`ditree_gym._kernel` (weights held as float32, half the bytes of float64; compiled
+#: on first use and cached on disk) for products of up to :data:`COMPILED_MAX_ROWS` rows, splittable
+#: across threads (:func:`set_kernel_threads`), numpy's for taller ones; and, on one thread, the
+#: portable flow network's fused layers (a linear layer with its quantisation, bias and SiLU or residual
+#: add, a layer norm with its FiLM, in one compiled call each: the same IEEE operations in the same
+#: order as this module's numpy functions, so the same bits; see :mod:`ditree_gym.sampler.portable`).
+#: ``"numpy"``: numpy's float64 ``@`` (OpenBLAS) and numpy's elementwise code. The two give the same
+#: bits: the product of such integers is exact however it is computed. The default is ``"compiled"``
+#: when numba is installed; the environment variable ``DITREE_GYM_KERNEL`` (read at import) or
+#: :func:`set_kernel` choose.
+KERNELS = ("numpy", "compiled")
+KERNEL_ENV = "DITREE_GYM_KERNEL"
+
+#: The compiled kernel takes products of at most this many rows; taller ones (the map encoder's
+#: convolution of 100 patches per map, batches beyond the planner's 16) go to numpy's BLAS, whose
+#: register-blocked kernels win there. Measured on the network's shapes, one thread, a shared AMD EPYC
+#: (numpy / compiled time of the bare product, medians): 1.0-1.6 at 1 row, 1.0-2.4 at 4, 0.8-1.05 at
+#: 16, 0.6-0.9 at 32-64, 0.5-0.7 at 400-1600. Both give the same bits, so this is about speed only.
+COMPILED_MAX_ROWS = 16
+
+#: The portable flow network's second map convolution (100 patch rows per map, 144 x 32 weights) runs
+#: as one fused compiled layer (quantisation, product, bias and SiLU) up to this many rows, on numpy's
+#: BLAS product beyond. Measured like COMPILED_MAX_ROWS (numpy product and SiLU / BLAS product and
+#: compiled SiLU / fused, us): 292 / 217 / 163 at 100 rows, 422 / 389 / 401 at 400, 1479 / 1424 / 1680
+#: at 1600. The same bits either way.
+FUSED_CONV_MAX_ROWS = 400
+
+
+def _check_kernel(name, where: str) -> str:
+    if name not in KERNELS:
+        raise ValueError(f"{where} must be one of {', '.join(map(repr, KERNELS))}, got {name!r}")
+    if name == "compiled" and importlib.util.find_spec("numba") is None:
+        raise ValueError(f"{where} {name!r} needs numba, which is not installed: `pip install numba`, "
+                         "or choose 'numpy'")
+    return name
+
+
+def _default_kernel() -> str:
+    name = os.environ.get(KERNEL_ENV)
+    if name is None:
+        return "compiled" if importlib.util.find_spec("numba") is not None else "numpy"
+    return _check_kernel(name, f"the environment variable {KERNEL_ENV}")
+
+
+_kernel_state = {"name": _default_kernel(), "threads": 1, "prepared": set()}  # prepared: thread counts loaded
+
+
+def kernel() -> str:
+    """The kernel :func:`exact_matmul` uses now (one of :data:`KERNELS`); results record it nowhere, as
+    it cannot change a bit."""
+    return _kernel_state["name"]
+
+
+def set_kernel(name: str) -> str:
+    """Make :func:`exact_matmul` use the kernel ``name`` (one of :data:`KERNELS`); returns the previous one."""
+    before, _kernel_state["name"] = _kernel_state["name"], _check_kernel(name, "the kernel")
+    return before
+
+
+def kernel_threads() -> int:
+    """How many threads the compiled kernel splits a product's columns across (1 unless set)."""
+    return _kernel_state["threads"]
+
+
+def set_kernel_threads(threads: int) -> int:
+    """Split the compiled kernel's products across ``threads`` (>= 1; at most numba's pool, the machine's
+    cores by default, are used); returns the previous count. Exact on any count, so only speed changes;
+    :func:`single_threaded` sets it for a block. The numpy kernel's threads are OpenBLAS's."""
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
+    before, _kernel_state["threads"] = _kernel_state["threads"], int(threads)
+    return before
+
+
+def _compiled():
+    """:mod:`ditree_gym._kernel`, imported on first use: numba's import costs about half a CPU-second,
+    and most users of this module (environments, torch numerics) never multiply."""
+    global _kernel
+    if _kernel is None:
+        from ditree_gym import _kernel as module
+
+        _kernel = module
+    return _kernel
+
+
+_kernel = None
+
+
+def prepare_kernel() -> str:
+    """Load the chosen kernel now (numba's import and the compiled code from its disk cache, about 1
+    CPU-s; compiling on the very first use on a machine, 10-30 s): a timed run then does not pay it
+    inside its first plan. The threaded kernel too when :func:`kernel_threads` is above 1 (not
+    otherwise: its thread pool, once started, makes a later ``fork`` unsafe), and the flow network's fused
+    layers (:mod:`ditree_gym._kernel`). Returns :func:`kernel`."""
+    threads = _kernel_state["threads"]
+    if _kernel_state["name"] == "compiled" and threads not in _kernel_state["prepared"]:
+        # Once per thread count and process: every flow proposer asks (FlowProposer), and the loaded code stays.
+        kern = _compiled()
+        w = QuantizedWeights(np.ones((4, 2 * kern.CHUNK_ALIGN)))
+        for rows in (1, 4):
+            kern.product(np.ones((rows, 4)), w.compact, _kernel_state["threads"])
+        x = np.ones((1, 4))
+        kern.linear(x, ExactLinear(np.ones((4, 4)), np.zeros(4)), kern.SILU)
+        kern.fused_norm(x, x, x, 0, 0, False, False, False, 1e-5)
+        kern.silu_into(x[0], x[0])
+        kern.binary_conv_pool(np.zeros((1, 2, 2)), np.zeros((512, 1)))
+        _kernel_state["prepared"].add(threads)
+    return _kernel_state["name"]
+
+
+def _int_product(xq: np.ndarray, w: QuantizedWeights) -> np.ndarray:
+    """``xq @ w.q`` for integer-valued ``xq`` (..., K) within :func:`exact_matmul`'s bound -> (..., N), on
+    the chosen kernel."""
+    if _kernel_state["name"] == "numpy" or xq.size > COMPILED_MAX_ROWS * xq.shape[-1]:
+        return xq @ w.q
+    kern = _kernel if _kernel is not None else _compiled()
+    compact = w._compact if getattr(w, "_compact", None) is not None else w.compact
+    if xq.ndim == 2 and xq.flags.c_contiguous:
+        return kern.product(xq, compact, _kernel_state["threads"])
+    rows = np.ascontiguousarray(xq.reshape(-1, xq.shape[-1]))
+    return kern.product(rows, compact, _kernel_state["threads"]).reshape(xq.shape[:-1] + (w.shape[1],))
+
+
 class QuantizedWeights:
     """A weight matrix ``W`` (K, N) stored as integers ``Wq`` times ``2^-bits``, ready for :func:`exact_matmul`.
 
-    ``colsum``: the largest column sum of ``|Wq|``, the bound that decides how finely an input may
-    be quantised.
+    ``q``: ``Wq`` (K, N) as float64, read-only (assign a new array to change it). ``compact``: the
+    same integers in the compiled kernel's storage (float32 when they fit, as the default 20-bit
+    weights do), made from ``q`` on first use. ``colsum``: the largest column sum of ``|Wq|``, the
+    bound that decides how finely an input may be quantised.
     """
 
-    __slots__ = ("q", "bits", "colsum", "shape")
+    __slots__ = ("_q", "_compact", "bits", "colsum", "shape")
 
     def __init__(self, w: np.ndarray, w_bits: int = W_BITS):
         w = np.asarray(w, dtype=np.float64)
@@ -90,6 +219,25 @@ class QuantizedWeights:
         self.q = np.rint(np.ldexp(w, self.bits))
         self.colsum = float(np.max(np.sum(np.abs(self.q), axis=0))) if w.size else 0.0
         self.shape = w.shape
+
+    @property
+    def q(self) -> np.ndarray:
+        return self._q
+
+    @q.setter
+    def q(self, value: np.ndarray) -> None:
+        # Read-only, so that the compact copy made from it can never fall out of step.
+        self._q = np.array(value, dtype=np.float64)
+        self._q.flags.writeable = False
+        self._compact = None
+
+    @property
+    def compact(self) -> np.ndarray:
+        if getattr(self, "_compact", None) is None:
+            from ditree_gym import _kernel
+
+            self._compact = _kernel.compact(self._q)
+        return self._compact
 
 
 def exact_matmul(x: np.ndarray, w: QuantizedWeights) -> np.ndarray:
@@ -122,7 +270,7 @@ def exact_matmul(x: np.ndarray, w: QuantizedWeights) -> np.ndarray:
             a = min(a, math.frexp(_TWO53 / (t * w.colsum))[1] - 2)
         xq = x * math.ldexp(1.0, a)
         np.rint(xq, out=xq)
-        y = xq @ w.q
+        y = _int_product(xq, w)
         y *= math.ldexp(1.0, -(a + w.bits))
         return y
     top = top[..., None]
@@ -147,7 +295,7 @@ def exact_matmul(x: np.ndarray, w: QuantizedWeights) -> np.ndarray:
     # inside the normal range), cheaper than ldexp.
     xq = x * ((a + 1023) << 52).view(np.float64)
     np.rint(xq, out=xq)
-    y = xq @ w.q
+    y = _int_product(xq, w)
     y *= ((1023 - w.bits - a) << 52).view(np.float64)
     return y
 
@@ -351,8 +499,9 @@ def platform_record() -> dict:
 
 @contextlib.contextmanager
 def single_threaded(threads: int = 1):
-    """Run the block with ``threads`` BLAS threads and, when torch is loaded, ``threads`` torch
-    threads; the caller's settings are restored afterwards.
+    """Run the block with ``threads`` BLAS threads, ``threads`` threads of the compiled product kernel
+    (:func:`set_kernel_threads`) and, when torch is loaded, ``threads`` torch threads; the caller's
+    settings are restored afterwards.
 
     Why: a plan makes thousands of small products (batch 16). On two threads of a machine with
     other work, each waits for the other core (measured: a 16 x 384 x 384 product 0.24 ms on one
@@ -364,11 +513,123 @@ def single_threaded(threads: int = 1):
 
     torch = sys.modules.get("torch")
     before = torch.get_num_threads() if torch is not None else None
-    with threadpool_limits(limits=threads, user_api="blas"):
-        if torch is not None:
-            torch.set_num_threads(threads)
-        try:
-            yield
-        finally:
+    kernel_before = set_kernel_threads(threads)
+    try:
+        with threadpool_limits(limits=threads, user_api="blas"):
             if torch is not None:
-                torch.set_num_threads(before)
+                torch.set_num_threads(threads)
+            try:
+                yield
+            finally:
+                if torch is not None:
+                    torch.set_num_threads(before)
+    finally:
+        set_kernel_threads(kernel_before)
+
+
+# ----- exact float32 products: the "portable-f32" numerics of the flow sampler ------------------------
+# The same argument as exact_matmul's with float32's 24 bits instead of float64's 53: if every
+# operand is an integer and every partial sum stays at or below 2^24 in magnitude, a float32 BLAS
+# product is exact in any order, with FMA or not, on any kernel and thread count. Half the bytes of
+# a float64 weight and float32 BLAS (twice the lanes per vector): a memory-bound batch-1 product
+# costs about half. The price is precision: few bits per weight and per input (see F32_W_BITS).
+
+#: Name of these numerics for :class:`~ditree_gym.sampler.sampler.FlowSampler` (beside
+#: :data:`NUMERICS`, which the expert shares and which does not offer them).
+F32_NUMERICS = "portable-f32"
+
+#: Revision of the float32 numerics, recorded as ``portable-f32-<revision>``: raise it whenever an
+#: operation of this section (or the network's use of it) changes its bits.
+F32_REVISION = 1
+
+#: Significant bits of each weight *column* (|q| <= 2^F32_W_BITS - 1, scaled per output). The
+#: inputs then get what is left of 2^24: about 24 - F32_W_BITS - log2(K / 4) bits per row (10 for
+#: the 384-wide blocks at 8). Measured on 512 recorded planner queries (one Euler step, every
+#: layer in float32, chunk torques against the float32 torch network): 6 / 7 / 8 / 9 / 10 / 11 bits
+#: gave an RMS error of 4.8 / 2.4 / 1.8 / 3.0 / 5.8 / 11.8 e-3 (max 3.2 / 1.5 / 1.1 / 2.1 / 3.6 / 6.9 e-2):
+#: below 8 the weights are too coarse, above it the inputs. (The float64 portable path: RMS 8e-7.)
+F32_W_BITS = 8
+
+_TWO24 = 2.0 ** 24
+_R_FLOOR = 2.0 ** -1000
+
+
+class F32Weights:
+    """A weight matrix ``W`` (K, N) as float32 integers ``q`` (K, N) times a float64 scale per column (N,).
+
+    ``limit``: the largest input magnitude (in integer units) for which no partial sum of any column
+    can pass 2^24: ``floor(2^24 / max_n sum_k |q[k, n]|)``.
+    """
+
+    __slots__ = ("q", "scale", "limit", "shape")
+
+    def __init__(self, w: np.ndarray, w_bits: int = F32_W_BITS):
+        w = np.asarray(w, dtype=np.float64)
+        if w.ndim != 2 or not np.all(np.isfinite(w)):
+            raise ValueError(f"weights must be a finite (K, N) matrix, got shape {w.shape}")
+        if not 1 <= int(w_bits) <= 16:
+            raise ValueError(f"w_bits must be an integer from 1 to 16 (float32 leaves the rest to the inputs), "
+                             f"got {w_bits!r}")
+        qmax = float(2 ** int(w_bits) - 1)
+        top = np.max(np.abs(w), axis=0) if w.size else np.zeros(w.shape[1])
+        self.scale = np.where(top > 0, top / qmax, 1.0)
+        # |w / scale| <= qmax (1 + 2^-52): rint gives at most qmax; the clip only states it.
+        q = np.clip(np.rint(w / self.scale), -qmax, qmax)
+        self.q = q.astype(np.float32)  # integers below 2^16: exact
+        colsum = float(np.max(np.sum(np.abs(q), axis=0))) if w.size else 0.0
+        if colsum > _TWO24:
+            raise ValueError(f"weights of shape {w.shape} at {w_bits} bits sum to {colsum:.0f} > 2^24 in a column: "
+                             "no input bit is left for an exact float32 product; lower w_bits")
+        self.limit = math.floor(_TWO24 / colsum) if colsum > 0 else _TWO24
+        self.shape = w.shape
+
+
+def f32_matmul(x: np.ndarray, w: F32Weights) -> np.ndarray:
+    """``x @ W`` for ``x`` (..., K), an exact float32 product of the quantised operands -> (..., N) float64.
+
+    Each row is scaled by ``r = max|row| / w.limit`` and rounded to integers (so ``|x_q| <= limit``
+    and every partial sum is an integer of at most 2^24, exact in float32 in any order); the result
+    is ``((x_q @ q) * scale) * r``, elementwise in float64. ``r`` depends only on the row, so a row's
+    result is the same in any batch and on every machine.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if not x.shape[-1]:
+        return np.zeros(x.shape[:-1] + (w.shape[1],))
+    top = np.maximum.reduce(np.abs(x), axis=-1)  # NaN and inf propagate into the row maximum
+    if top.ndim == 0 or top.size == 1:
+        # One row (the planner's batch 1): the scaling in Python floats, the same IEEE operations
+        # as the array form below, without array calls.
+        t = float(top.reshape(-1)[0]) if top.size else 0.0
+        if not math.isfinite(t):
+            raise ValueError("f32_matmul: the input holds NaN or inf")
+        # |x / r| <= limit (1 + 2^-51) < limit + 1/2, so rint stays within the limit; the floor keeps
+        # r normal (a subnormal quotient could be far below t / limit) and takes all-zero rows.
+        r = max(t / w.limit, _R_FLOOR)
+        xq = x / r
+        y = np.multiply(np.rint(xq, out=xq).astype(np.float32) @ w.q, w.scale)
+        y *= r
+        return y
+    top = top[..., None]
+    if not np.isfinite(top).all():
+        raise ValueError("f32_matmul: the input holds NaN or inf")
+    r = np.maximum(top / w.limit, _R_FLOOR)
+    xq = x / r
+    y = np.multiply(np.rint(xq, out=xq).astype(np.float32) @ w.q, w.scale)
+    y *= r
+    return y
+
+
+class F32Linear:
+    """``y = x @ W + b`` with :func:`f32_matmul`; ``weight`` in torch's (N, K) layout, ``bias`` (N,) or None."""
+
+    __slots__ = ("w", "b")
+
+    def __init__(self, weight: np.ndarray, bias: np.ndarray | None):
+        self.w = F32Weights(np.asarray(weight, dtype=np.float64).T)
+        self.b = None if bias is None else np.asarray(bias, dtype=np.float64)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        y = f32_matmul(x, self.w)
+        if self.b is not None:
+            y += self.b
+        return y

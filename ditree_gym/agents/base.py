@@ -40,10 +40,10 @@ from ditree_gym.budget import Budget
 from ditree_gym.checks import check_positive_int, check_seed, check_unit_interval
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, SUCCESS_RADIUS
-from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, GUIDED_EULER_STEPS
+from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, GUIDED_ACTION_HORIZON, GUIDED_EULER_STEPS
 from ditree_gym.planners.presets import PresetError, load_preset
-from ditree_gym.planners.proposer import (DEFAULT_PROPOSER, FLOW, FLOW_TORCH, ProposerFactory, check_proposer,
-                                          proposer_factory, with_euler_steps)
+from ditree_gym.planners.proposer import (DEFAULT_PROPOSER, FLOW, FLOW_F32, FLOW_TORCH, ProposerFactory, check_proposer,
+                                          proposer_factory, with_action_horizon, with_euler_steps)
 from ditree_gym.planners.results import (OtherFormat, PlanResult, PoolResult, ResultLoadError, candidate_label,
                                          describe_mismatch, identity_of)
 from ditree_gym.planners.rrt import KinodynamicRRT, check_batch, check_revision
@@ -132,7 +132,7 @@ class RunConfig:
     ``factory``, a user's own ``rs -> ActionProposer``, is given); ``robot``: the
     :class:`~ditree_gym.robots.base.RobotSpec`; ``settings``: every other setting the agent adds,
     as sorted ``(name, value)`` pairs (the RRT's ``edge_steps``, ``batch``, ``revision``,
-    ``physics_threads``, ``guided``; the MPC's ``timeout_steps``; OMPL's planner and
+    ``physics_threads``, ``guided``, ``action_horizon``; the MPC's ``timeout_steps``; OMPL's planner and
     ``decomposition``), read with :meth:`setting`.
     """
 
@@ -173,11 +173,16 @@ class RunConfig:
 
 def build_rrt(config: RunConfig) -> KinodynamicRRT:
     """The :class:`KinodynamicRRT` of ``config`` (its proposer built at the run's RS); a guided run's
-    sampler integrates with ``GUIDED_EULER_STEPS`` (``planners/params.py``)."""
+    sampler integrates with ``GUIDED_EULER_STEPS`` and executes ``GUIDED_ACTION_HORIZON`` actions of
+    each chunk (``planners/params.py``); an ``action_horizon`` setting executes that many instead
+    (:func:`~ditree_gym.planners.proposer.with_action_horizon`: a horizon other than the proposer's
+    own is recorded in its identity)."""
     proposer = config.make_proposer()
     guided = bool(config.setting("guided", False))
     if guided:
-        proposer = with_euler_steps(proposer, GUIDED_EULER_STEPS)
+        proposer = with_action_horizon(with_euler_steps(proposer, GUIDED_EULER_STEPS), GUIDED_ACTION_HORIZON)
+    if config.setting("action_horizon") is not None:
+        proposer = with_action_horizon(proposer, config.setting("action_horizon"))
     run = config.run
     return KinodynamicRRT(config.robot_of(), proposer, dgb=run.dgb, seed=run.seed,
                           edge_steps=config.setting("edge_steps"), batch=config.setting("batch"),
@@ -296,7 +301,7 @@ class Agent(ABC):
         self.proposer_name, self.make_proposer = proposer_factory(self._proposer_arg)
         self.budget = None if budget is None and iterations is None else Budget.of(budget, iterations)
         self.robot = robot_spec(robot)
-        if self.proposer_name in (FLOW, FLOW_TORCH) and self.robot.sampler != FLOW:
+        if self.proposer_name in (FLOW, FLOW_F32, FLOW_TORCH) and self.robot.sampler != FLOW:
             # The shipped flow sampler was trained on the Ant's states and actions: another robot's
             # queries would not fit it (a shape error deep in the first plan, or worse, none).
             raise ValueError(f"agent {self.name!r}: proposer {self.proposer_name!r} is the Ant's learned sampler, and "

@@ -19,8 +19,14 @@ seconds. The arms:
   the paper);
 * ``guided-torch``: the same with the float32 torch sampler (``flow-torch``), whose bits follow the
   CPU: what portability costs the guided planner;
+* ``guided-h3``, ``guided-h4``, ``guided-h6``, ``guided-h8``, ``guided-h16``: ``guided`` executing
+  3, 4, 6, 8 or 16 actions of each predicted chunk before the next sampler call instead of the sampler's 2
+  (:func:`~ditree_gym.planners.proposer.with_action_horizon`; issue 31);
+* ``guided-f32``: ``guided`` on the ``flow-f32`` sampler (the ``portable-f32`` numerics: exact float32
+  products of 8-bit weights, as portable as ``flow``, other bits; issue 31);
 * ``old`` (with ``--old-tree DIR``): revision 1 run by the code in ``DIR`` (e.g. ``git archive
-  b78259b ditree_gym envs planners | tar -x -C DIR``), to measure code changes that keep trajectories.
+  b78259b ditree_gym envs planners | tar -x -C DIR``), to measure code changes that keep trajectories;
+  ``old-guided``: the ``guided`` arm run by that code (a checkout that has the guided agents).
 
 ``--unseen K`` adds the first K generated mazes of ``benchmarks/postprocess.py``
 (:func:`ditree_gym.bench.postprocess.unseen_scenario`, mazes no model saw) as problems ``Unseen<k>``,
@@ -37,7 +43,8 @@ path's actions (:func:`ditree_gym.digests.actions_digest`, the plan digests' fun
 before it was recorded have none). A row stores no arrays: what vouches for its numbers is that a
 replan gives them again. The table (``<out>/speed.md``, rewritten
 atomically) gives per arm the success count, TTS quartiles (an unsolved run counts as never
-solved), env steps per CPU-s of search and per solution.
+solved), env steps per CPU-s of search and per solution, sampler calls per solution and the median
+first-solution length over the goal-region bound (:func:`region_bound`).
 
 ``--verify K`` plans nothing new: it checks the saved rows of the runs the other flags select (give
 the settings they were made with; by default the arms on the portable sampler but ``old``, and
@@ -68,6 +75,7 @@ import json
 import math
 import os
 import random
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -75,7 +83,14 @@ from pathlib import Path
 SEEDS = [42, 142, 242]
 ARMS = {"old": {"revision": 1}, "rev1": {"revision": 1}, "rev1-batch1": {"revision": 1, "batch": 1},
         "rev2": {"revision": 2}, "guided": {"revision": 2, "guided": True},
-        "guided-torch": {"revision": 2, "guided": True, "proposer": "flow-torch"}}
+        "guided-torch": {"revision": 2, "guided": True, "proposer": "flow-torch"},
+        **{f"guided-h{h}": {"revision": 2, "guided": True, "action_horizon": h} for h in (3, 4, 6, 8, 16)},
+        "guided-f32": {"revision": 2, "guided": True, "proposer": "flow-f32"},
+        "old-guided": {"revision": 2, "guided": True}}
+#: The arms run by ``--old-tree``'s code (never on the generated mazes, never replanned by ``--verify``).
+OLD_ARMS = ("old", "old-guided")
+#: Proposers whose plans are the same on every machine: the arms ``--verify`` replans by default.
+PORTABLE_PROPOSERS = ("flow", "flow-f32")
 #: Problem names of the generated mazes (``Unseen<k>``, :func:`ditree_gym.bench.postprocess.unseen_scenario`).
 UNSEEN_PREFIX = "Unseen"
 #: What a replan must give again of a row (``actions_sha256`` where the row records it); its times are the machine's.
@@ -96,13 +111,18 @@ def problem_scenario(name: str):
 
 def arm_identity(arm: str) -> dict:
     """What a run's identity adds to its config for ``arm``: the guided arms' sampler Euler steps (a guided
-    row planned with other steps is another run, made again); nothing for the others, whose rows keep
-    the identity they were saved with."""
+    row planned with other steps is another run, made again) and their action horizon where it is not the
+    sampler's own (``GUIDED_ACTION_HORIZON`` or the arm's); nothing for the others, whose rows keep the
+    identity they were saved with."""
     if not ARMS[arm].get("guided"):
         return {}
-    from ditree_gym.planners.params import GUIDED_EULER_STEPS
+    from ditree_gym.planners.params import GUIDED_ACTION_HORIZON, GUIDED_EULER_STEPS
+    from ditree_gym.sampler.params import ACTION_HORIZON
 
-    return {"guided_euler_steps": GUIDED_EULER_STEPS}
+    # Only a horizon other than the sampler's own is recorded: the rows made before it was a setting keep theirs.
+    horizon = ARMS[arm].get("action_horizon", GUIDED_ACTION_HORIZON)
+    return {"guided_euler_steps": GUIDED_EULER_STEPS,
+            **({"action_horizon": horizon} if horizon != ACTION_HORIZON else {})}
 
 
 def replay_budget(iterations: int, rounds: int):
@@ -144,7 +164,7 @@ def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physi
 
     kwargs = {} if arm == "old" else dict(ARMS[arm])
     name = kwargs.pop("proposer", "flow")
-    if physics_threads > 1 and arm != "old":  # the old code may not know it (it changes no result)
+    if physics_threads > 1 and arm not in OLD_ARMS:  # the old code may not know it (it changes no result)
         kwargs["physics_threads"] = physics_threads
     if kwargs.get("guided"):
         # The guided agents' own planner builder, so that the arm is what the agent plans (its
@@ -158,6 +178,11 @@ def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physi
         # Only this checkout generates the unseen mazes (the old arm never plans them: see main).
         planner = KinodynamicRRT(scenario if arm == "old" else problem_scenario(scenario), proposer_factory(name)[1](1.0),
                                  dgb=dgb, seed=seed, **kwargs)
+    # The compiled kernel's code is loaded before the clocks start, as the sampler's checkpoint is: a
+    # process's start-up, not planning (a checkout without the kernel has nothing to load).
+    from ditree_gym import numerics
+
+    getattr(numerics, "prepare_kernel", lambda: None)()
     c0, w0 = time.process_time(), time.perf_counter()
     res = planner.plan(Budget(seconds=budget, clock="cpu") if replay is None else replay_budget(*replay))
     s = res.stats
@@ -174,7 +199,7 @@ def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physi
 
 def speed_job(*, scenario: str, seed: int, arm: str, budget: float, dgb: float, physics_threads: int,
               old_tree: str | None = None):
-    """A runner job: :func:`run_one` in a fresh process (on ``old_tree``'s package for the ``old`` arm),
+    """A runner job: :func:`run_one` in a fresh process (on ``old_tree``'s package for the old arms),
     as a JSON-only product ``{"config": the kwargs, "row": ...}``."""
     from ditree_gym.runner import Product
 
@@ -192,13 +217,13 @@ def plan_process(scenario: str, seed: int, arm: str, budget: float, dgb: float, 
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     # The old arm runs the old tree's package; the others the package this process runs (a frozen
     # copy of the code stays the code measured even while the working tree is edited).
-    env["PYTHONPATH"] = old_tree if arm == "old" else str(Path(ditree_gym.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = old_tree if arm in OLD_ARMS else str(Path(ditree_gym.__file__).resolve().parents[1])
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", scenario, str(seed), arm, "--budget", str(budget),
            "--dgb", str(dgb), "--physics-threads", str(physics_threads)]
     if replay is not None:
         cmd += ["--replay", *map(str, replay)]
     # The old arm runs from "/" so that this checkout (the current folder) is not on its path.
-    out = subprocess.run(cmd, env=env, cwd="/" if arm == "old" else None, capture_output=True, text=True,
+    out = subprocess.run(cmd, env=env, cwd="/" if arm in OLD_ARMS else None, capture_output=True, text=True,
                          preexec_fn=_die_with_parent)
     if out.returncode != 0:
         raise RuntimeError(f"{arm} {scenario} seed {seed} failed:\n{out.stderr[-3000:]}")
@@ -283,7 +308,7 @@ def verify(jobs: list, out: Path, k: int, rng: random.Random | None = None) -> i
         if problems:
             print(f"FAIL {job.key}: " + "; ".join(problems))
             failed += 1
-        elif job.kwargs["arm"] == "old":
+        elif job.kwargs["arm"] in OLD_ARMS:
             counts["old"] += 1
         else:
             face_ok.append((sealed is None, job, meta["row"]))
@@ -371,10 +396,11 @@ def table(rows: list[dict], budget: float) -> str:
 
 
 def _summary_lines(rows: list[dict], arms: list[str], fmt) -> list[str]:
-    """One line per arm (of those with rows here): success, TTS quartiles and the step counts."""
+    """One line per arm (of those with rows here): success, TTS quartiles, the step counts and the
+    median length over the goal-region bound (:func:`region_bound`) of the solved runs."""
     lines = ["| arm | runs | solved | TTS q1 | TTS median | TTS q3 | elapsed TTS median | env steps / CPU-s "
-             "| env steps / solution | sampler calls / solution |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "| env steps / solution | sampler calls / solution | length / region bound median |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for arm in arms:
         rs = [r for r in rows if r["arm"] == arm]
         if not rs:
@@ -386,9 +412,21 @@ def _summary_lines(rows: list[dict], arms: list[str], fmt) -> list[str]:
         per_sol = sum(r["env_steps"] for r in solved) / max(1, len(solved))
         calls = sum(r["rounds"] for r in solved) / max(1, len(solved))
         q1, q2, q3 = quartiles(tts)
+        over = [r["length"] / region_bound(r["scenario"]) for r in solved]
         lines.append(f"| {arm} | {len(rs)} | {len(solved)} | {fmt(q1)} | {fmt(q2)} | {fmt(q3)} | "
-                     f"{fmt(quartiles(wall)[1])} | {steps_per_s:.0f} | {per_sol:.0f} | {calls:.0f} |")
+                     f"{fmt(quartiles(wall)[1])} | {steps_per_s:.0f} | {per_sol:.0f} | {calls:.0f} | "
+                     + (f"{statistics.median(over):.3f} |" if over else "- |"))
     return lines
+
+
+def region_bound(problem: str) -> float:
+    """No successful path of ``problem`` (a problem name) is shorter than this, maze units: the
+    geodesic lower bound to the goal less the success radius (``scenario_summary``'s
+    ``geodesic_to_goal_region``, unrounded)."""
+    from ditree_gym.envs.scenarios import get_scenario
+    from ditree_gym.params import SUCCESS_RADIUS
+
+    return get_scenario(problem_scenario(problem)).geodesic_lower_bound() - SUCCESS_RADIUS
 
 
 def main(argv=None) -> int:
@@ -430,10 +468,12 @@ def main(argv=None) -> int:
         ap.error(f"--verify K replans K rows: K must be at least 1, got {args.verify}")
     default_arms = ["old", "rev1", "rev2"] if args.old_tree else ["rev1", "rev2"]
     if args.verify is not None:  # the arms whose plans are portable (old: face checks only)
-        default_arms = [a for a in ARMS if ARMS[a].get("proposer", "flow") == "flow" and (a != "old" or args.old_tree)]
+        default_arms = [a for a in ARMS if ARMS[a].get("proposer", "flow") in PORTABLE_PROPOSERS
+                        and (a not in OLD_ARMS or args.old_tree)]
     arms = args.arms or default_arms
-    if "old" in arms and not args.old_tree:
-        ap.error("the 'old' arm needs --old-tree DIR")
+    for arm in set(arms) & set(OLD_ARMS):
+        if not args.old_tree:
+            ap.error(f"the {arm!r} arm needs --old-tree DIR")
     old_tree = None if args.old_tree is None else str(Path(args.old_tree).resolve())
     if old_tree is not None and not (Path(old_tree) / "ditree_gym" / "planners" / "rrt.py").is_file():
         ap.error(f"--old-tree {args.old_tree}: no ditree_gym/planners/rrt.py there")
@@ -474,10 +514,10 @@ def main(argv=None) -> int:
     for seed in args.seeds:  # problem-major: a problem's arms run one after another, under like conditions
         for sc in scenarios + unseen:
             for arm in arms:
-                if arm == "old" and sc in unseen:
+                if arm in OLD_ARMS and sc in unseen:
                     continue
                 kw = {"scenario": sc, "seed": seed, "arm": arm, "budget": args.budget, "dgb": args.dgb,
-                      "physics_threads": args.physics_threads, "old_tree": old_tree if arm == "old" else None}
+                      "physics_threads": args.physics_threads, "old_tree": old_tree if arm in OLD_ARMS else None}
                 jobs.append(runner.Job(f"runs/{arm}/{sc}/seed{seed}", "ditree_gym.bench.speed:speed_job", kw,
                                        {"config": kw, **arm_identity(arm)}))
     if args.verify is not None:

@@ -123,9 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "study does) or wall (elapsed seconds)")
     p.add_argument("--iterations", type=int, default=None, help="edges per path (policy-mpc: sampler queries); with it a seed fixes the run bit for bit")
     p.add_argument("--seed", type=int, default=None, help="seed of a single-run agent (pools take theirs from the preset)")
-    p.add_argument("--proposer", default=None, choices=["flow", "flow-torch", "uniform"],
+    p.add_argument("--proposer", default=None, choices=["flow", "flow-f32", "flow-torch", "uniform"],
                    help="flow: the learned sampler in portable numerics (a seed gives the same run on any machine); "
-                        "flow-torch: the same model as float32 torch (what the committed study was planned with; "
+                        "flow-f32: the same model in the cheaper portable-f32 numerics (8-bit weights, exact float32 "
+                        "products: portable too, other bits); flow-torch: the same model as float32 torch (what the committed study was planned with; "
                         "its bits follow the CPU); uniform: classical uniform controls "
                         "(default: the preset's, flow for the DiTree agents)")
     p.add_argument("--revision", type=int, choices=[1, 2], default=None,

@@ -261,14 +261,14 @@ def run_actions(model: mujoco.MjModel, data: mujoco.MjData, actions: np.ndarray,
     environment's ``step`` (through :func:`step_in_place`) and the replay of a result all run it, so
     they cannot differ in one bit.
     """
-    ctrl, qpos = data.ctrl, data.qpos
+    ctrl, pose = data.ctrl, data.qpos[:7]  # views of data's own buffers, made once: the loop only copies
     step, get_state = mujoco.mj_step, mujoco.mj_getState
     row = 0
     for t in range(len(actions)):
         ctrl[:] = actions[t]
         for _ in range(frame_skip):
             step(model, data)
-            torso[row] = qpos[:7]
+            torso[row] = pose
             row += 1
         if states is not None:
             get_state(model, data, states[t], SNAPSHOT_SPEC)

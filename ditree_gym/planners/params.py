@@ -104,8 +104,25 @@ GUIDED_TRIES: int = 3
 #: with ``flow-torch`` 2.73 -> 1.98 and 1.232 -> 1.192; seed 142 with the portable ``flow`` on the
 #: first 10 scenarios, faster on 9 of 10 and shorter on 10 of 10 (Shapes 5.34 -> 3.96 CPU-s, RandLarge3
 #: 6.32 -> 2.22). Executing 4 actions per query instead of 2 was faster again (1.59 CPU-s) but
-#: longer (1.264), and the paper's action horizon stays.
+#: longer (1.264), and the paper's action horizon stays (``GUIDED_ACTION_HORIZON``).
 GUIDED_EULER_STEPS: int = 1
+
+#: Guided planning: actions of each predicted chunk (64) that the guided agents execute before the next
+#: sampler call (:func:`~ditree_gym.planners.proposer.with_action_horizon`, applied by the agents'
+#: planner builder; a value other than the sampler's own ``ACTION_HORIZON``, ``sampler/params.py``, is
+#: recorded in the proposer's identity). Kept at the sampler's 2: a longer horizon saves sampler calls
+#: only at the cost of longer first solutions. Measured (issue 31) with ``benchmarks/speed.py`` arms
+#: ``guided-h<k>``, 15 scenarios x seeds 42/142/242, 120 CPU-s, one process per run, side by side on
+#: a shared 2-core machine; per-problem medians against horizon 2: 3 actions 45/45 solved, 0.96x the
+#: CPU time to the first solution, 1.021x the length (longer on 31 of 45; length / goal-region bound
+#: 1.213 against 1.192); 4 actions 45/45, 0.81x the time (calls per solution 622 against 829) but
+#: 1.047x the length (longer on 39 of 45; 1.253). Longer open-loop stretches steer worse: about twice
+#: the collided edges (a mean of 21 and 18 per plan against 9) and paths of more env steps (1,280 and
+#: 1,480 per solution against 1,170). On Narrow and Shapes2 (seed 42) 6 actions took 1.5x the time for
+#: 1.34x the length, and 8 solved neither in 120 CPU-s (Narrow: 1,532 of 2,443 edges
+#: collided), nor did 16 on Narrow (its edges survive, but the ant hardly advances: a path of 10
+#: units after 2,634 edges).
+GUIDED_ACTION_HORIZON: int = 2
 
 #: Policy MPC (``ditree_gym/planners/mpc.py``, agent ``policy-mpc``): env steps after which an attempt that has
 #: neither reached the goal nor collided or flipped is restarted from the start (250 s of motion).

@@ -8,7 +8,8 @@ the new state. Two proposers satisfy the protocol:
   controls held piecewise-constant), the peer DiTree is compared with;
 * ``ditree_gym.sampler.FlowProposer``: DiTree's learned flow-matching sampler, constructed with its
   refinement strength ``rs`` (lambda); ``"flow"`` evaluates it in portable numerics (the default),
-  ``"flow-torch"`` as the float32 torch network (fast on some CPUs, but its bits follow the CPU).
+  ``"flow-torch"`` as the float32 torch network (fast on some CPUs, but its bits follow the CPU),
+  ``"flow-f32"`` in the cheaper portable numerics ``"portable-f32"`` (exact float32 products).
 
 Agents do not hold proposers but *proposer factories*, ``make_proposer(rs) -> ActionProposer``,
 because a pool agent needs one proposer per RS value. :func:`proposer_factory` resolves the names
@@ -37,6 +38,9 @@ FLOW = "flow"
 #: The same model in its float32 torch form, whose kernels follow the CPU: what every result
 #: committed before the portable path was planned with (their identity has no ``numerics`` entry).
 FLOW_TORCH = "flow-torch"
+#: The same model in the opt-in ``portable-f32`` numerics (exact float32 products of 8-bit weights):
+#: as portable as ``flow``, cheaper per call, with trajectories (and an identity) of its own.
+FLOW_F32 = "flow-f32"
 UNIFORM = "uniform"
 DEFAULT_PROPOSER = FLOW
 
@@ -156,6 +160,26 @@ def with_euler_steps(proposer: ActionProposer, steps: int) -> ActionProposer:
     return copy_
 
 
+def with_action_horizon(proposer: ActionProposer, horizon: int) -> ActionProposer:
+    """``proposer`` with the planner executing ``horizon`` actions of each chunk before its next query:
+    a copy whose identity records ``action_horizon``.
+
+    ``horizon`` is an integer in ``[1, proposer.chunk]``, else a ValueError naming it. A horizon equal
+    to the proposer's own returns the proposer as it is, so a run that asks for its own horizon keeps
+    the identity (and the results) it always had.
+    """
+    chunk = int(proposer.chunk)
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or not 1 <= horizon <= chunk:
+        raise ValueError(f"proposer {proposer_name(proposer)}: action_horizon must be an integer from 1 to its chunk "
+                         f"{chunk} (actions executed of each predicted chunk), got {horizon!r}")
+    if int(horizon) == int(proposer.action_horizon):
+        return proposer
+    copy_ = copy.copy(proposer)
+    copy_.action_horizon = int(horizon)
+    copy_.identity = dict(proposer_identity(proposer), action_horizon=int(horizon))
+    return copy_
+
+
 def _uniform_factory(rs: float) -> ActionProposer:
     del rs  # no warm start to refine: the classical peer has no RS
     return UniformControlProposer()
@@ -197,7 +221,8 @@ def _flow_factory(rs: float, numerics: str = "portable") -> ActionProposer:
 
 
 _FACTORIES: dict[str, ProposerFactory] = {UNIFORM: _uniform_factory, FLOW: _flow_factory,
-                                          FLOW_TORCH: functools.partial(_flow_factory, numerics="torch")}
+                                          FLOW_TORCH: functools.partial(_flow_factory, numerics="torch"),
+                                          FLOW_F32: functools.partial(_flow_factory, numerics="portable-f32")}
 
 
 def register_proposer(name: str, factory: ProposerFactory) -> None:

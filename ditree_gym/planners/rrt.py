@@ -315,21 +315,26 @@ class _Search:
         """The robot executes ``acts`` (k, h, A) on the live edges ``idx``: (codes (k, h), at_goal (k, h), n_exec (k,))."""
         t1 = time.perf_counter()
         h, L = self.h, self.rrt.edge_steps
-        n_exec = np.minimum(h, L - self.slot_steps[idx])
+        # Python ints and lists: a plan makes this call per env step or two, on one to 16 edges.
+        starts = self.slot_steps[idx].tolist()
+        counts = [min(h, L - s0) for s0 in starts]
+        slot_actions, slot_states, xy = self.slot_actions, self.slot_states, self.robot.xy
         out = []
-        for j, i in enumerate(idx):
-            s0, n = int(self.slot_steps[i]), int(n_exec[j])
-            self.slot_actions[i, s0 : s0 + n] = acts[j, :n]
-            out.append(self.slot_states[i, s0 : s0 + n])
+        for j, (i, s0, n) in enumerate(zip(idx.tolist(), starts, counts)):
+            slot_actions[i, s0 : s0 + n] = acts[j, :n]
+            out.append(slot_states[i, s0 : s0 + n])
         codes = self.edges.step(idx, acts, out)
         new_xy = np.empty((idx.size, h, 2))
         for j, states in enumerate(out):
             n = len(states)
-            new_xy[j, :n] = self.robot.xy(states)
-            new_xy[j, n:] = new_xy[j, n - 1]  # padding, masked below
-        self.env_steps += int(n_exec.sum())
-        done = np.arange(h)[None, :] < n_exec[:, None]
-        at_goal = self.robot.at_goal(new_xy) & done
+            new_xy[j, :n] = xy(states)
+            if n < h:
+                new_xy[j, n:] = new_xy[j, n - 1]  # padding, masked below
+        n_exec = np.array(counts, dtype=np.int64)
+        self.env_steps += sum(counts)
+        at_goal = self.robot.at_goal(new_xy)
+        if min(counts, default=h) < h:
+            at_goal &= np.arange(h)[None, :] < n_exec[:, None]
         self.t_phys += time.perf_counter() - t1
         return codes, at_goal, n_exec
 

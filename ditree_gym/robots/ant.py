@@ -148,11 +148,11 @@ class AntEdges(EdgeBatch):
         if self._sub.shape[1] != h * fs:
             self._sub = np.empty((len(datas), h * fs, 7))
         sub = self._sub
-        counts = np.array([len(o) for o in out], dtype=np.int64)
+        counts = [len(o) for o in out]
 
         def physics(js):
             for j in js:
-                n, sj = int(counts[j]), sub[j]
+                n, sj = counts[j], sub[j]
                 run_actions(model, datas[slots[j]], actions[j, :n], fs, out[j], sj)
                 if n < h:  # pad with the last pose; masked below
                     sj[n * fs :] = sj[n * fs - 1]
@@ -161,8 +161,10 @@ class AntEdges(EdgeBatch):
             physics(range(k))
         else:  # slots interleaved over the threads
             list(self.pool.map(physics, [range(t, k, self.threads) for t in range(self.threads)]))
-        done = np.arange(h)[None, :] < counts[:, None]
-        return np.where(done, step_codes(self.validity, sub[:k].reshape(k * h * fs, 7), fs).reshape(k, h), VALID)
+        codes = step_codes(self.validity, sub[:k].reshape(k * h * fs, 7), fs).reshape(k, h)
+        if min(counts, default=h) < h:  # only an edge's last actions come short: most calls skip the mask
+            codes[np.arange(h)[None, :] >= np.array(counts)[:, None]] = VALID
+        return codes
 
     def __exit__(self, *exc) -> None:
         if self.pool is not None:

@@ -6,6 +6,7 @@ import functools
 
 import numpy as np
 
+from ditree_gym import numerics as nx
 from ditree_gym.sampler.features import condition_features
 from ditree_gym.sampler.params import ACTION_HORIZON, EULER_STEPS
 from ditree_gym.sampler.sampler import FlowSampler, check_refinement
@@ -24,7 +25,7 @@ class FlowProposer:
     (plain DiTree); below 1 each query first builds the warm start from the current state toward
     the target (``steering.py``) and the flow edits it (``sampler.py``); ``rs = 0`` executes the
     warm start itself. ``sampler``: a :class:`FlowSampler` (default: the shipped one); ``steps``:
-    Euler steps of a full generation; ``numerics``: ``"portable"`` or ``"torch"`` (default: the
+    Euler steps of a full generation; ``numerics``: ``"portable"``, ``"portable-f32"`` or ``"torch"`` (default: the
     sampler's own, see :data:`~ditree_gym.sampler.sampler.NUMERICS`). Below 1 a sampler without a warm start raises ValueError, one
     whose ``steering.npz`` is damaged :class:`~ditree_gym.sampler.sampler.SamplerLoadError`.
     """
@@ -38,13 +39,18 @@ class FlowProposer:
         sampler = sampler if sampler is not None else shipped_sampler()
         self.sampler = sampler if numerics is None else sampler.with_numerics(numerics)
         self.numerics = self.sampler.numerics
-        self.portable = self.numerics == "portable"
+        # Features and warm start in portable arithmetic for either portable numerics of the network.
+        self.portable = self.numerics != "torch"
         # Only RS < 1 reads steering.npz (lazily, here, so a damaged one raises SamplerLoadError
         # naming it before any planning); RS = 1 never touches it.
         if self.rs < 1.0 and self.sampler.steering is None:
             raise ValueError(f"RS = {self.rs} needs the warm start's steering.npz, which this sampler artifact lacks")
         self.steps = int(steps)
         self.history = self.sampler.history
+        if self.numerics == "portable":
+            # The compiled kernel's code loads now (about 0.7 CPU-s, once per process), as the checkpoint
+            # did: a plan's budget then counts planning, not the process's start-up.
+            nx.prepare_kernel()
         self.chunk = self.sampler.chunk
 
     def propose(self, query, rng: np.random.Generator) -> np.ndarray:

@@ -29,20 +29,34 @@ from ditree_gym.sampler.params import ACTION_HORIZON, EULER_STEPS, HISTORY
 
 FORMAT = "ditree-gym-flow-v1"
 
-#: How a sampler evaluates its network (:data:`ditree_gym.numerics.NUMERICS`). ``"portable"`` (the
-#: default): numpy with exact matrix products and elementwise elementary functions, the same bits
-#: on every machine and under any thread setting. ``"torch"``: the float32 torch network the model
-#: was trained as, whose kernels follow the CPU; every result committed before the portable path
-#: existed was planned with it (their proposer identity has no ``numerics`` entry).
-NUMERICS = nx.NUMERICS
+#: How a sampler evaluates its network. ``"portable"`` (the default): numpy with exact float64
+#: matrix products and elementwise elementary functions, the same bits on every machine and under
+#: any thread setting. ``"portable-f32"`` (opt-in): the same, with exact *float32* products of 8-bit
+#: weights (:func:`ditree_gym.numerics.f32_matmul`): as portable, half the bytes per call, within
+#: about 1e-2 of the torch network instead of 1e-4 (its own trajectories, its own identity).
+#: ``"torch"``: the float32 torch network the model was trained as, whose kernels follow the CPU;
+#: every result committed before the portable path existed was planned with it (their proposer
+#: identity has no ``numerics`` entry).
+NUMERICS = (*nx.NUMERICS, nx.F32_NUMERICS)
 DEFAULT_NUMERICS = "portable"
-check_numerics = nx.check_numerics
+
+
+def check_numerics(numerics) -> str:
+    """``numerics`` when it is one of :data:`NUMERICS`, else a ValueError naming the choices."""
+    if numerics not in NUMERICS:
+        raise ValueError(f"numerics must be one of {', '.join(map(repr, NUMERICS))}, got {numerics!r}")
+    return numerics
 
 
 def numerics_identity(numerics: str) -> dict:
     """What a result records of the numerics that made it: nothing for ``"torch"`` (the identity
-    every committed result already has), the portable revision otherwise."""
-    return {} if check_numerics(numerics) == "torch" else {"numerics": f"portable-{nx.PORTABLE_REVISION}"}
+    every committed result already has), the revision of the portable numerics otherwise."""
+    numerics = check_numerics(numerics)
+    if numerics == "torch":
+        return {}
+    if numerics == nx.F32_NUMERICS:
+        return {"numerics": f"{nx.F32_NUMERICS}-{nx.F32_REVISION}"}
+    return {"numerics": f"portable-{nx.PORTABLE_REVISION}"}
 
 
 ASSET_DIR = Path(__file__).resolve().parent.parent / "assets" / "sampler"
@@ -206,11 +220,19 @@ class FlowSampler:
 
     @property
     def portable_net(self):
-        """The network as a :class:`~ditree_gym.sampler.portable.PortableFlowNet` (built once)."""
+        """The network as a :class:`~ditree_gym.sampler.portable.PortableFlowNet` (built once), with
+        the linear layers of this sampler's numerics (exact float32 ones for ``"portable-f32"``,
+        exact float64 ones otherwise, and for the output layer)."""
         if self._portable is None:
             from ditree_gym.sampler.portable import PortableFlowNet
 
-            self._portable = PortableFlowNet.from_torch(self.net)
+            if self.numerics == nx.F32_NUMERICS:
+                # The output layer writes the chunk itself: in float32 it carried most of the error
+                # against torch (RMS 1.84e-3 -> 7.2e-4 in float64 on recorded planner queries, for 7%
+                # of the weights), so it stays exact float64.
+                self._portable = PortableFlowNet.from_torch(self.net, linear=nx.F32Linear, out_linear=nx.ExactLinear)
+            else:
+                self._portable = PortableFlowNet.from_torch(self.net)
         return self._portable
 
     # ----- sampling ----------------------------------------------------------------------------
@@ -244,7 +266,7 @@ class FlowSampler:
                 raise ValueError(f"warm_start must have shape {shape}, got {warm.shape}")
             if lam == 0.0:
                 return warm.copy()  # nothing to integrate: the warm start, exactly
-        if self.numerics == "portable":
+        if self.numerics != "torch":
             return self._sample_portable(c, m, generator, warm, lam, steps, shape)
         with torch.no_grad():
             return self._sample_torch(torch.as_tensor(c), torch.as_tensor(m), generator, warm, lam, steps, shape)
