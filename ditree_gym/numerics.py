@@ -65,10 +65,10 @@ _TWO53 = 2.0 ** 53
 NUMERICS = ("portable", "torch")
 
 
-def check_numerics(numerics) -> str:
-    """``numerics`` when it is one of :data:`NUMERICS`, else a ValueError naming the choices."""
-    if numerics not in NUMERICS:
-        raise ValueError(f"numerics must be one of {', '.join(map(repr, NUMERICS))}, got {numerics!r}")
+def check_numerics(numerics, choices: tuple = NUMERICS) -> str:
+    """``numerics`` when it is one of ``choices`` (default :data:`NUMERICS`), else a ValueError naming them."""
+    if numerics not in choices:
+        raise ValueError(f"numerics must be one of {', '.join(map(repr, choices))}, got {numerics!r}")
     return numerics
 
 
@@ -300,20 +300,31 @@ def exact_matmul(x: np.ndarray, w: QuantizedWeights) -> np.ndarray:
     return y
 
 
-class ExactLinear:
-    """``y = x @ W + b`` with :func:`exact_matmul`; ``weight`` in torch's (N, K) layout, ``bias`` (N,) or None."""
+class _Linear:
+    """``y = x @ W + b`` with a subclass's exact product; ``weight`` in torch's (N, K) layout, ``bias`` (N,) or None."""
 
     __slots__ = ("w", "b")
+    _weights: type  # the quantised form of W the product takes
+    _product = None  # (x (B, K), weights) -> (B, N) float64
 
     def __init__(self, weight: np.ndarray, bias: np.ndarray | None):
-        self.w = QuantizedWeights(np.asarray(weight, dtype=np.float64).T)
+        self.w = self._weights(np.asarray(weight, dtype=np.float64).T)
         self.b = None if bias is None else np.asarray(bias, dtype=np.float64)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        y = exact_matmul(x, self.w)
+        y = type(self)._product(x, self.w)
         if self.b is not None:
             y += self.b  # in place: y + b, elementwise, the same bits
         return y
+
+
+class ExactLinear(_Linear):
+    """``y = x @ W + b`` with :func:`exact_matmul` (numerics ``"portable"``); ``weight`` in torch's (N, K)
+    layout, ``bias`` (N,) or None."""
+
+    __slots__ = ()
+    _weights = QuantizedWeights
+    _product = staticmethod(exact_matmul)
 
 
 def tree_sum(x: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -619,17 +630,10 @@ def f32_matmul(x: np.ndarray, w: F32Weights) -> np.ndarray:
     return y
 
 
-class F32Linear:
-    """``y = x @ W + b`` with :func:`f32_matmul`; ``weight`` in torch's (N, K) layout, ``bias`` (N,) or None."""
+class F32Linear(_Linear):
+    """``y = x @ W + b`` with :func:`f32_matmul` (numerics ``"portable-f32"``); ``weight`` in torch's (N, K)
+    layout, ``bias`` (N,) or None."""
 
-    __slots__ = ("w", "b")
-
-    def __init__(self, weight: np.ndarray, bias: np.ndarray | None):
-        self.w = F32Weights(np.asarray(weight, dtype=np.float64).T)
-        self.b = None if bias is None else np.asarray(bias, dtype=np.float64)
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        y = f32_matmul(x, self.w)
-        if self.b is not None:
-            y += self.b
-        return y
+    __slots__ = ()
+    _weights = F32Weights
+    _product = staticmethod(f32_matmul)

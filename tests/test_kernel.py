@@ -211,20 +211,23 @@ print(nx.kernel(), h.hexdigest())
 """
 
 
+def _run_script(script: str, kernel: str, extra: dict, timeout: int) -> list[str]:
+    """``script`` (formatted with the tests folder and ``kernel``) in a fresh interpreter under ``extra``
+    environment variables; its printed words (the kernel that ran, a digest)."""
+    env = dict(os.environ, **extra)
+    code = script.format(tests=str(ROOT / "tests"), kernel=kernel)
+    out = subprocess.run([sys.executable, "-c", code], check=False, env=env, cwd=ROOT, capture_output=True,
+                         text=True, timeout=timeout)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out.stdout.split()
+
+
 def test_the_kernel_compiled_for_a_baseline_x86_64_gives_the_same_bits(tmp_path):
     """Another machine compiles the kernel for its own instruction set (numba targets the host CPU). Built
     here for numba's generic CPU (no AVX, no FMA), in a fresh cache, every case gives numpy's bits."""
-    def run(kernel, extra):
-        env = dict(os.environ, **extra)
-        code = _ISA_SCRIPT.format(tests=str(ROOT / "tests"), kernel=kernel)
-        out = subprocess.run([sys.executable, "-c", code], check=False, env=env, cwd=ROOT, capture_output=True,
-                             text=True, timeout=600)
-        assert out.returncode == 0, out.stderr[-3000:]
-        return out.stdout.split()
-
-    generic = run("compiled", {"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(tmp_path)})
+    generic = _run_script(_ISA_SCRIPT, "compiled", {"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(tmp_path)}, 600)
     assert generic[0] == "compiled" and any(tmp_path.rglob("*.nbi"))  # compiled there, for that CPU
-    assert generic[1] == run("numpy", {})[1]
+    assert generic[1] == _run_script(_ISA_SCRIPT, "numpy", {}, 600)[1]
 
 
 def test_a_short_plan_replans_its_digest_on_the_compiled_kernel_on_one_and_two_threads(kernel_calls, fused_calls,
@@ -608,14 +611,7 @@ print(nx.kernel(), h.hexdigest())
 def test_the_fused_layers_compiled_for_a_baseline_x86_64_give_the_same_bits(tmp_path):
     """The fused layers built for numba's generic CPU (no AVX, no FMA; libm's rint where SSE4.1's is missing),
     in a fresh cache, give the numpy path's bits on the elementwise, layer and norm cases and two sampler calls."""
-    def run(kernel, extra):
-        env = dict(os.environ, **extra)
-        code = _FUSED_ISA_SCRIPT.format(tests=str(ROOT / "tests"), kernel=kernel)
-        out = subprocess.run([sys.executable, "-c", code], check=False, env=env, cwd=ROOT, capture_output=True,
-                             text=True, timeout=900)
-        assert out.returncode == 0, out.stderr[-3000:]
-        return out.stdout.split()
-
-    generic = run("compiled", {"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(tmp_path)})
+    generic = _run_script(_FUSED_ISA_SCRIPT, "compiled",
+                          {"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(tmp_path)}, 900)
     assert generic[0] == "compiled" and any(tmp_path.rglob("*.fused_linear-*.nbi"))
-    assert generic[1] == run("numpy", {})[1]
+    assert generic[1] == _run_script(_FUSED_ISA_SCRIPT, "numpy", {}, 900)[1]

@@ -25,8 +25,8 @@ class FlowProposer:
     (plain DiTree); below 1 each query first builds the warm start from the current state toward
     the target (``steering.py``) and the flow edits it (``sampler.py``); ``rs = 0`` executes the
     warm start itself. ``sampler``: a :class:`FlowSampler` (default: the shipped one); ``steps``:
-    Euler steps of a full generation; ``numerics``: ``"portable"``, ``"portable-f32"`` or ``"torch"`` (default: the
-    sampler's own, see :data:`~ditree_gym.sampler.sampler.NUMERICS`). Below 1 a sampler without a warm start raises ValueError, one
+    Euler steps of a full generation; ``numerics``: ``"portable"``, ``"portable-f32"`` or ``"torch"``
+    (default: the sampler's own, see :data:`~ditree_gym.sampler.sampler.NUMERICS`). Below 1 a sampler without a warm start raises ValueError, one
     whose ``steering.npz`` is damaged :class:`~ditree_gym.sampler.sampler.SamplerLoadError`.
     """
 

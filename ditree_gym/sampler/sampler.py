@@ -42,10 +42,9 @@ DEFAULT_NUMERICS = "portable"
 
 
 def check_numerics(numerics) -> str:
-    """``numerics`` when it is one of :data:`NUMERICS`, else a ValueError naming the choices."""
-    if numerics not in NUMERICS:
-        raise ValueError(f"numerics must be one of {', '.join(map(repr, NUMERICS))}, got {numerics!r}")
-    return numerics
+    """``numerics`` when it is one of :data:`NUMERICS` (the sampler's, ``"portable-f32"`` among them), else
+    a ValueError naming the choices."""
+    return nx.check_numerics(numerics, NUMERICS)
 
 
 def numerics_identity(numerics: str) -> dict:
