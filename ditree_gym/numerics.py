@@ -240,6 +240,23 @@ class QuantizedWeights:
         return self._compact
 
 
+def _row_tops(x: np.ndarray, what: str):
+    """The largest ``|entry|`` of each row of ``x`` (..., K) float64, which fixes that row's quantisation:
+    a Python float for a single row (the planner's batch 1, scaled without array calls), else (..., 1).
+    One reduction, into which NaN and inf propagate, is also the finiteness check: a ValueError naming
+    ``what`` when the input holds either."""
+    top = np.maximum.reduce(np.abs(x), axis=-1)
+    if top.ndim == 0 or top.size == 1:
+        t = float(top.reshape(-1)[0]) if top.size else 0.0
+        if not math.isfinite(t):
+            raise ValueError(f"{what}: the input holds NaN or inf")
+        return t
+    top = top[..., None]
+    if not np.isfinite(top).all():
+        raise ValueError(f"{what}: the input holds NaN or inf")
+    return top
+
+
 def exact_matmul(x: np.ndarray, w: QuantizedWeights) -> np.ndarray:
     """``x @ W`` for ``x`` (..., K), computed exactly on the quantised operands -> (..., N) float64.
 
@@ -258,24 +275,18 @@ def exact_matmul(x: np.ndarray, w: QuantizedWeights) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     if not x.shape[-1]:
         return np.zeros(x.shape[:-1] + (w.shape[1],))
-    top = np.maximum.reduce(np.abs(x), axis=-1)  # NaN and inf propagate into the row maximum
-    if top.ndim == 0 or top.size == 1:
+    top = _row_tops(x, "exact_matmul")
+    if isinstance(top, float):
         # One row (the planner's batch 1): the scaling in Python floats, the same IEEE operations
         # as the array form below (a product, a division, frexp's exponent), without array calls.
-        t = float(top.reshape(-1)[0]) if top.size else 0.0
-        if not math.isfinite(t):
-            raise ValueError("exact_matmul: the input holds NaN or inf")
         a = MAX_INPUT_BITS
-        if w.colsum > 0 and t > 0:
-            a = min(a, math.frexp(_TWO53 / (t * w.colsum))[1] - 2)
+        if w.colsum > 0 and top > 0:
+            a = min(a, math.frexp(_TWO53 / (top * w.colsum))[1] - 2)
         xq = x * math.ldexp(1.0, a)
         np.rint(xq, out=xq)
         y = _int_product(xq, w)
         y *= math.ldexp(1.0, -(a + w.bits))
         return y
-    top = top[..., None]
-    if not np.isfinite(top).all():
-        raise ValueError("exact_matmul: the input holds NaN or inf")
     if w.colsum > 0:
         # Largest a with 2^a * top * colsum < 2^53 (rounding may add half a unit per entry: keep a
         # bit spare). An all-zero row takes a = MAX_INPUT_BITS, as any a gives it the same zeros.
@@ -606,23 +617,17 @@ def f32_matmul(x: np.ndarray, w: F32Weights) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     if not x.shape[-1]:
         return np.zeros(x.shape[:-1] + (w.shape[1],))
-    top = np.maximum.reduce(np.abs(x), axis=-1)  # NaN and inf propagate into the row maximum
-    if top.ndim == 0 or top.size == 1:
+    top = _row_tops(x, "f32_matmul")
+    if isinstance(top, float):
         # One row (the planner's batch 1): the scaling in Python floats, the same IEEE operations
         # as the array form below, without array calls.
-        t = float(top.reshape(-1)[0]) if top.size else 0.0
-        if not math.isfinite(t):
-            raise ValueError("f32_matmul: the input holds NaN or inf")
         # |x / r| <= limit (1 + 2^-51) < limit + 1/2, so rint stays within the limit; the floor keeps
-        # r normal (a subnormal quotient could be far below t / limit) and takes all-zero rows.
-        r = max(t / w.limit, _R_FLOOR)
+        # r normal (a subnormal quotient could be far below top / limit) and takes all-zero rows.
+        r = max(top / w.limit, _R_FLOOR)
         xq = x / r
         y = np.multiply(np.rint(xq, out=xq).astype(np.float32) @ w.q, w.scale)
         y *= r
         return y
-    top = top[..., None]
-    if not np.isfinite(top).all():
-        raise ValueError("f32_matmul: the input holds NaN or inf")
     r = np.maximum(top / w.limit, _R_FLOOR)
     xq = x / r
     y = np.multiply(np.rint(xq, out=xq).astype(np.float32) @ w.q, w.scale)

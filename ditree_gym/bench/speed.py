@@ -178,11 +178,8 @@ def run_one(scenario: str, seed: int, arm: str, budget: float, dgb: float, physi
         # Only this checkout generates the unseen mazes (the old arm never plans them: see main).
         planner = KinodynamicRRT(scenario if arm == "old" else problem_scenario(scenario), proposer_factory(name)[1](1.0),
                                  dgb=dgb, seed=seed, **kwargs)
-    # The compiled kernel's code is loaded before the clocks start, as the sampler's checkpoint is: a
-    # process's start-up, not planning (a checkout without the kernel has nothing to load).
-    from ditree_gym import numerics
-
-    getattr(numerics, "prepare_kernel", lambda: None)()
+    # (Building a flow proposer above loaded the compiled kernel's code, as it loads the checkpoint: a
+    # process's start-up, outside the clocks.)
     c0, w0 = time.process_time(), time.perf_counter()
     res = planner.plan(Budget(seconds=budget, clock="cpu") if replay is None else replay_budget(*replay))
     s = res.stats
