@@ -27,16 +27,23 @@ DEFAULT_CLOCK = "cpu"
 @dataclass(frozen=True)
 class Budget:
     """A planning budget: ``seconds`` on ``clock`` and/or ``iterations`` (what the planner counts:
-    edges attempted, sampler queries); the first spent ends the run."""
+    edges attempted, sampler queries); the first spent ends the run.
+
+    ``polls`` replaces the clock by a recorded cut: the run's time is spent at its ``polls``-th
+    question "is my time spent?" (:attr:`Meter.time_polls`), wherever the machine's clock would
+    have stood. A run recorded with its polls is planned again to exactly the point where its
+    clock stopped it, on any machine (:func:`reproduction_budget`); it cannot be given with
+    ``seconds``."""
 
     seconds: float | None = None
     iterations: int | None = None
     clock: str = DEFAULT_CLOCK
+    polls: int | None = None
 
     def __post_init__(self):
         if self.clock not in CLOCKS:
             raise ValueError(f"budget clock must be one of {CLOCKS}, got {self.clock!r}")
-        if self.seconds is None and self.iterations is None:
+        if self.seconds is None and self.iterations is None and self.polls is None:
             raise ValueError("no planning budget: give seconds (e.g. budget=120) and/or iterations")
         if self.seconds is not None:
             s = check_number("the time budget", self.seconds, "a positive number of seconds")
@@ -45,6 +52,11 @@ class Budget:
             object.__setattr__(self, "seconds", s)
         if self.iterations is not None:
             object.__setattr__(self, "iterations", check_positive_int("the iteration budget", self.iterations))
+        if self.polls is not None:
+            if self.seconds is not None:
+                raise ValueError("a budget of polls replaces the clock (a recorded cut, replayed): give it "
+                                 "without seconds")
+            object.__setattr__(self, "polls", check_positive_int("the budget's clock polls", self.polls))
 
     @classmethod
     def of(cls, budget: "Budget | float | dict | None" = None, iterations: int | None = None) -> "Budget":
@@ -53,19 +65,37 @@ class Budget:
         if isinstance(budget, dict):
             budget = cls(**budget)
         if isinstance(budget, Budget):
-            return budget if iterations is None else cls(budget.seconds, iterations, budget.clock)
+            return budget if iterations is None else cls(budget.seconds, iterations, budget.clock, budget.polls)
         return cls(seconds=budget, iterations=iterations)
 
     def as_dict(self) -> dict:
-        return {"seconds": self.seconds, "iterations": self.iterations, "clock": self.clock}
+        # polls only when set: the manifests and identities of every run made without them stay as they were.
+        return {"seconds": self.seconds, "iterations": self.iterations, "clock": self.clock,
+                **({"polls": self.polls} if self.polls is not None else {})}
 
     def record(self) -> dict:
         """The entries a run's ``params`` records for its budget (part of its identity)."""
-        return {"budget_seconds": self.seconds, "budget_iterations": self.iterations, "budget_clock": self.clock}
+        return {"budget_seconds": self.seconds, "budget_iterations": self.iterations, "budget_clock": self.clock,
+                **({"budget_polls": self.polls} if self.polls is not None else {})}
 
     def start(self) -> "Meter":
         """A :class:`Meter` running from now."""
         return Meter(self)
+
+
+def reproduction_budget(params: dict, status: str, time_polls: int) -> Budget:
+    """The budget that plans a recorded run again to exactly where it ended, on any machine.
+
+    ``params``: the run's recorded params (its ``budget_*`` entries); ``status``: how it ended;
+    ``time_polls``: its :attr:`Meter.time_polls`. The clock is replaced by the recorded cut: a run
+    its clock stopped (``"time"``) stops at the same poll, any other run gets one poll more than it
+    made, which it never reaches, since it ends as it ended (at the goal, or out of iterations). The
+    iteration budget is kept. A CPU-second budget cuts a run at a point that depends on the machine
+    (a candidate that took 118 of 120 CPU-s here may time out on a slower one); this budget does not.
+    """
+    polls = check_positive_int("a run's recorded time polls", time_polls + (status != "time"))
+    return Budget(iterations=params.get("budget_iterations"), clock=params.get("budget_clock", DEFAULT_CLOCK),
+                  polls=polls)
 
 
 class Meter:
@@ -78,8 +108,15 @@ class Meter:
         self.t_start, self.cpu_start = time.perf_counter(), time.process_time()
         self._deadline = self._clock() + budget.seconds if budget.seconds is not None else math.inf
         self._max_iter = budget.iterations if budget.iterations is not None else math.inf
+        #: How many times the run asked whether its time is spent. A run cut by its clock stopped at
+        #: its last poll, so this count, recorded with the result, says exactly where a machine's
+        #: clock cut it: a reproduction on another machine stops at the same poll (docs/reproduction.md).
+        self.time_polls = 0
 
     def out_of_time(self) -> bool:
+        self.time_polls += 1
+        if self.budget.polls is not None:  # a recorded cut, replayed (Budget.polls): no clock is read
+            return self.time_polls >= self.budget.polls
         return self._clock() >= self._deadline
 
     def out_of_iterations(self, done: int) -> bool:

@@ -77,13 +77,26 @@ def _one_of(what: str, names) -> "callable":
     return check
 
 
+def _count_or_all(value: str):
+    """An argparse ``type``: a count (0 or more) or ``"all"``."""
+    if value == "all":
+        return value
+    try:
+        n = int(value)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a count (0 or more) or 'all', got {value!r}")
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
     import platform
 
     import mujoco
 
     from ditree_gym import ENV_REVISION, __version__
-    from ditree_gym.study.catalogue import ALL, DEFAULT_ROOT, STUDIES
+    from ditree_gym.study.catalogue import ALL, DEFAULT_ROOT, PLANNED_STUDIES, STUDIES, VERIFY
 
     parser = argparse.ArgumentParser(prog="ditree-gym", description=DESCRIPTION, epilog=EXAMPLES,
                                      formatter_class=_TopHelpFormatter)
@@ -152,8 +165,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("study", "the paper's study: plan its candidates (resumable), fuse them, write Tables I-III, "
                      "the ablation and the homotopy / Frechet analysis beside the paper's numbers")
     planned_first = sorted(STUDIES, key=lambda name: STUDIES[name].preset is None)  # as --help has always listed them
-    p.add_argument("study", choices=[*planned_first, ALL],
-                   help="; ".join([*(f"{s.name}: {s.about}" for s in STUDIES.values()), f"{ALL}: every one"]))
+    p.add_argument("study", choices=[*planned_first, ALL, VERIFY],
+                   help="; ".join([*(f"{s.name}: {s.about}" for s in STUDIES.values()), f"{ALL}: every one",
+                                   f"{VERIFY}: plan a sample of a study folder's candidates again from scratch (to "
+                                   f"their recorded cut, so on any machine) and fuse a sample of its pools again, "
+                                   f"and compare them bit for bit with the saved ones"]))
     p.add_argument("--out", default=None,
                    help=f"study folder (default {DEFAULT_ROOT}); a rerun resumes. With --from: write the tables into "
                         f"OUT/tables and any pool fused again into OUT/fused, DIR is only read")
@@ -174,6 +190,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="with --backend ray: address of a running Ray cluster (host:port, "
                                                  "ray://host:port, or auto: RAY_ADDRESS, else Ray's current-cluster "
                                                  "file)")
+    p.add_argument("--sample", type=_count_or_all, default=None,
+                   help=f"with {VERIFY}: candidates planned again, drawn at random, or 'all' (default 4)")
+    p.add_argument("--pools", type=_count_or_all, default=None,
+                   help=f"with {VERIFY}: pools fused again, drawn at random, or 'all' (default 1; 0: none)")
+    p.add_argument("--sample-seed", type=int, default=None, help=f"with {VERIFY}: seed of both draws (default 0)")
+    p.add_argument("--max-cpu", type=float, default=None,
+                   help=f"with {VERIFY}: draw only candidates that took at most this many CPU seconds when planned")
+    p.add_argument("--studies", nargs="+", default=None, choices=list(PLANNED_STUDIES),
+                   help=f"with {VERIFY}: the planned studies to draw from (default: every one)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_study)
     p = add("video", "videos from saved results, without planning: whole maze with the growing trail "

@@ -20,9 +20,16 @@ def cmd_study(args) -> int:
     from ditree_gym._io import FolderLock, check_out_folder
     from ditree_gym.envs.scenarios import load_scenarios
     from ditree_gym.study.analysis import read_manifest
-    from ditree_gym.study.catalogue import DEFAULT_ROOT, MANIFEST, expand
+    from ditree_gym.study.catalogue import DEFAULT_ROOT, MANIFEST, VERIFY, expand
     from ditree_gym.study.planning import resolve_scenarios
 
+    verify_only = [flag for flag, value in (("--sample", args.sample), ("--pools", args.pools),
+                                            ("--sample-seed", args.sample_seed), ("--max-cpu", args.max_cpu),
+                                            ("--studies", args.studies)) if value is not None]
+    if args.study == VERIFY:
+        return cmd_verify(args)
+    if verify_only:
+        raise ValueError(f"{', '.join(verify_only)} only go with `ditree-gym study {VERIFY}`")
     # What the studies asked for plan, first (the catalogue's: the ablation's candidates are the
     # factorial's, homotopy plans nothing), and the tables they write.
     chosen = expand(args.study)
@@ -55,6 +62,31 @@ def cmd_study(args) -> int:
     # own lock, on each study's sub-folder, is taken inside this one by the same process).
     with FolderLock(check_out_folder(args.out or root, "study folder")):
         return _plan_and_tabulate(args, root, plans, tables, scenarios, tables_out, fused)
+
+
+def cmd_verify(args) -> int:
+    """``ditree-gym study verify``: :func:`~ditree_gym.study.verify.verify_study` on ``--from`` (default the
+    committed study), its replans into ``--out`` (default runs/verify); exit 1 when anything differs."""
+    from ditree_gym.study.catalogue import DEFAULT_ROOT
+    from ditree_gym.study.verify import DEFAULT_OUT, summary_lines, verify_study
+
+    planning = [flag for flag, value in (("--budget", args.budget), ("--iterations", args.iterations),
+                                         ("--clock", args.clock), ("--address", args.address)) if value is not None]
+    if planning or args.backend != "local":
+        raise ValueError(f"study verify plans each candidate to the cut its file records, on the local backend: "
+                         f"{', '.join(planning or ['--backend'])} would change that; leave it out")
+
+    def count(value, default):
+        return default if value is None else (None if value == "all" else value)
+
+    report = verify_study(args.from_ or DEFAULT_ROOT, args.out or DEFAULT_OUT, studies=args.studies,
+                          scenarios=args.scenarios, sample=count(args.sample, 4), pools=count(args.pools, 1),
+                          seed=0 if args.sample_seed is None else args.sample_seed, max_cpu=args.max_cpu,
+                          workers=args.workers, progress=not args.no_progress)
+    print(json.dumps(report, indent=1))
+    for line in summary_lines(report):
+        print(line, file=sys.stderr)
+    return 0 if report["identical"] else 1
 
 
 def _plan_and_tabulate(args, root, plans, tables, scenarios, tables_out, fused) -> int:

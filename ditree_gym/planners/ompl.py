@@ -899,7 +899,7 @@ class OMPLPlanner:
                    "env_steps": prob.calls, "simulated_steps": prob.simulated_steps, "lookaheads": prob.lookaheads,
                    "first_step_failures": prob.first_step_failures, "path_controls": int(len(controls)),
                    "path_steps": int(ends[-1]) if len(ends) else 0, "replay_status": rep.status,
-                   "replay_max_diff": check["max_diff"], "cpu_time": meter.cpu(),
+                   "replay_max_diff": check["max_diff"], "cpu_time": meter.cpu(), "time_polls": meter.time_polls,
                    "cpu_time_to_solution": cpu_end_solve if success else None,
                    "search_time": search,
                    **({"syclop_decomposition": prob.grid.kind, "syclop_regions": prob.grid.regions,

@@ -56,9 +56,10 @@ _SIDECAR_FIELDS = ("success", "status", "length", "steps", "wall_time", "time_to
 #: under another version is another run (and need not replay here); ``anytime`` is set only for
 #: runs that went on past their first solution; ``planner_revision`` only from revision 2 on
 #: (``planners/params.py``: a run without it, every committed one, is revision 1); ``guidance``
-#: (the lead's parameters) only for guided runs (``KinodynamicRRT(guided=True)``).
+#: (the lead's parameters) only for guided runs (``KinodynamicRRT(guided=True)``); ``budget_polls``
+#: only for a run planned again to a recorded cut (:func:`~ditree_gym.budget.reproduction_budget`).
 IDENTITY_KEYS = ("problem", "proposer_identity", "seed", "dgb", "rs", "budget_seconds", "budget_iterations",
-                 "budget_clock", "edge_steps", "batch", "env_revision", "mujoco", "anytime", "planner_revision",
+                 "budget_clock", "budget_polls", "edge_steps", "batch", "env_revision", "mujoco", "anytime", "planner_revision",
                  "guidance", "robot")
 
 

@@ -441,6 +441,7 @@ class _Search:
                    "edges_abandoned": int(self.live.sum()), "env_steps": self.env_steps,
                    **({"nodes_retired": self.retired} if rrt.revision >= 2 else {}),
                    "cpu_time": self.meter.cpu(), "cpu_time_to_solution": self.cpu_solution,
+                   "time_polls": self.meter.time_polls,
                    **({"improvements": self.improvements, "ended_by": ended_by} if rrt.anytime else {})},
             replay_identical=identical,
             tree_xy=xy, tree_parent=np.asarray(tree.parent, dtype=np.int32), tree_edge_xy=edge_xy, tree_edge_offsets=offsets,

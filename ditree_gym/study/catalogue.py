@@ -76,6 +76,9 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
 )}
 #: ``ditree-gym study all``: every study of :data:`STUDIES`.
 ALL = "all"
+#: ``ditree-gym study verify``: a study folder's candidates planned again and pools fused again, compared
+#: (:mod:`~ditree_gym.study.verify`).
+VERIFY = "verify"
 
 #: The studies that plan, each from the agent preset that defines its candidates (planners/*.toml).
 PLANNED_STUDIES: dict[str, str] = {s.name: s.preset for s in STUDIES.values() if s.preset is not None}
