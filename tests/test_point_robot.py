@@ -34,8 +34,8 @@ def test_robot_spec_is_a_value_found_by_name_and_identity():
     assert robot_spec("point") == SPEC == pickle.loads(pickle.dumps(SPEC))
     assert robot_spec(SPEC.identity()) == SPEC and robot_spec({"name": "point", "vmax": 2.0}).vmax == 2.0
     assert robot_spec(None) == robot_spec("ant")  # a run without the key is the Ant's
-    with pytest.raises(KeyError, match="unknown robot 'car'"):
-        robot_spec("car")
+    with pytest.raises(KeyError, match="unknown robot 'truck'"):
+        robot_spec("truck")
     with pytest.raises(ValueError, match="robot 'point': bad parameters"):
         robot_spec({"name": "point", "wheels": 4})
     with pytest.raises(ValueError, match="give one or the other"):
