@@ -161,8 +161,11 @@ def write_actions_video(path, scenario: "Scenario | str", actions, camera: str =
                                progress=progress)
 
 
-def plot_maze(ax, scenario: Scenario, show_cells: bool = False) -> None:
-    """Draw ``scenario``'s walls, start (green) and goal (red, with the success radius) on a matplotlib ``ax``."""
+def plot_maze(ax, scenario: Scenario, show_cells: bool = False, *, success_radius: float | None = None) -> None:
+    """Draw ``scenario``'s walls, start (green) and goal (red, with the success radius) on a matplotlib ``ax``.
+
+    ``success_radius``: the goal region's radius in the scenario's units (None: the Ant's ``SUCCESS_RADIUS``;
+    the car's is ``CarRobot.success_radius``, 0.5 m)."""
     from matplotlib.patches import Circle, Rectangle
 
     from ditree_gym.params import SUCCESS_RADIUS
@@ -176,7 +179,8 @@ def plot_maze(ax, scenario: Scenario, show_cells: bool = False) -> None:
     if show_cells:
         for r, c in maze.free_cells():
             ax.text(*maze.cell_to_xy((r, c)), f"{r},{c}", ha="center", va="center", fontsize=5, color="0.6")
-    ax.add_patch(Circle(tuple(scenario.goal_xy), SUCCESS_RADIUS, facecolor="tab:red", alpha=0.2, edgecolor="none"))
+    radius = SUCCESS_RADIUS if success_radius is None else success_radius
+    ax.add_patch(Circle(tuple(scenario.goal_xy), radius, facecolor="tab:red", alpha=0.2, edgecolor="none"))
     ax.plot(*scenario.start_xy, "o", color="tab:green", markersize=9, label="start", zorder=5)
     ax.plot(*scenario.goal_xy, "*", color="tab:red", markersize=13, label="goal", zorder=5)
     ax.set_xlim(xmin, xmax)
@@ -186,7 +190,7 @@ def plot_maze(ax, scenario: Scenario, show_cells: bool = False) -> None:
     ax.set_yticks([])
 
 
-def maze_figure(scenario: Scenario, ax=None, title_room: float = 0.4):
+def maze_figure(scenario: Scenario, ax=None, title_room: float = 0.4, *, success_radius: float | None = None):
     """``(fig, ax)`` with the maze drawn: on ``ax`` if given, else on a new figure sized to the map
     (``title_room`` inches added for the title). When pyplot is not loaded yet and no backend is
     asked for (``MPLBACKEND``), a new figure uses the Agg backend (headless scripts); a notebook's
@@ -205,7 +209,7 @@ def maze_figure(scenario: Scenario, ax=None, title_room: float = 0.4):
         fig, ax = plt.subplots(figsize=(6, 6 * h / w + title_room))
     else:
         fig = ax.figure
-    plot_maze(ax, scenario)
+    plot_maze(ax, scenario, success_radius=success_radius)
     return fig, ax
 
 
@@ -246,19 +250,22 @@ def plot_trajectories(
     title: str | None = None,
     path=None,
     ax=None,
+    *,
+    success_radius: float | None = None,
 ):
     """Figure of the maze with trajectories, each an (T, 2) xy array, maze units, world.
 
     ``trajectories``: a mapping label -> xy (labels go in the legend) or a sequence. The one
     named by ``highlight`` is drawn bold magenta on top (the paper draws its fused path so).
-    With ``path`` the figure is saved (format from the suffix, atomically). Returns the Figure.
+    With ``path`` the figure is saved (format from the suffix, atomically). ``success_radius``: as
+    :func:`plot_maze`'s (None: the Ant's). Returns the Figure.
     """
     import matplotlib.pyplot as plt
 
     items = list(trajectories.items()) if isinstance(trajectories, Mapping) else [(f"path {i}", t) for i, t in enumerate(trajectories)]
     if highlight is not None and highlight not in dict(items):
         raise KeyError(f"highlight {highlight!r} is not one of the trajectories {[k for k, _ in items]}")
-    fig, ax = maze_figure(scenario, ax)
+    fig, ax = maze_figure(scenario, ax, success_radius=success_radius)
     colours = plt.get_cmap("tab10")
     for i, (label, xy) in enumerate(items):
         xy = np.asarray(xy, dtype=float)
