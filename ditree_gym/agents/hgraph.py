@@ -32,7 +32,7 @@ from ditree_gym.hybrid.core import HybridConfig, hybridize, made_with
 from ditree_gym.hybrid.pool import PoolError
 from ditree_gym.hybrid.result import HybridResult, saved_hybrid
 from ditree_gym.planners.presets import PresetError, load_preset
-from ditree_gym.robots.base import as_robot
+from ditree_gym.robots.base import as_robot, robot_spec
 from ditree_gym.store import Stem
 
 
@@ -67,6 +67,7 @@ class HGraphAgent(Agent):
         if not isinstance(inner, Agent) or not inner.pool:
             raise ValueError(f"H-Graph needs a pool agent ({', '.join(POOL_AGENTS)}); "
                              f"{getattr(inner, 'name', inner)!r} plans a single run")
+        self._given = None  # the fields given (a dict agent): the others follow each scenario's maze scale
         if isinstance(hgraph, HybridConfig):
             cfg = hgraph
         else:
@@ -76,6 +77,7 @@ class HGraphAgent(Agent):
             if unknown:
                 raise ValueError(f"unknown H-Graph parameters {sorted(unknown)}; known: {sorted(known)}")
             cfg = HybridConfig(**{"edge_steps": inner.edge_steps, **given})
+            self._given = {"edge_steps": inner.edge_steps, **given}
         self.inner, self.hybrid_config, self.tracker = inner, cfg, tracker
         self.name = name or f"hgraph-{inner.name}"
         # Proposer, budget, edge length, batch, robot and progress are the pool agent's (planning is delegated to it).
@@ -100,22 +102,23 @@ class HGraphAgent(Agent):
         """Plan the pool (as the pool agent would: ``out/<scenario>/<label>.{npz,json}``, resumable),
         then hybridize it; with ``out`` the result is saved as ``out/<scenario>/<agent name>.{npz,json}``."""
         scenario = resolve_problem(problem)
+        cfg = self.config_for(scenario)
         pool = self.inner.plan(scenario, budget, iterations=iterations, out=out, progress=progress)
         self.pool_result = self.pool_results[scenario.name] = pool
         if pool.interrupted:
             raise KeyboardInterrupt
         baseline = pool.statistics()["reference_length"]
         stem = None if out is None else Path(out) / scenario.name / self.name
-        identity = self._made_from(pool, Path(out) / scenario.name) if out is not None else None
+        identity = self._made_from(pool, Path(out) / scenario.name, cfg) if out is not None else None
         # A fused result saved by the same code from the same candidates is reused, as planning resumes.
         result = None if identity is None else saved_hybrid(
             stem, identity, scenario=scenario, candidate_lengths={c.label: c.length for c in pool.candidates if c.success})
         if result is None:
             try:
-                result = hybridize(pool.candidates, scenario, self.hybrid_config, baseline_length=baseline,
+                result = hybridize(pool.candidates, scenario, cfg, baseline_length=baseline,
                                    tracker=self.tracker, robot=self.robot)
             except PoolError as err:
-                result = _no_pool(as_robot(scenario, self.robot), pool, self.hybrid_config, baseline, str(err))
+                result = _no_pool(as_robot(scenario, self.robot), pool, cfg, baseline, str(err))
             if stem is not None:
                 result.save(stem, extra=identity)
         self.result = result
@@ -123,7 +126,16 @@ class HGraphAgent(Agent):
         return result
 
 
-    def _made_from(self, pool, folder: Path) -> dict | None:
+    def config_for(self, scenario) -> HybridConfig:
+        """The :class:`HybridConfig` this agent fuses ``scenario``'s pool with: the one it was given,
+        or (given as a dict) its fields with the others at the defaults of the robot's maze scale
+        (:meth:`HybridConfig.for_scale`: ``hybrid_config`` itself at the Ant's scale)."""
+        if self._given is None or self.robot == robot_spec():  # the Ant plans its 4-unit mazes only
+            return self.hybrid_config
+        scale = as_robot(scenario, self.robot).maze.scale
+        return HybridConfig.for_scale(scale, **self._given)
+
+    def _made_from(self, pool, folder: Path, cfg: HybridConfig | None = None) -> dict | None:
         """What a saved fused result must record to be reused: its candidates' array files' SHA-256, the
         code and config that fused them (:func:`~ditree_gym.hybrid.result.saved_hybrid` also checks its
         candidates' labels and lengths against the pool's); None (never reused) with a caller's own
@@ -135,7 +147,7 @@ class HGraphAgent(Agent):
         if not ok or not all(p.is_file() for p in npz):  # nothing fused (no_pool) costs nothing to make again
             return None
         inputs = {c.label: sha256_file(p) for c, p in zip(ok, npz)}
-        return {"inputs": inputs, "made_with": made_with(self.hybrid_config)}
+        return {"inputs": inputs, "made_with": made_with(self.hybrid_config if cfg is None else cfg)}
 
 
 def _no_pool(robot, pool, cfg: HybridConfig, baseline, reason: str) -> HybridResult:

@@ -84,17 +84,28 @@ class Scenario:
         """Euclidean start-to-goal distance, maze units."""
         return float(np.linalg.norm(self.goal_xy - self.start_xy))
 
-    def geodesic_lower_bound(self, radius: float = COLLISION_RADIUS) -> float:
+    def geodesic_lower_bound(self, radius: float | None = None) -> float:
         """Shortest path length of the robot's centre among walls inflated by ``radius``, maze units.
 
         No collision-free trajectory of a disk of that radius is shorter; every reported length
-        is compared with it. Cached per scenario and radius.
+        is compared with it. Cached per scenario and radius. ``radius`` None: the Ant's
+        ``COLLISION_RADIUS``, only in the Ant's mazes (scale ``MAZE_SCALE``); another scale must
+        give its robot's (``robot.collision_radius``, a disk inscribed in the robot), a ValueError
+        otherwise (the Ant's 1.2 units is no bound for another robot).
         """
-        return _geodesic_cached(self, float(radius))[0]
+        return _geodesic_cached(self, self._radius(radius))[0]
 
-    def geodesic_path(self, radius: float = COLLISION_RADIUS) -> np.ndarray:
-        """Waypoints of that shortest path, (K, 2), maze units, world."""
-        return _geodesic_cached(self, float(radius))[1].copy()
+    def geodesic_path(self, radius: float | None = None) -> np.ndarray:
+        """Waypoints of that shortest path, (K, 2), maze units, world (``radius`` as above)."""
+        return _geodesic_cached(self, self._radius(radius))[1].copy()
+
+    def _radius(self, radius: float | None) -> float:
+        if radius is not None:
+            return float(radius)
+        if float(self.maze.scale) != MAZE_SCALE:
+            raise ValueError(f"scenario {self.name!r} has {self.maze.scale:g}-unit cells, not the Ant's {MAZE_SCALE:g}: "
+                             f"give the robot's collision radius (robot.collision_radius) for its geodesic")
+        return float(COLLISION_RADIUS)
 
     def __repr__(self) -> str:
         h, w = self.maze.shape
@@ -190,8 +201,12 @@ def get_scenario(scenario: "str | Scenario") -> Scenario:
     return table[key]
 
 
-def scenario_summary(scenario: Scenario) -> dict:
+def scenario_summary(scenario: Scenario, robot=None) -> dict:
     """One row of facts for listings: name, map size, cells, distances (maze units).
+
+    ``robot``: a live :class:`~ditree_gym.robots.base.Robot` of ``scenario`` whose
+    ``collision_radius`` and ``success_radius`` the distances use; None: the Ant's
+    (``COLLISION_RADIUS``, ``SUCCESS_RADIUS``), only in the Ant's mazes (:meth:`Scenario.geodesic_lower_bound`).
 
     ``geodesic_lower_bound`` runs to the goal *point*. A trajectory already succeeds within
     ``SUCCESS_RADIUS`` of it. With 4-unit cells, a 1.2 disk and a 1.8 radius, the segment from the
@@ -200,7 +215,8 @@ def scenario_summary(scenario: Scenario) -> dict:
     shorter than ``geodesic_to_goal_region`` = the bound minus the success radius.
     """
     h, w = scenario.maze.shape
-    bound = scenario.geodesic_lower_bound()
+    bound = scenario.geodesic_lower_bound(None if robot is None else robot.collision_radius)
+    success = SUCCESS_RADIUS if robot is None else robot.success_radius
     finite = math.isfinite(bound)
     return {
         "name": scenario.name,
@@ -211,5 +227,5 @@ def scenario_summary(scenario: Scenario) -> dict:
         "goal_cell": scenario.goal_cell,
         "straight_line": round(scenario.straight_line_distance, 3),
         "geodesic_lower_bound": round(bound, 3) if finite else None,
-        "geodesic_to_goal_region": round(max(0.0, bound - SUCCESS_RADIUS), 3) if finite else None,
+        "geodesic_to_goal_region": round(max(0.0, bound - success), 3) if finite else None,
     }

@@ -128,6 +128,13 @@ class HybridConfig:
     def bridge_steps(self) -> int:
         return max(1, math.ceil(self.bridge_budget_fraction * self.edge_steps - 1e-9))
 
+    @classmethod
+    def for_scale(cls, scale: float, **fields) -> "HybridConfig":
+        """The config of a maze of cell side ``scale``: ``fields`` as given, the others their defaults,
+        the Ant-length ones (:data:`~ditree_gym.hybrid.params.SCALED_FIELDS`) as the same fraction of
+        a cell (:func:`~ditree_gym.hybrid.params.scaled_defaults`); at the Ant's scale ``cls(**fields)``."""
+        return cls(**{**P.scaled_defaults("hgraph", scale), **fields})
+
     def delta_for(self, scenario: Scenario) -> float:
         return float(self.delta) if self.delta is not None else P.DELTA_CELLS * scenario.maze.scale
 
@@ -163,6 +170,7 @@ def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = No
             ones are dropped and listed in ``result.dropped``.
         scenario: a :class:`Scenario` or a benchmark scenario name.
         config: :class:`HybridConfig`; keyword ``overrides`` replace its fields (``strategy="alignment"``).
+            None: :meth:`HybridConfig.for_scale` of the scenario's maze (the defaults at the Ant's scale).
         baseline_length: the baseline run's length, for ``gain_vs_baseline_pct`` (None: undefined).
         tracker: the :class:`~ditree_gym.robots.tracking.Tracker` that re-tracks routes after a
             bridge (default: the robot's, ``robot.tracker(wall_margins=VERIFIER_WALL_MARGINS)``;
@@ -175,11 +183,11 @@ def hybridize(pool, scenario: "Scenario | str", config: HybridConfig | None = No
         PoolError: empty pool, no successful candidate, malformed candidates, different starts.
     """
     t0 = time.perf_counter()
-    cfg = config or HybridConfig()
-    if overrides:
-        cfg = replace(cfg, **overrides)
     rob = as_robot(scenario, robot)
     scen = rob.scenario
+    cfg = config or HybridConfig.for_scale(scen.maze.scale)
+    if overrides:
+        cfg = replace(cfg, **overrides)
     prepared = prepare_pool(pool, rob)
     cands = prepared.candidates
     lengths = prepared.lengths

@@ -2,6 +2,11 @@
 
 Units: lengths are AntMaze units, times are env steps of ``ditree_gym.params.CONTROL_DT`` (0.05 s).
 Every one of them is a field of :class:`ditree_gym.hybrid.HybridConfig`, so a study can vary it.
+In a maze of another scale (the car's 1 m cells against the Ant's 4 units) the lengths and speeds
+named in :data:`SCALED_FIELDS` are taken as fractions of a cell (``HybridConfig.for_scale`` /
+``ShortcutConfig.for_scale``, what :func:`~ditree_gym.hybrid.hybridize` and
+:func:`~ditree_gym.hybrid.shortcut` use without a config): the value times ``scale / MAZE_SCALE``;
+at the Ant's scale nothing is computed, the constants below are the fields, bit for bit.
 """
 
 from __future__ import annotations
@@ -68,6 +73,8 @@ TRACK_GRACE_STEPS: int = 20
 #: hundredths of a unit. One delta (0.12 at scale 4) makes the search ignore savings below the
 #: neighbourhood size itself; reported graph lengths never include it.
 BRIDGE_PENALTY: float = DELTA
+#: The same as a multiple of delta, for mazes of another scale (1 delta: the reason above).
+BRIDGE_PENALTY_DELTAS: float = 1.0
 
 #: Gap cost of the dynamic-programming alignment (``strategy="alignment"``), as a multiple of delta.
 #: Matching two states costs their distance, skipping one costs this: a pair closer than twice the
@@ -120,7 +127,8 @@ SHORTCUT_MIN_GAP: int = 20
 #: A pair is simulated only when its local route is at least this much (units) shorter than the
 #: trajectory between the two states; below it the tracking noise (the executed length of a re-tracked
 #: route differs from the route's own by about +-0.5 %) decides, not the shortcut. Half a delta.
-SHORTCUT_MIN_SAVING: float = 0.5 * DELTA
+SHORTCUT_MIN_SAVING_DELTAS: float = 0.5
+SHORTCUT_MIN_SAVING: float = SHORTCUT_MIN_SAVING_DELTAS * DELTA
 
 #: Steps after the shortcut's first state during which the wider ``BRIDGE_DRIFT_TOLERANCE`` applies:
 #: the ant still carries its old heading and speed, as after a bridge; the bridge window's length,
@@ -129,3 +137,37 @@ SHORTCUT_TURN_STEPS: int = 7
 
 #: Random pairs drawn per attempt to find one with a clear, shorter local route (geometry only, cheap).
 SHORTCUT_PAIR_DRAWS: int = 200
+
+# ----- other maze scales ---------------------------------------------------------------------------
+
+#: The fields of :class:`~ditree_gym.hybrid.HybridConfig` (``"hgraph"``) and
+#: :class:`~ditree_gym.hybrid.ShortcutConfig` (``"shortcut"``) whose defaults above are Ant lengths
+#: (units) or speeds (units/s): in a maze of cell side ``scale`` their defaults are the same fraction
+#: of a cell (times ``scale / MAZE_SCALE``), because each was chosen against the Ant's corridor, cell
+#: and sway, which scale with the maze. The penalty and the minimal saving are taken as their
+#: multiples of delta (``BRIDGE_PENALTY_DELTAS``, ``SHORTCUT_MIN_SAVING_DELTAS``) times
+#: ``DELTA_CELLS * scale``. Step counts (grace, gap, turn, bridge budget) are not scaled: they are
+#: the planner's steps, which every robot counts the same way (64 per edge). Measured on the car only
+#: as far as ``tests/test_car_agents.py`` goes (its pools fuse and shortcut to the goal).
+SCALED_FIELDS: dict = {
+    "hgraph": ("drift_tolerance", "bridge_drift_tolerance", "min_track_speed"),
+    "shortcut": ("margins", "drift_tolerance", "turn_tolerance", "min_track_speed"),
+}
+
+
+def scaled_defaults(kind: str, scale: float) -> dict:
+    """The defaults of ``kind``'s (``"hgraph"`` / ``"shortcut"``) Ant-length fields in a maze of cell
+    side ``scale``; empty at the Ant's ``MAZE_SCALE`` (the constants themselves apply)."""
+    scale = float(scale)
+    if scale == MAZE_SCALE:
+        return {}
+    f = scale / MAZE_SCALE
+    ant = {"drift_tolerance": DRIFT_TOLERANCE, "bridge_drift_tolerance": BRIDGE_DRIFT_TOLERANCE,
+           "turn_tolerance": BRIDGE_DRIFT_TOLERANCE, "min_track_speed": MIN_TRACK_SPEED, "margins": SHORTCUT_MARGINS}
+    out = {k: (tuple(m * f for m in ant[k]) if k == "margins" else ant[k] * f) for k in SCALED_FIELDS[kind]}
+    delta = DELTA_CELLS * scale
+    if kind == "hgraph":
+        out["bridge_penalty"] = BRIDGE_PENALTY_DELTAS * delta
+    else:
+        out["min_saving"] = SHORTCUT_MIN_SAVING_DELTAS * delta
+    return out

@@ -90,6 +90,13 @@ class ShortcutConfig:
         if not isinstance(self.verify_replay, bool):
             raise ValueError(f"shortcut verify_replay must be True or False, got {self.verify_replay!r}")
 
+    @classmethod
+    def for_scale(cls, scale: float, **fields) -> "ShortcutConfig":
+        """The config of a maze of cell side ``scale``: ``fields`` as given, the others their defaults,
+        the Ant-length ones (:data:`~ditree_gym.hybrid.params.SCALED_FIELDS`) as the same fraction of
+        a cell (:func:`~ditree_gym.hybrid.params.scaled_defaults`); at the Ant's scale ``cls(**fields)``."""
+        return cls(**{**P.scaled_defaults("shortcut", scale), **fields})
+
 
 @dataclass
 class _Trajectory:
@@ -118,6 +125,7 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
             (a :class:`~ditree_gym.planners.PlanResult`, a :class:`HybridResult`, a pool candidate).
         scenario: a :class:`Scenario` or a benchmark scenario name.
         config: :class:`ShortcutConfig`; keyword ``overrides`` replace its fields (``rounds=4``).
+            None: :meth:`ShortcutConfig.for_scale` of the scenario's maze (the defaults at the Ant's scale).
         tracker: the :class:`~ditree_gym.robots.tracking.Tracker` that executes routes (default: the
             robot's, ``robot.tracker()``; the Ant: the shipped expert with pure pursuit, as the
             H-Graph verifier uses, and the carrot held off the walls when the route alone fails).
@@ -130,11 +138,11 @@ def shortcut(trajectory, scenario: "Scenario | str", config: ShortcutConfig | No
         ValueError: a trajectory that is not a success ending in the goal region, or malformed arrays.
     """
     t0 = time.perf_counter()
-    cfg = config or ShortcutConfig()
-    if overrides:
-        cfg = replace(cfg, **overrides)
     rob = as_robot(scenario, robot)
     scen = rob.scenario
+    cfg = config or ShortcutConfig.for_scale(scen.maze.scale)
+    if overrides:
+        cfg = replace(cfg, **overrides)
 
     def executed(actions, snapshots) -> _Trajectory:
         return _Trajectory(actions, snapshots, rob.xy(snapshots))
@@ -284,7 +292,7 @@ def track_route(state, route_xy, robot: Robot, *, tracker: Tracker | None = None
     every shortcut attempt does, public so that the tracking overhead on a trajectory's own route
     can be measured.
     """
-    cfg = config or ShortcutConfig()
+    cfg = config or ShortcutConfig.for_scale(robot.maze.scale)
     tracker = tracker if tracker is not None else robot.tracker()
     total = RouteFollower(route_xy).total
     max_steps = cfg.turn_steps + math.ceil(total / (cfg.min_track_speed * robot.control_dt)) + cfg.grace_steps

@@ -203,7 +203,7 @@ class _Search:
     def propose(self) -> np.ndarray:
         """The proposer's chunk (C, A) for the attempt's last H states, its previous action and the goal."""
         self.queries += 1
-        query = self.robot.query(self.history[None], self.prev[None], self.target)
+        query = self.robot.proposal_query(self.history[None], self.prev[None], self.target)
         t0 = time.perf_counter()
         chunk = self.proposer.propose(query, self.rng)
         self.t_prop += time.perf_counter() - t0

@@ -59,7 +59,8 @@ class ActionProposer(Protocol):
     action_horizon: int
 
     def propose(self, query: ProposalQuery, rng: np.random.Generator) -> np.ndarray:
-        """(B, chunk, 8) actions in [-1, 1] (the planner clips to the action bounds)."""
+        """(B, chunk, A) actions in the query's action bounds (``query.action_low`` / ``action_high``;
+        None: [-1, 1]); the planner clips to the robot's bounds."""
         ...
 
 
@@ -102,10 +103,12 @@ def check_proposer(proposer) -> None:
 
 
 class UniformControlProposer:
-    """The classical kinodynamic RRT's control sampler, OMPL-style, for a torque-driven Ant.
+    """The classical kinodynamic RRT's control sampler, OMPL-style, for any robot.
 
-    Each proposal is a fresh chunk of ``chunk`` actions made of controls drawn uniformly in
-    ``[-1, 1]^8`` and each held constant for ``hold_steps`` env steps (piecewise-constant controls,
+    Each proposal is a fresh chunk of ``chunk`` actions made of controls drawn uniformly in the
+    query's action bounds (``query.action_low`` / ``action_high``: the robot's, e.g. the car's
+    [-10, 10] x [-2, 2]; None or the Ant's ``[-1, 1]^8``: drawn as ``rng.uniform(-1, 1)``, the
+    expression every committed result used) and each held constant for ``hold_steps`` env steps (piecewise-constant controls,
     as OMPL's control planners propagate a sampled control for a duration). It ignores the query
     (the target, history and map): in kinodynamic RRT the target only chooses the node to grow from.
     With ``action_horizon == chunk`` (the default) the planner queries it once per edge.
@@ -129,7 +132,13 @@ class UniformControlProposer:
 
     def propose(self, query: ProposalQuery, rng: np.random.Generator) -> np.ndarray:
         segments = math.ceil(self.chunk / self.hold_steps)
-        controls = rng.uniform(-1.0, 1.0, size=(len(query), segments, query.action_dim))
+        size = (len(query), segments, query.action_dim)
+        low, high = query.action_low, query.action_high
+        if low is None or high is None or (np.all(np.asarray(low) == -1.0) and np.all(np.asarray(high) == 1.0)):
+            # The Ant's bounds (or none given): the expression every committed result was drawn with.
+            controls = rng.uniform(-1.0, 1.0, size=size)
+        else:  # another robot's bounds: uniform over its own box, one draw per entry as above
+            controls = rng.uniform(np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64), size=size)
         return np.repeat(controls, self.hold_steps, axis=1)[:, : self.chunk]
 
     def __repr__(self) -> str:

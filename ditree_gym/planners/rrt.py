@@ -298,7 +298,7 @@ class _Search:
     def propose(self, idx: np.ndarray) -> np.ndarray:
         """One proposer call for the live edges ``idx`` (k,) -> (k, h, A) actions in the robot's bounds."""
         proposer, k = self.proposer, idx.size
-        query = self.robot.query(self.slot_hist[idx], self.slot_prev[idx], self.slot_target[idx])
+        query = self.robot.proposal_query(self.slot_hist[idx], self.slot_prev[idx], self.slot_target[idx])
         t0 = time.perf_counter()
         chunk = proposer.propose(query, self.proposer_rng)
         self.t_prop += time.perf_counter() - t0

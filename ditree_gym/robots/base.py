@@ -179,6 +179,14 @@ class Robot(ABC):
         """The proposer's query for a batch: ``history`` (B, H, F) of :meth:`features`, oldest
         first; ``prev_action`` (B, A); ``target_xy`` (B, 2), maze units, world."""
 
+    def proposal_query(self, history: np.ndarray, prev_action: np.ndarray, target_xy: np.ndarray) -> ProposalQuery:
+        """What the planners send a proposer: :meth:`query` with this robot's action bounds
+        (``action_low`` / ``action_high``) attached, so that a proposer spans the robot's own
+        controls (the uniform proposer draws over them) rather than the Ant's [-1, 1]."""
+        query = self.query(history, prev_action, target_xy)
+        query.action_low, query.action_high = self.action_low, self.action_high
+        return query
+
     # ----- tracking, identity ------------------------------------------------------------------
     @abstractmethod
     def tracker(self):

@@ -22,7 +22,9 @@ class ProposalQuery:
     target; ``local_map``: (B, 20, 20) float32 occupancy around the newest state in its heading
     frame (``MazeMap.local_map(xy, yaw)``); ``action_dim``: A, the robot's actions per step (what a
     proposer returns: (B, chunk, A)). The robot builds it (``Robot.query``); another robot fills
-    ``qpos`` / ``qvel`` with its own state's position and velocity parts.
+    ``qpos`` / ``qvel`` with its own state's position and velocity parts. ``action_low`` /
+    ``action_high``: (A,) the robot's action bounds (what a proposer's actions should span; the
+    planners set them, :meth:`~ditree_gym.robots.base.Robot.proposal_query`); None: [-1, 1], the Ant's.
     """
 
     qpos: np.ndarray
@@ -31,6 +33,8 @@ class ProposalQuery:
     target_xy: np.ndarray
     local_map: np.ndarray
     action_dim: int = 8
+    action_low: np.ndarray | None = None
+    action_high: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.qpos)
