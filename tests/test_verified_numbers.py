@@ -23,7 +23,7 @@ from ditree_gym.study import analysis
 
 RESULTS = Path(__file__).resolve().parent.parent / "results" / "study"
 TINY = make_scenario(SMALL_MAP, (1, 1), (1, 2), name="Tiny")
-REF = "seed42-dgb0.85-rs1"  # Shapes2: 41.64 units, in the seed-only, DGB-only and factorial pools
+REF = "seed42-dgb0.85-rs1"  # Shapes2: 39.84 units, in the seed-only, DGB-only and factorial pools
 
 
 @pytest.fixture
@@ -56,7 +56,7 @@ def test_w2_an_edited_committed_length_is_refused_even_without_a_replay(shapes2)
     """Before: PlanResult.load(replay=False) returned the sidecar's 35.0. (The committed files are
     sealed now: without a replay the edit is named by the content checksum, with one by the length.)"""
     stem = shapes2 / "factorial" / "Shapes2" / REF
-    assert PlanResult.load(stem, replay=False).length == pytest.approx(41.635, abs=1e-3)
+    assert PlanResult.load(stem, replay=False).length == PlanResult.load(stem).length > 39.4  # the replay's, above the bound
     _edit(Stem.of(stem).json, length=35.0)
     with pytest.raises(ResultLoadError, match=rf"{REF}\.json: edited after it was saved"):
         PlanResult.load(stem, replay=False)

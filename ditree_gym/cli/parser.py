@@ -139,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--proposer", default=None, choices=["flow", "flow-f32", "flow-torch", "uniform"],
                    help="flow: the learned sampler in portable numerics (a seed gives the same run on any machine); "
                         "flow-f32: the same model in the cheaper portable-f32 numerics (8-bit weights, exact float32 "
-                        "products: portable too, other bits); flow-torch: the same model as float32 torch (what the committed study was planned with; "
+                        "products: portable too, other bits); flow-torch: the same model as float32 torch (what the earlier study, results/study-torch, was planned with; "
                         "its bits follow the CPU); uniform: classical uniform controls "
                         "(default: the preset's, flow for the DiTree agents)")
     p.add_argument("--revision", type=int, choices=[1, 2], default=None,

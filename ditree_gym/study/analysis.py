@@ -309,7 +309,22 @@ def summarise(rows: list[dict]) -> dict:
             "baseline_rows": sum(r["vs_baseline_pct"] is not None for r in formed),
             "hgraph_over_bound": _r(mean_or_none(r.get("hgraph_over_bound") for r in formed), 4),
             "best_over_bound": _r(mean_or_none(r.get("best_over_bound") for r in formed), 4),
-            "fused_vs_best_pct": _r(mean_or_none(r.get("fused_vs_best_pct") for r in formed))}
+            "fused_vs_best_pct": _r(mean_or_none(r.get("fused_vs_best_pct") for r in formed)),
+            "pool_mean_over_best": _r(mean_or_none(r["pool_mean"] / r["best_ind"] for r in formed), 4),
+            "gain_vs_slack": slack_correlation(formed)}
+
+
+def slack_correlation(rows: list[dict]) -> dict:
+    """Pearson r (and p) of the gain vs Best over the best candidate's slack above the geodesic bound
+    (Best ind. / bound - 1) across ``rows``: how much of H-Graph's gain the room its pool leaves explains."""
+    from scipy.stats import pearsonr
+
+    pts = [(r["best_over_bound"] - 1.0, r["vs_best_pct"]) for r in rows
+           if r.get("best_over_bound") is not None and r.get("vs_best_pct") is not None]
+    if len(pts) < 3 or np.ptp([p[0] for p in pts]) == 0 or np.ptp([p[1] for p in pts]) == 0:
+        return {"pools": len(pts), "r": None, "p_value": None}
+    res = pearsonr(*np.array(pts).T)
+    return {"pools": len(pts), "r": _r(res.statistic, 3), "p_value": _r(res.pvalue, 6)}
 
 
 # ----- Table III and homotopy -----------------------------------------------------------------------

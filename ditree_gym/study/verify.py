@@ -239,7 +239,8 @@ def verify_study(root, out=DEFAULT_OUT, *, studies: Iterable[str] | None = None,
             rows.append({"key": key, "same": not differ, "differ": differ, "status": done.sidecar["status"],
                          "cpu_saved": saved["stats"]["cpu_time"], "cpu_here": done.sidecar["stats"]["cpu_time"],
                          "budget_here": budget_here(done.sidecar, saved["params"]["budget_seconds"])})
-        rows.sort(key=lambda r: [c.key for c in chosen].index(r["key"]))
+        order = {c.key: i for i, c in enumerate(chosen)}
+        rows.sort(key=lambda r: order[r["key"]])
     fused_rows = []
     for name, sc in fused_pools:
         result = fuse(root, name, get_scenario(sc), force=True, into=out / "fused")
