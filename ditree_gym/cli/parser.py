@@ -96,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     import mujoco
 
     from ditree_gym import ENV_REVISION, __version__
-    from ditree_gym.study.catalogue import ALL, DEFAULT_ROOT, PLANNED_STUDIES, STUDIES, VERIFY
+    from ditree_gym.study.catalogue import (ALL, DEFAULT_ROOT, PLANNED_STUDIES, STUDIES, VERIFY, VERIFY_OUT,
+                                            VERIFY_POOLS, VERIFY_SAMPLE)
 
     parser = argparse.ArgumentParser(prog="ditree-gym", description=DESCRIPTION, epilog=EXAMPLES,
                                      formatter_class=_TopHelpFormatter)
@@ -175,7 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"OUT/tables and any pool fused again into OUT/fused, DIR is only read")
     p.add_argument("--from", dest="from_", default=None, metavar="DIR",
                    help="only regenerate the tables and figures from the study folder DIR (plans nothing); without "
-                        "--out into DIR/tables, for all 15 scenarios only (a --scenarios subset needs --out)")
+                        "--out into DIR/tables, for all 15 scenarios only (a --scenarios subset needs --out). With "
+                        f"{VERIFY}: the study folder checked (default {DEFAULT_ROOT}; its replans go to --out, default "
+                        f"{VERIFY_OUT})")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all 15)")
     p.add_argument("--budget", type=float, default=None,
                    help="seconds per candidate (default: the preset's, 120 factorial, 500 RS as the paper)")
@@ -191,9 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                  "ray://host:port, or auto: RAY_ADDRESS, else Ray's current-cluster "
                                                  "file)")
     p.add_argument("--sample", type=_count_or_all, default=None,
-                   help=f"with {VERIFY}: candidates planned again, drawn at random, or 'all' (default 4)")
+                   help=f"with {VERIFY}: candidates planned again, drawn at random, or 'all' (default {VERIFY_SAMPLE})")
     p.add_argument("--pools", type=_count_or_all, default=None,
-                   help=f"with {VERIFY}: pools fused again, drawn at random, or 'all' (default 1; 0: none)")
+                   help=f"with {VERIFY}: pools fused again, drawn at random, or 'all' (default {VERIFY_POOLS}; 0: none)")
     p.add_argument("--sample-seed", type=int, default=None, help=f"with {VERIFY}: seed of both draws (default 0)")
     p.add_argument("--max-cpu", type=float, default=None,
                    help=f"with {VERIFY}: draw only candidates that took at most this many CPU seconds when planned")

@@ -67,8 +67,8 @@ def cmd_study(args) -> int:
 def cmd_verify(args) -> int:
     """``ditree-gym study verify``: :func:`~ditree_gym.study.verify.verify_study` on ``--from`` (default the
     committed study), its replans into ``--out`` (default runs/verify); exit 1 when anything differs."""
-    from ditree_gym.study.catalogue import DEFAULT_ROOT
-    from ditree_gym.study.verify import DEFAULT_OUT, summary_lines, verify_study
+    from ditree_gym.study.catalogue import DEFAULT_ROOT, VERIFY_OUT, VERIFY_POOLS, VERIFY_SAMPLE
+    from ditree_gym.study.verify import summary_lines, verify_study
 
     planning = [flag for flag, value in (("--budget", args.budget), ("--iterations", args.iterations),
                                          ("--clock", args.clock), ("--address", args.address)) if value is not None]
@@ -79,8 +79,8 @@ def cmd_verify(args) -> int:
     def count(value, default):
         return default if value is None else (None if value == "all" else value)
 
-    report = verify_study(args.from_ or DEFAULT_ROOT, args.out or DEFAULT_OUT, studies=args.studies,
-                          scenarios=args.scenarios, sample=count(args.sample, 4), pools=count(args.pools, 1),
+    report = verify_study(args.from_ or DEFAULT_ROOT, args.out or VERIFY_OUT, studies=args.studies,
+                          scenarios=args.scenarios, sample=count(args.sample, VERIFY_SAMPLE), pools=count(args.pools, VERIFY_POOLS),
                           seed=0 if args.sample_seed is None else args.sample_seed, max_cpu=args.max_cpu,
                           workers=args.workers, progress=not args.no_progress)
     print(json.dumps(report, indent=1))

@@ -79,6 +79,10 @@ ALL = "all"
 #: ``ditree-gym study verify``: a study folder's candidates planned again and pools fused again, compared
 #: (:mod:`~ditree_gym.study.verify`).
 VERIFY = "verify"
+#: What ``study verify`` draws unless told: candidates planned again (a few minutes here) and pools fused again.
+VERIFY_SAMPLE, VERIFY_POOLS = 4, 1
+#: Where ``study verify`` writes its replans, fused pools and report unless told (a rerun reuses them).
+VERIFY_OUT = "runs/verify"
 
 #: The studies that plan, each from the agent preset that defines its candidates (planners/*.toml).
 PLANNED_STUDIES: dict[str, str] = {s.name: s.preset for s in STUDIES.values() if s.preset is not None}

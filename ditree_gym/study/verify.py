@@ -38,7 +38,7 @@ from ditree_gym._io import check_out_folder, write_json
 from ditree_gym.budget import reproduction_budget
 from ditree_gym.planners.results import (PlanResult, ResultLoadError, describe_mismatch, identity_mismatch,
                                          read_sidecar)
-from ditree_gym.study.catalogue import MANIFEST, PLANNED_STUDIES, POOLS
+from ditree_gym.study.catalogue import MANIFEST, PLANNED_STUDIES, POOLS, VERIFY_OUT, VERIFY_POOLS, VERIFY_SAMPLE
 
 #: What a candidate planned again must reproduce exactly: the summary fields a seed fixes, and the
 #: counts of the search that a seed fixes too (``time_polls``: where its clock was asked; the rest
@@ -48,8 +48,6 @@ SAME_STATS = ("rounds", "proposer_calls", "edges_kept", "edges_collided", "edges
               "nodes_retired", "env_steps", "time_polls")
 #: The report ``verify_study`` writes into its output folder.
 REPORT = "verify.json"
-#: Where the replans and fused pools go unless told (a rerun reuses what it finds there).
-DEFAULT_OUT = "runs/verify"
 
 
 class VerifyError(ValueError):
@@ -180,8 +178,9 @@ def compare_fused(mine, ref) -> list[str]:
     return out
 
 
-def verify_study(root, out=DEFAULT_OUT, *, studies: Iterable[str] | None = None,
-                 scenarios: Iterable[str] | None = None, sample: int | None = 4, pools: int | None = 1,
+def verify_study(root, out=VERIFY_OUT, *, studies: Iterable[str] | None = None,
+                 scenarios: Iterable[str] | None = None, sample: int | None = VERIFY_SAMPLE,
+                 pools: int | None = VERIFY_POOLS,
                  seed: int = 0, max_cpu: float | None = None, workers: int = 1, progress: bool | None = None) -> dict:
     """Plan a sample of ``root``'s candidates again from scratch and fuse a sample of its pools again; compare.
 
