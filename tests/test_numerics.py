@@ -229,16 +229,23 @@ def test_thread_settings_and_kernel_paths_never_change_a_portable_plan():
     assert one == two == old
 
 
-def test_the_committed_study_is_not_resumed_with_other_numerics(tmp_path):
-    """The study was planned with the torch sampler: the portable default is another run, refused
-    before anything is planned, and the message says why and how to read the results."""
-    import shutil
+def test_a_torch_study_folder_is_not_resumed_with_other_numerics(tmp_path):
+    """A study planned with the torch sampler (as the earlier one, results/study-torch, was): the
+    portable default is another run, refused before anything is planned, and the message says why
+    and how to read the results. Its manifest: the committed study's, as the torch sampler records
+    it (no ``numerics`` in the proposer identity), written sealed as the planner writes one."""
+    import json
 
+    from ditree_gym import store
     from ditree_gym.budget import Budget
+    from ditree_gym.store import Stem
     from ditree_gym.study.planning import StudyError, open_study_folder, study_agent
 
     (tmp_path / "factorial").mkdir()
-    shutil.copy(ROOT / "results" / "study" / "factorial" / "study.json", tmp_path / "factorial" / "study.json")
+    manifest = json.loads((ROOT / "results" / "study" / "factorial" / "study.json").read_text())
+    assert manifest["proposer_identity"].pop("numerics") == "portable-1"  # the committed study is portable
+    manifest.pop("sidecar_sha256")
+    store.write(Stem.of(tmp_path / "factorial" / "study.json"), None, manifest)
     before = sorted(p.name for p in (tmp_path / "factorial").iterdir())
     with pytest.raises(StudyError, match="float32 torch sampler.*flow-torch.*--from"):
         open_study_folder(tmp_path, "factorial", study_agent("factorial"), Budget(120.0, None, "cpu"))
