@@ -7,7 +7,7 @@ TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: run test benchmark benchmark-planner scenarios expert dataset navigator-eval sampler sampler-eval ompl-legacy
+.PHONY: run test benchmark benchmark-planner scenarios expert dataset navigator-eval sampler sampler-eval car-dataset car-sampler car-sampler-eval ompl-legacy
 
 $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -52,6 +52,18 @@ dataset: $(STAMP)
 sampler: $(STAMP)
 	$(VENV)/bin/python -m ditree_gym.sampler.train --out runs/sampler --steps 26000 --minutes 58 --export ditree_gym/assets/sampler
 	$(VENV)/bin/python -m ditree_gym.sampler.steering --export ditree_gym/assets/sampler
+
+# DiTree's car: demonstrations (the pure-pursuit tracker on generated mazes, about 8 minutes with
+# 2 workers), its flow sampler (resumable from runs/car_sampler/train_state.pt; under an hour on
+# 2 threads) and its closed-loop card.
+car-dataset: $(STAMP)
+	$(VENV)/bin/python -m ditree_gym.datasets.record --robot car --transitions 500000 --workers 2 --out runs/car_dataset --card docs/car_dataset_card.md
+
+car-sampler: $(STAMP)
+	$(VENV)/bin/python -m ditree_gym.sampler.train --robot car --out runs/car_sampler --steps 24000 --threads 2 --minutes 55 --export ditree_gym/assets/car_sampler
+
+car-sampler-eval: $(STAMP)
+	$(VENV)/bin/python -m ditree_gym.sampler.evaluate --robot car --episodes 100 --out runs/car_sampler_eval --card docs/car_sampler_card.md
 
 # The sampler alone as a receding-horizon policy (open floor, corridor mazes, RS sweep, latency).
 sampler-eval: $(STAMP)

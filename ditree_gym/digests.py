@@ -2,7 +2,8 @@
 
 A seed fixes a plan bit for bit on one machine; whether it does on *another* depends on every float
 operation the search makes. :data:`PLANS` (one short DiTree plan per scenario: seed 42, DGB 0.85, a
-fixed iteration budget) and :data:`FUSIONS` (H-Graph on three committed factorial pools) are
+fixed iteration budget), the car's plans (``car-plan:<scenario>``: the same on DiTree's car with its
+own shipped sampler, :mod:`ditree_gym.robots.car`) and :data:`FUSIONS` (H-Graph on three committed factorial pools) are
 re-made and their actions hashed; ``results/digests/digests.json`` holds the hashes made when the
 table was last written, with the machine that made them. ``tests/test_digests.py`` re-makes them
 on whatever machine runs the suite, so CI anywhere catches a divergence.
@@ -67,21 +68,28 @@ class Entry:
         return f"{self.kind}:{self.scenario}"
 
 
-def make_plan(scenario: str) -> Entry:
-    """The short plan of ``scenario`` (portable flow sampler, seed 42, DGB 0.85, 24 edges), digested."""
+#: The kind of a plan entry per robot: the Ant's keep their key (``plan:<scenario>``).
+PLAN_KINDS = {"ant": "plan", "car": "car-plan"}
+
+
+def make_plan(scenario: str, robot: str = "ant") -> Entry:
+    """The short plan of ``scenario`` for ``robot`` (its portable flow sampler, seed 42, DGB 0.85, 24
+    edges), digested."""
     from ditree_gym.budget import Budget
-    from ditree_gym.planners.proposer import proposer_factory
+    from ditree_gym.planners.proposer import build_proposer, proposer_factory
     from ditree_gym.planners.rrt import KinodynamicRRT
 
-    proposer = proposer_factory("flow")[1](1.0)
-    res = KinodynamicRRT(scenario, proposer, dgb=PLAN_DGB, seed=PLAN_SEED).plan(Budget(iterations=PLAN_ITERATIONS, clock="cpu"))
+    spec = None if robot == "ant" else robot
+    proposer = build_proposer(proposer_factory("flow")[1], 1.0, spec)
+    res = KinodynamicRRT(scenario, proposer, dgb=PLAN_DGB, seed=PLAN_SEED, robot=spec).plan(
+        Budget(iterations=PLAN_ITERATIONS, clock="cpu"))
     # The whole tree, not only the returned path: a short plan that found nothing still grew edges
     # (kept ones are in the tree's xy; collided ones decided what was kept), and every one of them
     # must come out the same.
     h = hashlib.sha256(bytes.fromhex(actions_digest(res.actions)))
     h.update(np.ascontiguousarray(res.tree_edge_xy, dtype="<f4").tobytes())
     h.update(np.ascontiguousarray(res.tree_parent, dtype="<i4").tobytes())
-    return Entry("plan", scenario, h.hexdigest(), len(res.actions), round(float(res.length), 9))
+    return Entry(PLAN_KINDS[robot], scenario, h.hexdigest(), len(res.actions), round(float(res.length), 9))
 
 
 def make_fusion(scenario: str, root: Path = POOL_ROOT) -> Entry:
@@ -105,12 +113,16 @@ def scenarios() -> list[str]:
     return list(load_scenarios())
 
 
-def make_all(plans=None, fusions=FUSIONS, progress: bool = False) -> list[Entry]:
+def make_all(plans=None, fusions=FUSIONS, progress: bool = False, car_plans=None) -> list[Entry]:
+    """The entries of ``plans`` (the Ant's; None: every scenario), ``car_plans`` (None: every scenario)
+    and ``fusions``."""
     out = []
-    jobs = [("plan", s) for s in (scenarios() if plans is None else plans)] + [("fusion", s) for s in fusions]
+    jobs = [("plan", s) for s in (scenarios() if plans is None else plans)] \
+        + [("car-plan", s) for s in (scenarios() if car_plans is None else car_plans)] + [("fusion", s) for s in fusions]
     for kind, scen in jobs:
         t0 = time.process_time()
-        out.append(make_plan(scen) if kind == "plan" else make_fusion(scen))
+        out.append(make_plan(scen) if kind == "plan" else make_plan(scen, "car") if kind == "car-plan"
+                   else make_fusion(scen))
         if progress:
             print(f"{kind:6s} {scen:16s} {out[-1].sha256[:16]}  {out[-1].steps:5d} steps  "
                   f"{time.process_time() - t0:6.1f} CPU-s", file=sys.stderr, flush=True)
@@ -119,7 +131,7 @@ def make_all(plans=None, fusions=FUSIONS, progress: bool = False) -> list[Entry]
 
 def write_table(entries: list[Entry], path: Path = TABLE) -> Path:
     write_json(path, {"format": FORMAT, "plan": {"seed": PLAN_SEED, "dgb": PLAN_DGB, "iterations": PLAN_ITERATIONS,
-                                                 "proposer": "flow"},
+                                                 "proposer": "flow", "car_plans": "the car's own flow sampler"},
                       "fusion": {"pools": "results/study/factorial", "tracker_numerics": "portable"},
                       "made_on": platform_record(), "entries": [e.__dict__ for e in entries]})
     return path
@@ -138,15 +150,17 @@ def read_table(path: Path = TABLE) -> dict[str, Entry]:
     return {e.key: e for e in (Entry(**d) for d in entries)}
 
 
-def check_request(plans: list[str], fusions: list[str], table: dict[str, Entry] | None, path: Path = TABLE) -> None:
-    """A ValueError naming what is wrong with a request of ``plans`` and ``fusions`` (scenario names), before
+def check_request(plans: list[str], fusions: list[str], table: dict[str, Entry] | None, path: Path = TABLE,
+                  car_plans: list[str] = ()) -> None:
+    """A ValueError naming what is wrong with a request of ``plans``, ``car_plans`` and ``fusions`` (scenario names), before
     any is made: an unknown scenario, one without a committed factorial pool to fuse, a name given twice,
     nothing at all, or, checking against ``table`` (None: writing one), an entry the table does not hold."""
-    if not plans and not fusions:
-        raise ValueError("nothing to check: --plans and --fusions are both empty (leave --plans out for every "
-                         "scenario, --fusions for the default pools)")
+    car_plans = list(car_plans)
+    if not plans and not fusions and not car_plans:
+        raise ValueError("nothing to check: --plans, --car-plans and --fusions are all empty (leave --plans and "
+                         "--car-plans out for every scenario, --fusions for the default pools)")
     known = scenarios()
-    for flag, names in (("--plans", plans), ("--fusions", fusions)):
+    for flag, names in (("--plans", plans), ("--car-plans", car_plans), ("--fusions", fusions)):
         unknown = [n for n in names if n not in known]
         if unknown:
             raise ValueError(f"{flag}: unknown scenario(s) {', '.join(unknown)}; known: {', '.join(known)}")
@@ -157,7 +171,8 @@ def check_request(plans: list[str], fusions: list[str], table: dict[str, Entry] 
     if pools:
         raise ValueError(f"--fusions: no committed factorial pool of {', '.join(pools)} under {POOL_ROOT}")
     if table is not None:
-        absent = [f"{kind}:{n}" for kind, names in (("plan", plans), ("fusion", fusions)) for n in names
+        absent = [f"{kind}:{n}" for kind, names in (("plan", plans), ("car-plan", car_plans), ("fusion", fusions))
+                  for n in names
                   if f"{kind}:{n}" not in table]
         if absent:
             raise ValueError(f"{path} holds no digest of {', '.join(absent)}: nothing to compare with (it holds "
@@ -180,17 +195,19 @@ def compare(made: list[Entry], table: dict[str, Entry]) -> list[str]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m ditree_gym.digests", description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help=f"rewrite the committed table ({TABLE})")
-    ap.add_argument("--plans", nargs="*", default=None, help="scenarios to plan (default: all 15)")
+    ap.add_argument("--plans", nargs="*", default=None, help="scenarios the Ant plans (default: all 15)")
+    ap.add_argument("--car-plans", nargs="*", default=None, help="scenarios the car plans (default: all 15)")
     ap.add_argument("--fusions", nargs="*", default=list(FUSIONS), help="pools to fuse (default: %(default)s)")
     ap.add_argument("--table", type=Path, default=TABLE, help="the digest table to check or write (default: %(default)s)")
     args = ap.parse_args(argv)
     plans = scenarios() if args.plans is None else args.plans
+    car_plans = scenarios() if args.car_plans is None else args.car_plans
     # Everything is checked before the first plan is made (the whole table takes minutes).
     try:
         table = None if args.write else read_table(args.table)
-        check_request(plans, args.fusions, table, args.table)
+        check_request(plans, args.fusions, table, args.table, car_plans)
         if args.write:
-            subset = set(plans) != set(scenarios()) or set(args.fusions) != set(FUSIONS)
+            subset = set(plans) != set(scenarios()) or set(car_plans) != set(scenarios()) or set(args.fusions) != set(FUSIONS)
             if subset and Path(args.table).resolve() == TABLE:
                 raise ValueError(f"--write with a subset of --plans or --fusions would replace {TABLE} (every "
                                  f"scenario's plan and the fusions of {', '.join(FUSIONS)}) by fewer entries; write it "
@@ -201,7 +218,7 @@ def main(argv=None) -> int:
     except ValueError as err:
         print(f"{ap.prog}: error: {err}", file=sys.stderr)
         return 2
-    made = make_all(plans, args.fusions, progress=True)
+    made = make_all(plans, args.fusions, progress=True, car_plans=car_plans)
     if args.write:
         print(write_table(made, args.table))
         return 0

@@ -14,6 +14,11 @@ radius, candidate trajectories thin in colour and a highlighted one bold.
 Every function that writes a video takes ``progress``, its progress bar (frames rendered so far, to
 stderr): None (default) shows it when stderr is a terminal, True always, False never
 (``ditree-gym ... --no-progress`` passes False).
+
+Videos of another robot than the Ant (``robot=``, or a result's own robot for H-Graph videos): the
+car's are drawn with numpy from straight above (:class:`TopViewTrajectoryRenderer`, the car
+environment's top view: no MuJoCo, no follow view), in the maze as the car plans it (1 m cells),
+its clock and real time its own (0.02 s a step); the Ant's are as they always were.
 """
 
 from __future__ import annotations
@@ -122,16 +127,20 @@ def write_video(path, frames: Iterable[np.ndarray], fps: float = VIDEO_FPS, *, t
 
 def write_rollout_video(path, scenario: "Scenario | str", snapshots, camera: str = "overview", every: int = 1,
                         width: int = 480, height: int = 480, agent: str | None = None, *,
-                        progress: bool | None = None) -> Path:
+                        progress: bool | None = None, robot=None) -> Path:
     """Render ``snapshots`` (T, S) of ``scenario`` into a video at ``path`` (.mp4 or .gif).
 
     ``camera="overview"`` (default): :func:`write_plan_video`'s frames (whole maze with trail and
     marked ant beside the follow view, title line with ``agent``), ``height`` px per view (``width``
-    is then unused). ``"top"`` or ``"follow"``: the environment's own camera, ``width`` x ``height``.
-    ``progress``: the progress bar, as :func:`write_video`'s.
+    is then unused). ``"top"`` or ``"follow"``: the environment's own camera, ``width`` x ``height``
+    (the Ant's only). ``progress``: the progress bar, as :func:`write_video`'s. ``robot``: whose
+    states they are (:func:`video_robot`; None: the Ant's).
     """
     if camera == "overview":
-        return write_plan_video(path, scenario, snapshots, agent=agent, every=every, height=height, progress=progress)
+        return write_plan_video(path, scenario, snapshots, agent=agent, every=every, height=height, progress=progress,
+                                robot=robot)
+    if video_robot(scenario, robot) is not None:
+        raise ValueError(f"camera {camera!r} is the Ant environment's; another robot's video has the overview only")
     from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
 
     snaps = np.asarray(snapshots, dtype=np.float64)
@@ -525,7 +534,18 @@ class TrajectoryRenderer:
     :meth:`frame` draws one state; ``trail`` is the xy walked so far. Overlays that stay for a
     whole video (candidates, a fused route, bridges) are given by :meth:`frame`'s ``layers``.
     :meth:`project` maps world points to pixels of a frame (the visibility test uses it).
+    ``dt`` (simulated seconds per state) and :meth:`xy` (the workspace position of states) are the
+    Ant's, as :class:`TopViewTrajectoryRenderer`'s are the car's.
     """
+
+    dt = CONTROL_DT
+
+    @staticmethod
+    def xy(snapshots) -> np.ndarray:
+        """Torso xy (..., 2) of Ant snapshots (..., S), maze units."""
+        from ditree_gym.envs.dynamics import snapshot_xy
+
+        return snapshot_xy(snapshots)
 
     def __init__(self, scenario, height: int = VIDEO_HEIGHT, follow: bool = True,
                  follow_extent: float = FOLLOW_EXTENT, title_height: int = TITLE_HEIGHT, max_geom: int = 20000):
@@ -639,6 +659,102 @@ class TrajectoryRenderer:
         self.close()
 
 
+def _rgb8(rgba) -> tuple[int, int, int]:
+    """An RGBA of floats in [0, 1] as the (r, g, b) of 0-255 a numpy-drawn frame takes: a translucent
+    colour (the bridges ahead) mixed with the floor's by its alpha, as it shows over the floor."""
+    alpha = float(rgba[3]) if len(rgba) > 3 else 1.0
+    return tuple(int(round(255 * (alpha * float(c) + (1 - alpha) * f))) for c, f in zip(rgba[:3], FLOOR_RGBA[:3]))
+
+
+class TopViewTrajectoryRenderer:
+    """The car's video frames: a title line over the whole maze from straight above, drawn with numpy by
+    the car environment's :class:`~ditree_gym.envs.car_maze.TopViewRenderer` (walls, the goal region of
+    the car's success radius, the start, the car's outline and heading): :class:`TrajectoryRenderer`'s
+    interface (:meth:`frame`, ``frame_shape``, ``scenario``, ``dt``, :meth:`xy`, a context manager),
+    without MuJoCo and without a follow view (the car's 0.35 m outline is 28 px long in Narrow at
+    480 px, 5 px in the 31-cell mazes: the trail and the heading line show where it goes).
+
+    ``robot``: the live car robot (:func:`video_robot`): its scenario (1 m cells), success radius,
+    control step (``dt``, s per state) and state layout. ``height``: pixels of the view; its width
+    follows the map's aspect, as the Ant's whole-maze view's does.
+    """
+
+    def __init__(self, robot, height: int = VIDEO_HEIGHT, title_height: int = TITLE_HEIGHT):
+        from ditree_gym.envs.car_maze import TopViewRenderer
+
+        self.robot, self.scenario, self.dt = robot, robot.scenario, float(robot.control_dt)
+        xmin, xmax, ymin, ymax = self.scenario.maze.extent
+        height = int(height)
+        width = max(int(round(height * (xmax - xmin) / (ymax - ymin) / 2)) * 2, height // 2)
+        self.view = TopViewRenderer(self.scenario, width, height, robot.success_radius)
+        self.title_height = int(title_height)
+
+    def xy(self, snapshots) -> np.ndarray:
+        """Centre xy (..., 2) of car states (..., 6), m."""
+        return self.robot.xy(snapshots)
+
+    @property
+    def frame_shape(self) -> tuple[int, int]:
+        """(rows, cols) of :meth:`frame`'s images, before padding."""
+        return self.title_height + self.view.height, self.view.width
+
+    def frame(self, snapshot, trail=None, title: str = "", layers=(), trail_rgba=TRAIL_RGBA,
+              follow_layers=None) -> np.ndarray:
+        """(H, W, 3) uint8: the title line over the maze with ``layers`` (as :meth:`TrajectoryRenderer.frame`'s,
+        widths and radii in pixels), ``trail`` ((n, 2) xy, m) in ``trail_rgba`` and the car of state
+        ``snapshot`` (6,). ``follow_layers`` is not used (there is no follow view)."""
+        drawn = [(kind, xy, _rgb8(rgba), size) for kind, xy, rgba, size in layers]
+        image = self.view.frame(np.asarray(snapshot, dtype=np.float64), trail, trail_colour=_rgb8(trail_rgba),
+                                layers=drawn)
+        return _draw_text(image, title, self.title_height) if self.title_height else image
+
+    def close(self) -> None:
+        pass  # numpy arrays only: nothing to free
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def video_robot(scenario, robot=None):
+    """The live robot whose states a video of ``scenario`` draws: None for the Ant (``robot`` None,
+    the Ant's spec or name: the MuJoCo views of :class:`TrajectoryRenderer`, as always), else the
+    :class:`~ditree_gym.robots.base.Robot` of ``robot`` (a live one, returned as it is; a spec, a
+    name or a saved run's ``params["robot"]``) in ``scenario`` as that robot plans it (the car's: 1 m cells)."""
+    from ditree_gym.robots.base import DEFAULT_ROBOT, Robot, as_robot, robot_spec
+
+    if isinstance(robot, Robot):
+        return None if robot.spec.name == DEFAULT_ROBOT else robot
+    if robot is None or robot_spec(robot).name == DEFAULT_ROBOT:
+        return None
+    if hasattr(scenario, "unwrapped"):  # an environment: its scenario
+        scenario = scenario.unwrapped.scenario
+    return as_robot(scenario, robot)
+
+
+def video_fps(robot=None) -> float:
+    """Frames per second of a video at real time, one frame per control step of ``robot`` (a live
+    robot, ``1 / robot.control_dt``: the car's 50, the Ant's 20), or ``VIDEO_FPS`` (the Ant's) for None."""
+    return VIDEO_FPS if robot is None else round(1 / float(robot.control_dt))
+
+
+def trajectory_renderer(scenario, robot=None, *, height: int = VIDEO_HEIGHT, follow: bool = True,
+                        title_height: int = TITLE_HEIGHT):
+    """The renderer of ``robot``'s video frames in ``scenario`` (:func:`video_robot`): the Ant's
+    :class:`TrajectoryRenderer` (MuJoCo, ``follow`` view beside the maze) for None, the car's
+    :class:`TopViewTrajectoryRenderer` (numpy, the whole maze only); a ValueError for a robot
+    without one."""
+    live = video_robot(scenario, robot)
+    if live is None:
+        return TrajectoryRenderer(scenario, height=height, follow=follow, title_height=title_height)
+    if live.spec.name != "car":
+        raise ValueError(f"no video renderer for robot {live.spec.name!r}: videos draw the Ant (MuJoCo) and the car "
+                         f"(its top view)")
+    return TopViewTrajectoryRenderer(live, height=height, title_height=title_height)
+
+
 def _frame_indices(n_states: int, every: int) -> np.ndarray:
     """States shown: every ``every``-th from the first, and always the last."""
     idx = np.arange(0, n_states, max(1, int(every)))
@@ -650,44 +766,46 @@ def frame_count(n_states: int, every: int) -> int:
     return len(_frame_indices(n_states, every)) if n_states > 0 else 0
 
 
-def _clock(i: int) -> float:
-    return i * CONTROL_DT
+def _clock(i: int, dt: float = CONTROL_DT) -> float:
+    return i * dt
 
 
 def _title(scenario_name: str, agent: str | None, i: int, length_so_far: float, total: float | None = None,
-           extra: str = "") -> str:
-    parts = [scenario_name] + ([agent] if agent else []) + [f"t {_clock(i):5.2f} s",
+           extra: str = "", dt: float = CONTROL_DT) -> str:
+    parts = [scenario_name] + ([agent] if agent else []) + [f"t {_clock(i, dt):5.2f} s",
              f"length {length_so_far:6.2f}" + (f" / {total:.2f}" if total is not None else "")]
     return "  |  ".join(parts) + (f"  |  {extra}" if extra else "")
 
 
 def plan_frames(scenario, snapshots, agent: str | None = None, every: int = VIDEO_EVERY, height: int = VIDEO_HEIGHT,
-                follow: bool = True, layers=(), trail_rgba=TRAIL_RGBA, extra=None) -> Iterator[np.ndarray]:
+                follow: bool = True, layers=(), trail_rgba=TRAIL_RGBA, extra=None, *, robot=None) -> Iterator[np.ndarray]:
     """Frames of the video of one trajectory, generated one at a time (memory stays flat).
 
-    ``snapshots``: (T, S) states. ``every``: render every n-th state (and the last). ``extra``:
-    a function ``i -> (str, layers)`` adding text to the title and overlays for state ``i``.
+    ``snapshots``: (T, S) states of ``robot`` (:func:`video_robot`; None: the Ant). ``every``:
+    render every n-th state (and the last). ``extra``: a function ``i -> (str, layers)`` adding
+    text to the title and overlays for state ``i``.
     """
     snaps = np.asarray(snapshots, dtype=np.float64)
-    from ditree_gym.envs.dynamics import snapshot_xy
-
-    xy = snapshot_xy(snaps)
-    s = cumulative_length(xy)
-    with TrajectoryRenderer(scenario, height=height, follow=follow) as r:
+    with trajectory_renderer(scenario, robot, height=height, follow=follow) as r:
+        xy = r.xy(snaps)
+        s = cumulative_length(xy)
         for i in _frame_indices(len(snaps), every):
             text, more = extra(i) if extra is not None else ("", ())
             text = "  |  ".join(t for t in (f"{max(1, int(every))}x real time", text) if t)
-            yield r.frame(snaps[i], xy[: i + 1], _title(r.scenario.name, agent, i, s[i], s[-1], text),
+            yield r.frame(snaps[i], xy[: i + 1], _title(r.scenario.name, agent, i, s[i], s[-1], text, dt=r.dt),
                           layers=list(layers) + list(more), trail_rgba=trail_rgba)
 
 
 def write_plan_video(path, scenario, snapshots, agent: str | None = None, every: int = VIDEO_EVERY,
-                     height: int = VIDEO_HEIGHT, follow: bool = True, *, progress: bool | None = None) -> Path:
-    """The video of one trajectory (``snapshots`` (T, S)) at ``path`` (.mp4 or .gif): whole maze with
-    the growing trail beside the follow view, title with scenario, ``agent``, time and length.
-    Plays ``every`` x real time. ``progress``: the progress bar, as :func:`write_video`'s."""
-    return write_video(path, plan_frames(scenario, snapshots, agent, every, height, follow),
-                       fps=VIDEO_FPS, total=len(_frame_indices(len(snapshots), every)), progress=progress)
+                     height: int = VIDEO_HEIGHT, follow: bool = True, *, progress: bool | None = None,
+                     robot=None) -> Path:
+    """The video of one trajectory (``snapshots`` (T, S) of ``robot``, :func:`video_robot`; None: the
+    Ant) at ``path`` (.mp4 or .gif): whole maze with the growing trail beside the follow view (the
+    car: the whole maze only), title with scenario, ``agent``, time and length. Plays ``every`` x
+    real time. ``progress``: the progress bar, as :func:`write_video`'s."""
+    robot = video_robot(scenario, robot)
+    return write_video(path, plan_frames(scenario, snapshots, agent, every, height, follow, robot=robot),
+                       fps=video_fps(robot), total=len(_frame_indices(len(snapshots), every)), progress=progress)
 
 
 def bridge_steps(route) -> list[int]:
@@ -709,18 +827,16 @@ def _faint(rgb, amount: float = CANDIDATE_FAINT) -> tuple:
 def hybrid_frames(scenario, result, candidates=(), agent: str = "H-Graph", every: int = VIDEO_EVERY,
                   height: int = VIDEO_HEIGHT, follow: bool = True) -> Iterator[np.ndarray]:
     """Frames of an H-Graph video: ``candidates`` ((n, 2) xy each, or a label -> xy mapping) faint,
-    the fused route bold, the ant walking ``result``'s replayed trajectory, each bridge marked
-    (hollow ahead, solid once passed)."""
+    the fused route bold, the ant (``result``'s robot: the car too) walking ``result``'s replayed
+    trajectory, each bridge marked (hollow ahead, solid once passed)."""
     import matplotlib.pyplot as plt
-
-    from ditree_gym.envs.dynamics import snapshot_xy
 
     paths = list(candidates.values()) if isinstance(candidates, Mapping) else list(candidates)
     cmap = plt.get_cmap("tab10")
     # Faint: each candidate's colour mixed with the floor's (opaque, so overlapping capsules leave no dots).
     layers = [("path", np.asarray(p, dtype=float), (*_faint(cmap(k % 10)[:3]), 1.0), 2.0)
               for k, p in enumerate(paths) if p is not None]
-    xy = snapshot_xy(result.snapshots)
+    xy = result.xy  # the states' workspace position, as its robot lays them out
     layers.append(("path", xy, FUSED_RGBA, 7.0))
     marks = [] if result.fallback else [i for i in bridge_steps(result.route) if i < len(xy)]
 
@@ -732,35 +848,33 @@ def hybrid_frames(scenario, result, candidates=(), agent: str = "H-Graph", every
         return f"bridges passed {passed}/{len(marks)}", dots
 
     yield from plan_frames(scenario, result.snapshots, agent, every, height, follow, layers=layers,
-                           trail_rgba=HGRAPH_TRAIL_RGBA, extra=extra)
+                           trail_rgba=HGRAPH_TRAIL_RGBA, extra=extra, robot=result.robot)
 
 
 def write_hybrid_video(path, scenario, result, candidates=(), agent: str = "H-Graph", every: int = VIDEO_EVERY,
                        height: int = VIDEO_HEIGHT, follow: bool = True, *, progress: bool | None = None) -> Path:
     """The H-Graph video of ``result`` (a HybridResult) at ``path`` (.mp4 or .gif); see :func:`hybrid_frames`.
     ``progress``: the progress bar, as :func:`write_video`'s."""
-    return write_video(path, hybrid_frames(scenario, result, candidates, agent, every, height, follow), fps=VIDEO_FPS,
-                       total=len(_frame_indices(len(result.snapshots), every)), progress=progress)
+    return write_video(path, hybrid_frames(scenario, result, candidates, agent, every, height, follow),
+                       fps=video_fps(video_robot(scenario, result.robot)), total=len(_frame_indices(len(result.snapshots), every)), progress=progress)
 
 
 def comparison_frames(scenario, trajectories: Mapping[str, np.ndarray], every: int = VIDEO_EVERY,
-                      height: int = COMPARE_HEIGHT, columns: int | None = None) -> Iterator[np.ndarray]:
-    """Frames of a grid of whole-maze views, one per trajectory (label -> (T, S) snapshots), all at
-    the same simulated time; each panel is labelled with its length so far and in total, and a
-    trajectory that has ended stays at its last state, marked "done"."""
-    from ditree_gym.envs.dynamics import snapshot_xy
-
+                      height: int = COMPARE_HEIGHT, columns: int | None = None, *, robot=None) -> Iterator[np.ndarray]:
+    """Frames of a grid of whole-maze views, one per trajectory (label -> (T, S) snapshots of ``robot``,
+    :func:`video_robot`; None: the Ant), all at the same simulated time; each panel is labelled with
+    its length so far and in total, and a trajectory that has ended stays at its last state, marked "done"."""
     items = [(str(k), np.asarray(v, dtype=np.float64)) for k, v in trajectories.items()]
     if not items:
         raise ValueError("nothing to compare: no trajectories")
-    xys = [snapshot_xy(s) for _, s in items]
-    lengths = [cumulative_length(xy) for xy in xys]
     n = len(items)
     cols = columns or math.ceil(math.sqrt(n))
     rows = math.ceil(n / cols)
     longest = max(len(s) for _, s in items)
     colours = [TRAIL_RGBA, (0.85, 0.0, 0.85, 1.0), (0.0, 0.6, 0.3, 1.0), (0.55, 0.3, 0.0, 1.0)]
-    with TrajectoryRenderer(scenario, height=height, follow=False, title_height=24) as r:
+    with trajectory_renderer(scenario, robot, height=height, follow=False, title_height=24) as r:
+        xys = [r.xy(s) for _, s in items]
+        lengths = [cumulative_length(xy) for xy in xys]
         blank = np.full((*r.frame_shape, 3), 30, np.uint8)
         for i in _frame_indices(longest, every):
             panels = []
@@ -773,15 +887,17 @@ def comparison_frames(scenario, trajectories: Mapping[str, np.ndarray], every: i
             grid = np.concatenate([np.concatenate([np.pad(p, ((0, 2), (0, 2), (0, 0)), constant_values=30)
                                                    for p in panels[rr * cols:(rr + 1) * cols]], axis=1)
                                    for rr in range(rows)], axis=0)
-            yield _draw_text(grid, f"{r.scenario.name}  |  t {_clock(i):5.2f} s  |  {n} trajectories, "
+            yield _draw_text(grid, f"{r.scenario.name}  |  t {_clock(i, r.dt):5.2f} s  |  {n} trajectories, "
                                    f"{every}x real time", TITLE_HEIGHT)
 
 
 def write_comparison_video(path, scenario, trajectories: Mapping[str, np.ndarray], every: int = VIDEO_EVERY,
                            height: int = COMPARE_HEIGHT, columns: int | None = None, *,
-                           progress: bool | None = None) -> Path:
+                           progress: bool | None = None, robot=None) -> Path:
     """The comparison video (see :func:`comparison_frames`) at ``path`` (.mp4 or .gif). ``progress``:
     the progress bar, as :func:`write_video`'s."""
-    return write_video(path, comparison_frames(scenario, trajectories, every, height, columns), fps=VIDEO_FPS,
+    robot = video_robot(scenario, robot)
+    return write_video(path, comparison_frames(scenario, trajectories, every, height, columns, robot=robot),
+                       fps=video_fps(robot),
                        total=len(_frame_indices(max((len(v) for v in trajectories.values()), default=1), every)),
                        progress=progress)

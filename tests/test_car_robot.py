@@ -54,7 +54,7 @@ def test_spec_is_a_registered_value_with_ditrees_constants():
     assert ident["name"] == "car" and ident["revision"] == 1
     assert (ident["m"], ident["C1"], ident["C2"], ident["Cm1"], ident["Cm2"], ident["Cr0"], ident["Cr2"]) == \
         (0.043, 0.5, 15.5, 0.28, 0.05, 0.011, 0.006)
-    assert SPEC.edge_steps == 64 and SPEC.sampler is None and SPEC.action_dim == 2
+    assert SPEC.edge_steps == 64 and SPEC.sampler == "flow" and SPEC.sampler_folder == "car_sampler" and SPEC.action_dim == 2
     assert SPEC.lead_resolution == 0.125 and SPEC.lead_lookahead == 2.0  # the Ant's 0.5 and 8 units / 4
     assert SPEC.layout == CAR_LAYOUT and CAR_LAYOUT.size == 6
     with pytest.raises(ValueError, match="revision 1 only"):

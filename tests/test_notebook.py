@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
-NAMES = ["01_quickstart", "02_agents", "03_hgraph_anatomy", "04_study", "05_custom_maze"]
+NAMES = ["01_quickstart", "02_agents", "03_hgraph_anatomy", "04_study", "05_custom_maze", "06_car"]
 
 
 def test_the_notebooks_are_the_listed_ones():
@@ -56,7 +56,7 @@ def _outputs(nb, kind):
     return [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if kind in o.get("data", {})]
 
 
-@pytest.mark.parametrize("name", ["01_quickstart", "02_agents", "03_hgraph_anatomy", "05_custom_maze"])
+@pytest.mark.parametrize("name", ["01_quickstart", "02_agents", "03_hgraph_anatomy", "05_custom_maze", "06_car"])
 def test_notebook_runs_in_a_kernel(name, tmp_path):
     nb = _execute(name, tmp_path)
     assert _outputs(nb, "image/png"), "no figure shown"

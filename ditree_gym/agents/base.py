@@ -40,9 +40,10 @@ from ditree_gym.budget import Budget
 from ditree_gym.checks import check_positive_int, check_seed, check_unit_interval
 from ditree_gym.envs.scenarios import Scenario, get_scenario
 from ditree_gym.params import COLLISION_RADIUS, FLIP_UP_Z, SUCCESS_RADIUS
-from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, GUIDED_ACTION_HORIZON, GUIDED_EULER_STEPS
+from ditree_gym.planners.params import DEFAULT_PLANNER_REVISION, GUIDED_EULER_STEPS
 from ditree_gym.planners.presets import PresetError, load_preset
-from ditree_gym.planners.proposer import (DEFAULT_PROPOSER, FLOW, FLOW_F32, FLOW_TORCH, ProposerFactory, check_proposer,
+from ditree_gym.planners.proposer import (DEFAULT_PROPOSER, FLOW, FLOW_F32, FLOW_TORCH, ProposerFactory, build_proposer,
+                                          check_proposer,
                                           proposer_factory, with_action_horizon, with_euler_steps)
 from ditree_gym.planners.results import (OtherFormat, PlanResult, PoolResult, ResultLoadError, candidate_label,
                                          describe_mismatch, identity_of)
@@ -158,7 +159,7 @@ class RunConfig:
     def make_proposer(self):
         """The run's proposer, built at its RS (1 for a run without RS)."""
         factory = self.factory if self.factory is not None else proposer_factory(self.proposer)[1]
-        proposer = factory(1.0 if self.run.rs is None else self.run.rs)
+        proposer = build_proposer(factory, 1.0 if self.run.rs is None else self.run.rs, self.robot)
         check_proposer(proposer)
         return proposer
 
@@ -173,14 +174,17 @@ class RunConfig:
 
 def build_rrt(config: RunConfig) -> KinodynamicRRT:
     """The :class:`KinodynamicRRT` of ``config`` (its proposer built at the run's RS); a guided run's
-    sampler integrates with ``GUIDED_EULER_STEPS`` and executes ``GUIDED_ACTION_HORIZON`` actions of
+    sampler integrates with ``GUIDED_EULER_STEPS`` and executes the robot's ``guided_action_horizon``
+    (the Ant's: ``GUIDED_ACTION_HORIZON``; None keeps the sampler's own) actions of
     each chunk (``planners/params.py``); an ``action_horizon`` setting executes that many instead
     (:func:`~ditree_gym.planners.proposer.with_action_horizon`: a horizon other than the proposer's
     own is recorded in its identity)."""
     proposer = config.make_proposer()
     guided = bool(config.setting("guided", False))
     if guided:
-        proposer = with_action_horizon(with_euler_steps(proposer, GUIDED_EULER_STEPS), GUIDED_ACTION_HORIZON)
+        proposer = with_euler_steps(proposer, GUIDED_EULER_STEPS)
+        if config.robot.guided_action_horizon is not None:
+            proposer = with_action_horizon(proposer, config.robot.guided_action_horizon)
     if config.setting("action_horizon") is not None:
         proposer = with_action_horizon(proposer, config.setting("action_horizon"))
     run = config.run

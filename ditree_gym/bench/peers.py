@@ -4,7 +4,8 @@ planners, Syclop's included (a benchmark, not a test).
     python benchmarks/peers.py [--planners ditree guided policy-mpc rrt ompl-rrt ...] [--scenarios Narrow ...]
                                [--seeds 42 142 242] [--planner-seeds ompl-rrt=42 ...] [--unseen 5]
                                [--budget 120] [--clock cpu|wall] [--proposer flow|flow-torch] [--workers 2]
-                               [--syclop-python .venv-ompl17/bin/python|here] [--out runs/benchmarks/peers]
+                               [--syclop-python .venv-ompl17/bin/python|here] [--robot ant|car]
+                               [--out runs/benchmarks/peers]
 
 Planners: ``ditree`` (the baseline agent, ``planners/baseline.toml``: the learned flow sampler, DGB
 0.85, RS 1), ``guided`` (``planners/guided.toml``: the same sampler and RRT with workspace
@@ -57,6 +58,14 @@ Times (time to solution, search time, env steps per second) are on the budget's 
 ``--clock``: ``cpu`` counts each run's process CPU seconds, the same on a loaded machine as on an
 idle one, so runs made beside other work compare with each other; ``wall`` counts elapsed seconds.
 ``wall_time`` and ``wall_time_to_solution`` are always elapsed seconds.
+
+``--robot car`` plans DiTree's car instead of the Ant (every planner's agent made with ``robot=``;
+the mazes at 1 m cells), into ``runs/benchmarks/peers-car`` by default: its rows carry ``robot``
+= car, lengths and bounds are metres (the bound: the geodesic at the car's collision radius in its
+own maze, less its 0.5 m success radius), env steps are the car's 0.02 s steps. The learned planners
+need the car's sampler (``assets/car_sampler``): without it they are refused before anything runs
+(plan ``--planners rrt ompl-rrt ...``). The Syclop peers plan the car in the side environment too.
+The Ant's rows, files and defaults are as they were (its rows and config record no robot).
 """
 
 from __future__ import annotations
@@ -105,13 +114,19 @@ COLUMNS = ["planner", "scenario", "seed", "success", "status", "time_to_solution
            "search_s", "env_steps_per_s", "replay_identical"]
 
 
-def _agent(planner: str, seed: int, proposer: str = "flow"):
+#: ``--robot``'s default and its default ``--out`` folders (the Ant's as it always was).
+DEFAULT_ROBOT = "ant"
+OUT_FOLDERS = {"ant": "runs/benchmarks/peers", "car": "runs/benchmarks/peers-car"}
+
+
+def _agent(planner: str, seed: int, proposer: str = "flow", robot: str | None = None):
     """The agent of ``planner`` at ``seed``; ``proposer``: DiTree's sampler (``flow``, or ``flow-torch``, the
-    float32 torch sampler the committed ``results/peers`` runs were planned with)."""
+    float32 torch sampler the committed ``results/peers`` runs were planned with); ``robot``: the robot
+    planned (a name; None: the Ant)."""
     from ditree_gym.agents import make_agent
 
     extra = {"proposer": proposer} if planner in LEARNED else {}
-    return make_agent(PLANNERS[planner][0], seed=seed, progress=False, **extra)
+    return make_agent(PLANNERS[planner][0], seed=seed, progress=False, robot=robot, **extra)
 
 
 def is_unseen(row: dict) -> bool:
@@ -127,15 +142,21 @@ def row_of(planner: str, scenario, seed: int, res, budget) -> dict:
     Success and length are the arrays': a success is a run whose actions replayed from the start to the
     goal region (the load refuses any other), its length that of the replayed states. A failure is
     saved without its trajectory, so nothing of it is replayed: its row is unsolved, with no length.
+
+    The bound is the run's robot's (``res.robot``): the geodesic at its collision radius in the
+    scenario as it plans it (the car's at 1 m cells), less its success radius; for the Ant exactly
+    the scenario's default bound less ``params.SUCCESS_RADIUS``. A robot other than the Ant adds
+    ``robot`` (its name) to the row.
     """
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.metrics import path_length
-    from ditree_gym.params import SUCCESS_RADIUS
     from ditree_gym.planners.results import clock_times
+    from ditree_gym.robots.base import robot_spec
 
     scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
-    bound = scenario.geodesic_lower_bound()
-    bound = max(0.0, bound - SUCCESS_RADIUS) if math.isfinite(bound) else None  # no success is shorter
+    robot = res.robot.build(scenario)
+    bound = robot.scenario.geodesic_lower_bound(robot.collision_radius)
+    bound = max(0.0, bound - robot.success_radius) if math.isfinite(bound) else None  # no success is shorter
     summary = res.summary()
     tts, search = clock_times(summary, budget.clock)
     steps_sim = int(summary["stats"].get("env_steps", 0))
@@ -152,6 +173,7 @@ def row_of(planner: str, scenario, seed: int, res, budget) -> dict:
         "length_over_bound": round(length / bound, 3) if success and bound else None,
         "steps": res.steps, "env_steps": steps_sim, "search_s": round(search, 3),
         "env_steps_per_s": round(steps_sim / search, 1), "replay_identical": res.replay_identical,
+        **({"robot": robot.spec.name} if robot.spec != robot_spec() else {}),
     }
 
 
@@ -232,7 +254,7 @@ def side_main(request: str) -> None:
     budget = Budget.of(req["budget"])
 
     def config_of(planner, scenario, seed):
-        agent = _agent(planner, seed)
+        agent = _agent(planner, seed, robot=req.get("robot"))
         return agent.run_config(problem_scenario(scenario), agent.candidates()[0])
 
     if req["do"] == "identities":
@@ -249,11 +271,17 @@ def side_main(request: str) -> None:
     os._exit(0)
 
 
-def side_identities(python: str, runs: list[tuple[str, str, int]], budget) -> list[dict]:
+def _robot_request(robot: str | None) -> dict:
+    """What a side request says of the robot: nothing for the Ant (its requests as they always were)."""
+    return {} if robot in (None, DEFAULT_ROBOT) else {"robot": robot}
+
+
+def side_identities(python: str, runs: list[tuple[str, str, int]], budget, robot: str | None = None) -> list[dict]:
     """The identities (:func:`~ditree_gym.planners.results.identity_of`) of ``runs`` ((planner, scenario name,
-    seed)) as the side environment ``python`` plans them under ``budget``; a ValueError when that
-    environment would not run Syclop on the maze decomposition."""
-    answer = _side_call(python, {"do": "identities", "runs": [list(r) for r in runs], "budget": budget.as_dict()})
+    seed)) of ``robot`` (a name; None: the Ant) as the side environment ``python`` plans them under
+    ``budget``; a ValueError when that environment would not run Syclop on the maze decomposition."""
+    answer = _side_call(python, {"do": "identities", "runs": [list(r) for r in runs], "budget": budget.as_dict(),
+                                 **_robot_request(robot)})
     for (planner, scenario, _), ident in zip(runs, answer["identities"]):
         kind = ident["proposer_identity"].get("decomposition", {}).get("kind")
         if kind != "cells":
@@ -263,13 +291,15 @@ def side_identities(python: str, runs: list[tuple[str, str, int]], budget) -> li
     return answer["identities"]
 
 
-def side_plan_job(*, python: str, planner: str, scenario: str, seed: int, budget: dict, identity: dict):
-    """A runner job function: plan one Syclop run in the side environment ``python`` (one process per run,
-    its CPU time the budget's) and return its :class:`~ditree_gym.runner.Product`."""
+def side_plan_job(*, python: str, planner: str, scenario: str, seed: int, budget: dict, identity: dict,
+                  robot: str | None = None):
+    """A runner job function: plan one Syclop run of ``robot`` (a name; None: the Ant) in the side
+    environment ``python`` (one process per run, its CPU time the budget's) and return its
+    :class:`~ditree_gym.runner.Product`."""
     from ditree_gym.runner import Product
 
     answer = _side_call(python, {"do": "plan", "planner": planner, "scenario": scenario, "seed": seed, "budget": budget,
-                                 "identity": identity})
+                                 "identity": identity, **_robot_request(robot)})
     return Product(answer["arrays"], answer["sidecar"])
 
 
@@ -339,7 +369,8 @@ def _fmt(x, digits=1, budget=None) -> str:
 def summary_markdown(summary: dict, config: dict) -> str:
     b = config["budget"]
     fewer = config.get("planner_seeds") or {}
-    lines = [f"Budget {b:g} s ({config['clock']} clock) per run, stop at the first solution; "
+    lines = [(f"Robot: the {config['robot']} (lengths and bounds in its maze's units). " if config.get("robot") else "")
+             + f"Budget {b:g} s ({config['clock']} clock) per run, stop at the first solution; "
              f"{len(config['scenarios'])} scenarios x {len(config['seeds'])} seeds (seeds {config['seeds']}"
              + "".join(f"; {p}: seeds {v} only" for p, v in fewer.items()) + f"); {config['workers']} worker(s)"
              + (f"; learned sampler {config['proposer']!r}" if config.get("proposer") else "") + ".", ""]
@@ -443,7 +474,8 @@ def ompl_log(scenario: str, rows: list[dict], planners: list[str], config: dict)
     out.write(f"workers INTEGER = {config['workers']}\n")
     out.write(f"Running on {socket.gethostname()}\n")
     out.write(f"Starting at {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M:%S')}\n")
-    out.write(f"<<<|\nditree-gym AntMaze scenario {scenario}; seeds {seeds}; runs stop at their first solution; every "
+    maze = "AntMaze" if config.get("robot") is None else f"{config['robot']} maze"
+    out.write(f"<<<|\nditree-gym {maze} scenario {scenario}; seeds {seeds}; runs stop at their first solution; every "
               f"success replayed from the start in a fresh environment\n|>>>\n")
     out.write(f"<<<|\n{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs\n|>>>\n")
     out.write(f"{seeds[0] if seeds else 0} is the random seed\n")
@@ -483,7 +515,7 @@ def write_outputs(rows: list[dict], folder: Path, config: dict) -> None:
     order = {s: i for i, s in enumerate(config["scenarios"])}
     rows = sorted(rows, key=lambda r: (config["planners"].index(r["planner"]), order.get(r["scenario"], len(order)),
                                        r["scenario"], r["seed"]))  # the 15 in table order, then the unseen mazes
-    write_csv(folder / "peers.csv", rows, COLUMNS)
+    write_csv(folder / "peers.csv", rows, COLUMNS + (["robot"] if config.get("robot") else []))
     write_json(folder / "peers.json", {"config": config, "runs": rows})
     summary = summaries(rows, config["planners"])
     write_json(folder / "summary.json", json_safe({"config": config, **summary}))
@@ -537,8 +569,14 @@ def main(argv=None) -> int:
                         help=f"the interpreter of the ompl 1.7.0 side environment the Syclop peers plan in (default "
                              f"{SIDE_PYTHON}, made by `make ompl-legacy`), or {HERE!r}: this one's ompl (2.0.1 runs "
                              f"Syclop around one region)")
-    parser.add_argument("--out", default="runs/benchmarks/peers")
+    parser.add_argument("--robot", default=DEFAULT_ROBOT, choices=list(OUT_FOLDERS),
+                        help="the robot planned: ant (default) or car (DiTree's car, the mazes at 1 m cells)")
+    parser.add_argument("--out", default=None,
+                        help=f"output folder (default: the robot's, {', '.join(f'{k}: {v}' for k, v in OUT_FOLDERS.items())})")
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = OUT_FOLDERS[args.robot]
+    robot = None if args.robot == DEFAULT_ROBOT else args.robot  # the Ant's agents made as they always were
     from ditree_gym._io import check_out_folder
     from ditree_gym.runner import max_workers
 
@@ -571,7 +609,7 @@ def main(argv=None) -> int:
             get_scenario(name)  # an unknown name fails before anything runs
         for p in args.planners:
             for seed in seeds_of[p]:
-                _agent(p, seed, args.proposer)  # bad seeds (OMPL refuses 0) fail now too
+                _agent(p, seed, args.proposer, robot)  # bad seeds (OMPL refuses 0) fail now too
         if any(p.startswith("ompl-") for p in args.planners):
             from ditree_gym.planners.ompl import import_ompl
 
@@ -579,7 +617,17 @@ def main(argv=None) -> int:
         if any(p in LEARNED for p in args.planners):
             from ditree_gym.planners import load_preset, proposer_factory
 
-            proposer_factory(args.proposer)[1](load_preset("baseline")["params"].get("rs", 1.0))
+            if robot is None:
+                proposer_factory(args.proposer)[1](load_preset("baseline")["params"].get("rs", 1.0))
+            else:  # the robot's own sampler, as its runs will build it
+                for p in (p for p in args.planners if p in LEARNED):
+                    agent = _agent(p, seeds_of[p][0], args.proposer, robot)
+                    try:
+                        agent.run_config(get_scenario(args.scenarios[0]), agent.candidates()[0]).make_proposer()
+                    except ProposerUnavailable as err:
+                        raise ProposerUnavailable(f"planner {p!r} plans the {robot} with its learned sampler, which "
+                                                  f"cannot be built here: {err.args[0] if err.args else err} (or "
+                                                  f"leave {p} out of --planners)") from None
     except (KeyError, ValueError, ProposerUnavailable) as err:
         print(f"peers benchmark: {err.args[0] if err.args else err}", file=sys.stderr)
         return 2
@@ -595,6 +643,8 @@ def main(argv=None) -> int:
     folder = Path(args.out)
     config = {"planners": args.planners, "scenarios": args.scenarios, "seeds": args.seeds, "budget": args.budget,
               "planner_seeds": planner_seeds, "clock": args.clock, "proposer": args.proposer, "workers": args.workers, "torch_threads": 1}
+    if robot is not None:  # recorded only when not the Ant: the Ant's config stays as it was
+        config["robot"] = robot
     if args.unseen:  # recorded only when used: the config of a run without them stays as it was
         config["unseen"], config["unseen_planners"] = args.unseen, unseen_planners
     registered = [get_scenario(s) for s in args.scenarios]
@@ -612,7 +662,7 @@ def main(argv=None) -> int:
         wanted = [(p, scen.name, seed) for p in side for seed in seeds_of[p]
                   for scen in registered + (unseen if p in unseen_planners else [])]
         try:
-            side_ids = dict(zip(wanted, side_identities(python, wanted, budget)))
+            side_ids = dict(zip(wanted, side_identities(python, wanted, budget, robot)))
         except (RuntimeError, ValueError) as err:
             print(f"peers benchmark: {err}", file=sys.stderr)
             return 2
@@ -620,7 +670,7 @@ def main(argv=None) -> int:
     jobs, what, scenario_of = [], {}, {}
     for p in args.planners:  # planner by planner: an interrupted benchmark has whole planners' rows first
         for seed in seeds_of[p]:
-            agent = _agent(p, seed, args.proposer)
+            agent = _agent(p, seed, args.proposer, robot)
             cand = agent.candidates()[0]
             for scen in registered + (unseen if p in unseen_planners else []):
                 key = f"runs/{p}/{scen.name}/{cand.label}"
@@ -628,7 +678,8 @@ def main(argv=None) -> int:
                     ident = side_ids[(p, scen.name, seed)]
                     job = runner.Job(key, "ditree_gym.bench.peers:side_plan_job",
                                      {"python": python, "planner": p, "scenario": scen.name, "seed": seed,
-                                      "budget": budget.as_dict(), "identity": ident}, {"params": ident})
+                                      "budget": budget.as_dict(), "identity": ident, **_robot_request(robot)},
+                                     {"params": ident})
                 else:
                     job = plan_job_of(agent, scen, cand, budget, key)  # its RunConfig carries a generated maze whole
                 jobs.append(job)

@@ -23,12 +23,13 @@ from ditree_gym.hybrid.result import HybridResult
 from ditree_gym.planners.plots import plot_pool, plot_tree
 from ditree_gym.planners.results import PlanResult, PoolResult
 from ditree_gym.render import write_rollout_video
+from ditree_gym.robots.base import as_robot
 from ditree_gym.store import Stem
 
 
 def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | HybridResult, out, video: bool = True,
                     video_every: int = 1, *, name: str | None = None, pool: PoolResult | None = None,
-                    progress: bool | None = None) -> list[Path]:
+                    progress: bool | None = None, robot=None) -> list[Path]:
     """Figures (and a video unless ``video`` is False) for ``result`` into ``out/<scenario>/``; returns the paths.
 
     ``result``: a :class:`PlanResult`, a :class:`PoolResult` or an H-Graph agent's
@@ -40,25 +41,35 @@ def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | Hybrid
     offscreen rendering costs about 0.1-0.2 s a frame on a 2-core machine without a GPU);
     ``progress``: each video's progress bar (None: when stderr is a terminal; False: none).
 
+    ``robot``: the robot that planned ``result`` (a :class:`~ditree_gym.robots.base.RobotSpec`, a
+    name or a live robot of ``scenario``; None: the Ant): the figures and videos draw ``scenario``
+    as it plans it (the car's maze at 1 m cells), its goal region, and its video
+    (:func:`~ditree_gym.render.video_robot`: the car's top view).
+
     A video already newer than its result's JSON (a resumed study) is not rendered again.
     """
+    radius = None  # the goal region drawn: the Ant's unless a robot is given
+    if robot is not None:
+        robot = as_robot(scenario, robot)
+        scenario, radius = robot.scenario, robot.success_radius
     if isinstance(result, HybridResult):
         pool = pool if pool is not None else PoolResult.load(Path(out) / scenario.name, scenario=scenario)
-        pool_files = write_artifacts(scenario, pool, out, video=video, video_every=video_every, progress=progress)
+        pool_files = write_artifacts(scenario, pool, out, video=video, video_every=video_every, progress=progress,
+                                     robot=robot)
         name = name or "hgraph"
         return pool_files + write_hybrid_artifacts(scenario, result, pool, out, name=name, video=video,
-                                                   video_every=video_every, progress=progress)
+                                                   video_every=video_every, progress=progress, success_radius=radius)
     import matplotlib.pyplot as plt  # only here: figures are the one reason to load it
 
     folder = Path(out) / scenario.name
     written: list[Path] = []
     candidates = result.candidates if isinstance(result, PoolResult) else [result]
     for cand in candidates:
-        fig = plot_tree(scenario, cand, path=folder / f"{cand.label}.png")
+        fig = plot_tree(scenario, cand, path=folder / f"{cand.label}.png", success_radius=radius)
         plt.close(fig)
         written.append(folder / f"{cand.label}.png")
     if isinstance(result, PoolResult):
-        fig = plot_pool(scenario, result, path=folder / "pool.png")
+        fig = plot_pool(scenario, result, path=folder / "pool.png", success_radius=radius)
         plt.close(fig)
         written.append(folder / "pool.png")
         chosen = result.best
@@ -70,7 +81,7 @@ def write_artifacts(scenario: Scenario, result: PlanResult | PoolResult | Hybrid
         mp4 = folder / f"{chosen.label}.mp4"
         sidecar = Stem(folder / chosen.label).json
         if not (mp4.is_file() and sidecar.is_file() and mp4.stat().st_mtime >= sidecar.stat().st_mtime):
-            write_rollout_video(mp4, scenario, chosen.snapshots, every=video_every, progress=progress)
+            write_rollout_video(mp4, scenario, chosen.snapshots, every=video_every, progress=progress, robot=robot)
         written.append(mp4)
     return written
 

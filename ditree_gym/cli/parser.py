@@ -27,12 +27,16 @@ subcommand has its own --help.
 #: neither the planners nor the study's planning (a test keeps them equal).
 CLOCK_CHOICES = ("cpu", "wall")
 BACKEND_CHOICES = ("local", "ray")
+#: What ``plan --robot`` and ``study --robot`` accept (:func:`ditree_gym.robots.robot_names`), spelled
+#: here for the same reason (``tests/test_car_cli.py`` keeps them equal); the first is the default.
+ROBOT_CHOICES = ("ant", "car")
 
 EXAMPLES = """examples:
   ditree-gym scenarios
   ditree-gym plan --scenario Shapes2 --agent baseline --budget 120 --out runs/plan
   ditree-gym plan --scenario Narrow --agent rrt --iterations 2000 --clock wall
   ditree-gym plan --scenario Shapes --agent hgraph-factorial --post shortcut --out runs/hg
+  ditree-gym plan --robot car --scenario Narrow --agent rrt --budget 20 --out runs/car
   ditree-gym rollout --scenario Narrow --steps 400 --out runs/narrow
   ditree-gym study factorial --from results/study
   ditree-gym video runs/plan/Shapes2/seed42-dgb0.85-rs1 --out plan.mp4
@@ -96,8 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     import mujoco
 
     from ditree_gym import ENV_REVISION, __version__
-    from ditree_gym.study.catalogue import (ALL, DEFAULT_ROOT, PLANNED_STUDIES, STUDIES, VERIFY, VERIFY_OUT,
-                                            VERIFY_POOLS, VERIFY_SAMPLE)
+    from ditree_gym.study.catalogue import (ALL, DEFAULT_ROOT, PLANNED_STUDIES, STUDIES, STUDY_ROOTS, VERIFY,
+                                            VERIFY_OUT, VERIFY_OUTS, VERIFY_POOLS, VERIFY_SAMPLE)
 
     parser = argparse.ArgumentParser(prog="ditree-gym", description=DESCRIPTION, epilog=EXAMPLES,
                                      formatter_class=_TopHelpFormatter)
@@ -130,6 +134,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", nargs="+", default=["Shapes2"], help="one or more scenario names (default Shapes2)")
     p.add_argument("--agent", default="baseline", choices=agents, type=_one_of("agent", agents), metavar="AGENT",
                    help=f"agent preset in planners/, one of: {', '.join(agents)} (default baseline)")
+    p.add_argument("--robot", default=ROBOT_CHOICES[0], choices=ROBOT_CHOICES, type=_one_of("robot", ROBOT_CHOICES),
+                   help="the robot planned: ant (the MuJoCo Ant, 4-unit cells) or car (DiTree's car, the same mazes at "
+                        "1 m cells; its learned sampler is assets/car_sampler: without it, plan the car with "
+                        "--proposer uniform or a uniform agent such as rrt or ompl-rrt); part of a run's identity, "
+                        "and its figures and video draw that robot (the car: its top view)")
     p.add_argument("--budget", type=float, default=None,
                    help="seconds per path on --clock (default: the preset's, e.g. 120 for baseline)")
     p.add_argument("--clock", choices=CLOCK_CHOICES, type=_one_of("clock", CLOCK_CHOICES), default="cpu",
@@ -180,6 +189,11 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{VERIFY}: the study folder checked (default {DEFAULT_ROOT}; its replans go to --out, default "
                         f"{VERIFY_OUT})")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all 15)")
+    others = ", ".join(f"{robot}'s {STUDY_ROOTS[robot]} (verify: {VERIFY_OUTS[robot]})" for robot in ROBOT_CHOICES[1:])
+    p.add_argument("--robot", default=ROBOT_CHOICES[0], choices=ROBOT_CHOICES, type=_one_of("robot", ROBOT_CHOICES),
+                   help=f"the robot the study plans, and the one a study folder read (--from, {VERIFY}) must have been "
+                        f"planned for (default ant): a folder holds one robot's study, another robot's is "
+                        f"refused. The folders' defaults are the robot's: the ant's above, the {others}")
     p.add_argument("--budget", type=float, default=None,
                    help="seconds per candidate (default: the preset's, 120 factorial, 500 RS as the paper)")
     p.add_argument("--iterations", type=int, default=None, help="edges per candidate; with it a seed fixes every run")

@@ -3,7 +3,7 @@
 :func:`saved_results` finds the results that paths name (stems, files or folders), :func:`load_saved`
 reads one (a :class:`~ditree_gym.planners.results.PlanResult` or an H-Graph
 :class:`~ditree_gym.hybrid.HybridResult`, by its sidecar), :func:`scenario_of` names the scenario it
-was planned in.
+was planned in and :func:`robot_of` the robot that planned it.
 """
 
 from __future__ import annotations
@@ -60,3 +60,12 @@ def scenario_of(result):
     if not name:
         raise ValueError("the result does not name its scenario")
     return get_scenario(name)
+
+
+def robot_of(result):
+    """The live robot that planned a loaded PlanResult or HybridResult (its ``params["robot"]``, a
+    HybridResult's ``robot``; none: the Ant), in :func:`scenario_of` as that robot plans it (the car's
+    maze at 1 m cells): what a video of it draws."""
+    from ditree_gym.robots.base import as_robot, robot_spec
+
+    return as_robot(scenario_of(result), robot_spec(result.robot))

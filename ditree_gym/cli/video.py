@@ -1,4 +1,8 @@
-"""``ditree-gym video``: videos from saved results (:mod:`~ditree_gym.cli.saved`), without planning."""
+"""``ditree-gym video``: videos from saved results (:mod:`~ditree_gym.cli.saved`), without planning.
+
+Each video is drawn for the robot that planned its result (its sidecar's ``params["robot"]``): the
+Ant's MuJoCo views, or the car's top view (:func:`~ditree_gym.render.trajectory_renderer`), at that
+robot's real time."""
 
 from __future__ import annotations
 
@@ -10,10 +14,11 @@ from pathlib import Path
 
 def cmd_video(args) -> int:
     """Videos from saved results, without planning: one per result, or with --compare one grid."""
-    from ditree_gym.cli.saved import load_saved, saved_results, scenario_of
+    from ditree_gym.cli.saved import load_saved, robot_of, saved_results, scenario_of
     from ditree_gym.hybrid.result import HybridResult
     from ditree_gym.render import (VIDEO_EVERY, check_video_path, comparison_frames, frame_count, hybrid_frames,
-                                   plan_frames, write_video)
+                                   plan_frames, video_fps, write_video)
+    from ditree_gym.robots.base import robot_spec
 
     every = VIDEO_EVERY if args.every is None else args.every
     for name, value, low in (("--every", every, 1), ("--height", args.height, 64), ("--limit", args.limit, 1)):
@@ -27,7 +32,7 @@ def cmd_video(args) -> int:
     for _, stem in named:  # before any loading or rendering
         _check_benchmark_scenario(stem)
     suffix = "." + args.format if args.format else None
-    jobs = []  # (out path, frames, n states)
+    jobs = []  # (out path, frames, n states, frames per second of real time)
     if args.compare:
         out = Path(args.out) if args.out else named[0][1].parent / "compare.mp4"
         out = check_video_path(out.with_suffix(suffix) if suffix else out)  # before any loading or rendering
@@ -44,12 +49,16 @@ def cmd_video(args) -> int:
         if len(loaded) > args.limit:
             print(f"ditree-gym: comparing the {args.limit} shortest of {len(loaded)} results (--limit)", file=sys.stderr)
             loaded = loaded[: args.limit]
+        robots = {robot_spec(r.robot).name for _, r in loaded}
+        if len(robots) > 1:  # one maze drawn at one scale, one clock
+            raise ValueError(f"--compare needs results of one robot, got {sorted(robots)}")
         scenarios = {scenario_of(r).name for _, r in loaded}
         if len(scenarios) > 1:
             raise ValueError(f"--compare needs results of one scenario, got {sorted(scenarios)}")
-        frames = comparison_frames(scenario_of(loaded[0][1]), {label: r.snapshots for label, r in loaded}, every,
-                                   height=args.height or 360)
-        jobs.append((out, frames, max(len(r.snapshots) for _, r in loaded)))
+        robot = robot_of(loaded[0][1])
+        frames = comparison_frames(robot.scenario, {label: r.snapshots for label, r in loaded}, every,
+                                   height=args.height or 360, robot=robot)
+        jobs.append((out, frames, max(len(r.snapshots) for _, r in loaded), video_fps(robot)))
     else:
         if args.out and len(named) > 1:
             raise ValueError("--out names one file: give one result, or leave --out out (videos go beside the results)")
@@ -64,7 +73,8 @@ def cmd_video(args) -> int:
                 # its video would be one frame of the ant at the start.
                 raise ValueError(f"{stem}: a failed result ({result.status}) with no trajectory (a compact file, as a "
                                  f"study saves, keeps only a failure's summary): there is nothing to show")
-            scenario = scenario_of(result)
+            robot = robot_of(result)
+            scenario = robot.scenario  # as its robot planned it (the car's at 1 m cells)
             height = args.height or 480
             if isinstance(result, HybridResult):
                 cands = {}
@@ -77,10 +87,11 @@ def cmd_video(args) -> int:
                                        height=height, follow=not args.no_follow)
             else:
                 agent = args.agent or f"{result.params.get('agent', '')} {label}".strip()
-                frames = plan_frames(scenario, result.snapshots, agent, every, height, follow=not args.no_follow)
-            jobs.append((out, frames, len(result.snapshots)))
+                frames = plan_frames(scenario, result.snapshots, agent, every, height, follow=not args.no_follow,
+                                     robot=robot)
+            jobs.append((out, frames, len(result.snapshots), video_fps(robot)))
     report = []
-    for out, frames, n_states in jobs:
+    for out, frames, n_states, fps in jobs:
         count = [0]
 
         def counted(frames=frames, count=count):
@@ -89,7 +100,8 @@ def cmd_video(args) -> int:
                 yield f
 
         t0 = time.perf_counter()
-        write_video(out, counted(), total=frame_count(n_states, every), progress=False if args.no_progress else None)
+        write_video(out, counted(), fps, total=frame_count(n_states, every),
+                    progress=False if args.no_progress else None)
         seconds = time.perf_counter() - t0
         report.append({"out": str(out), "states": int(n_states), "every": every, "frames": count[0],
                        "seconds": round(seconds, 2), "frames_per_s": round(count[0] / seconds, 2)})

@@ -1,6 +1,11 @@
 """Record the demonstration dataset: the expert navigating procedurally generated mazes, stored with Minari.
 
     python -m ditree_gym.datasets.record --transitions 1000000 --workers 2 --out runs/dataset
+    python -m ditree_gym.datasets.record --robot car --transitions 600000 --out runs/car_dataset
+
+``--robot`` says whose demonstrations: the Ant's (this module: the SB3 expert walking in MuJoCo) or
+the car's (:mod:`ditree_gym.datasets.car`: the pure-pursuit tracker on the bicycle model); each
+module gives ``record_chunk``, ``assemble``, ``write_card`` and its defaults, the loop below is shared.
 
 Work is split into chunks, one random maze each, recorded by worker processes and written
 atomically as ``<out>/chunks/chunk_XXXXX.npz``; a rerun skips the chunks already there, so an
@@ -133,11 +138,31 @@ def expert_fingerprint(expert_path: str | None = None) -> str:
     return hashlib.sha256(Path(weights).read_bytes()).hexdigest()[:16]
 
 
+def write_minari(dataset_id: str, buffers: list, observation_space, action_space, mazes: dict, **metadata) -> Path:
+    """Create the local Minari dataset ``dataset_id`` from episode ``buffers`` (replacing one of that id),
+    with the maps ``mazes`` (``maze_<id>`` -> (H, W) uint8) in ``mazes.npz`` beside its data, written
+    atomically; ``metadata``: Minari's ``algorithm_name``, ``code_permalink``, ``description``.
+    Returns the dataset's folder. Each robot's recorder (this module, :mod:`ditree_gym.datasets.car`) uses it."""
+    import minari
+
+    if dataset_id in minari.list_local_datasets():
+        minari.delete_dataset(dataset_id)
+    with warnings.catch_warnings():
+        # Each maze is its own environment, so the dataset names none (Minari warns about that).
+        warnings.filterwarnings("ignore", message=".*(eval_env|env_spec)`? is (set to )?None")
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id=dataset_id, buffer=buffers, observation_space=observation_space, action_space=action_space,
+            author="ditree-gym", author_email="ditree-gym@users.noreply.example", data_format="hdf5", **metadata)
+    root = Path(dataset.spec.data_path).parent
+    with atomic_path(root / "mazes.npz") as tmp:
+        np.savez_compressed(tmp, **mazes)
+    return root
+
+
 def assemble(chunk_paths: list[Path], dataset_id: str, seed: int, command: str, card_path: Path | None,
              expert_id: str = "") -> dict:
     """Build the Minari dataset from chunk files (replacing an older one of that id) and write its card."""
     import gymnasium as gym
-    import minari
 
     observation_space = gym.spaces.Dict({
         "observation": gym.spaces.Box(-np.inf, np.inf, (27,), np.float64),
@@ -160,21 +185,11 @@ def assemble(chunk_paths: list[Path], dataset_id: str, seed: int, command: str, 
             stats["episodes_reaching_a_goal"] += ep["goals_reached"] > 0
             stats["invalid_steps"] += int(ep["invalid"].sum())
             stats["flips"] += ep["status"] == "flip"
-    if dataset_id in minari.list_local_datasets():
-        minari.delete_dataset(dataset_id)
-    with warnings.catch_warnings():
-        # Each maze is its own environment, so the dataset names none (Minari warns about that).
-        warnings.filterwarnings("ignore", message=".*(eval_env|env_spec)`? is (set to )?None")
-        dataset = minari.create_dataset_from_buffers(
-            dataset_id=dataset_id, buffer=buffers, observation_space=observation_space, action_space=action_space,
-            algorithm_name="BFS waypoints + SB3 PPO goal-reaching expert (ditree_gym.datasets.navigator)",
-            author="ditree-gym", author_email="ditree-gym@users.noreply.example", data_format="hdf5",
-            code_permalink="ditree_gym/datasets/record.py",
-            description=f"Ant navigating {len(chunk_paths)} procedurally generated mazes (none of the benchmark's). {command}",
-        )
-    root = Path(dataset.spec.data_path).parent
-    with atomic_path(root / "mazes.npz") as tmp:
-        np.savez_compressed(tmp, **mazes)
+    root = write_minari(dataset_id, buffers, observation_space, action_space, mazes,
+                        algorithm_name="BFS waypoints + SB3 PPO goal-reaching expert (ditree_gym.datasets.navigator)",
+                        code_permalink="ditree_gym/datasets/record.py",
+                        description=f"Ant navigating {len(chunk_paths)} procedurally generated mazes (none of the "
+                                    f"benchmark's). {command}")
     stats.update(mazes=len(chunk_paths), dataset_id=dataset_id, path=str(root), command=command, expert=expert_id,
                  styles={s: sum(sp["style"] == s for sp in specs) for s in {sp["style"] for sp in specs}})
     if card_path is not None:
@@ -223,18 +238,37 @@ Load with `minari.load_dataset("{stats['dataset_id']}")`. The data is regenerate
     write_text(path, text)
 
 
+def _recorder(robot: str):
+    """The module recording ``robot``'s demonstrations (this one for the Ant)."""
+    if robot == "ant":
+        return sys.modules[__name__]
+    if robot == "car":
+        from ditree_gym.datasets import car
+
+        return car
+    raise ValueError(f"no demonstrations are recorded for robot {robot!r}; known: ant, car")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--robot", default="ant", choices=("ant", "car"), help="whose demonstrations (default: ant)")
     parser.add_argument("--transitions", type=int, default=1_000_000, help="at least this many transitions")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="runs/dataset", help="folder for chunks and the summary")
-    parser.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
-    parser.add_argument("--episode-steps", type=int, default=EPISODE_STEPS)
-    parser.add_argument("--episodes-per-chunk", type=int, default=EPISODES_PER_CHUNK)
-    parser.add_argument("--expert", default=None, help="expert artifact folder (default: the shipped one)")
+    parser.add_argument("--dataset-id", default=None, help="Minari id (default: the robot's, "
+                        f"{DEFAULT_DATASET_ID} for the Ant)")
+    parser.add_argument("--episode-steps", type=int, default=None, help="steps per episode (default: the robot's)")
+    parser.add_argument("--episodes-per-chunk", type=int, default=None, help="episodes per maze (default: the robot's)")
+    parser.add_argument("--expert", default=None, help="the Ant's expert artifact folder (default: the shipped one)")
     parser.add_argument("--card", default=None, help="write the dataset card here (markdown)")
     args = parser.parse_args(argv)
+    rec = _recorder(args.robot)
+    if args.expert is not None and args.robot != "ant":
+        parser.error(f"--expert names the Ant's expert; the {args.robot}'s demonstrations are driven by a control law")
+    args.dataset_id = rec.DEFAULT_DATASET_ID if args.dataset_id is None else args.dataset_id
+    args.episode_steps = rec.EPISODE_STEPS if args.episode_steps is None else args.episode_steps
+    args.episodes_per_chunk = rec.EPISODES_PER_CHUNK if args.episodes_per_chunk is None else args.episodes_per_chunk
     for name in ("transitions", "workers", "episode_steps", "episodes_per_chunk"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be at least 1")
@@ -254,7 +288,7 @@ def main(argv=None) -> int:
             todo = [i for i in range(first, n_chunks) if not chunk(i).is_file()]
             bar.total = n_chunks
             bar.update(n_chunks - first - len(todo))  # chunks recorded by an earlier run
-            futures = [pool.submit(record_chunk, args.seed, i, str(chunk_dir), args.episode_steps,
+            futures = [pool.submit(rec.record_chunk, args.seed, i, str(chunk_dir), args.episode_steps,
                                    args.episodes_per_chunk, args.expert) for i in todo]
             for future in as_completed(futures):
                 future.result()
@@ -271,10 +305,11 @@ def main(argv=None) -> int:
         wall += float(json.loads(summary_path.read_text()).get("wall_seconds", 0.0))
     command = "python -m ditree_gym.datasets.record " + " ".join(argv if argv is not None else sys.argv[1:])
     paths = [chunk(i) for i in range(n_chunks)]
-    stats = assemble(paths, args.dataset_id, args.seed, command, None, expert_fingerprint(args.expert))
-    stats.update(wall_seconds=wall, workers=args.workers)
+    expert = expert_fingerprint(args.expert) if args.robot == "ant" else "pure pursuit (ditree_gym.robots.car.CarTracker)"
+    stats = rec.assemble(paths, args.dataset_id, args.seed, command, None, expert)
+    stats.update(wall_seconds=wall, workers=args.workers, robot=args.robot)
     if args.card:
-        write_card(Path(args.card), stats)
+        rec.write_card(Path(args.card), stats)
     write_json(summary_path, stats)
     print(json.dumps(stats, indent=2))
     return 0

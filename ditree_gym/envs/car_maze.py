@@ -207,7 +207,8 @@ class TopViewRenderer:
     (walls dark, free floor light, the goal region of ``success_radius`` m pink with the goal marked,
     the start marked green) is drawn once; :meth:`frame` adds the trail (blue), the car's outline
     (``CAR_BOX_LENGTH`` x ``CAR_BOX_WIDTH`` m, orange, dark edge) and its heading (a line to 0.3 m
-    ahead of the centre).
+    ahead of the centre), over any overlays it is given (the videos' candidates, fused route and
+    bridges: :class:`~ditree_gym.render.TopViewTrajectoryRenderer`).
     """
 
     WALL, FLOOR, GOAL, START = (60, 60, 66), (236, 236, 232), (246, 196, 196), (40, 160, 70)
@@ -248,6 +249,8 @@ class TopViewRenderer:
 
     def _polyline(self, img: np.ndarray, xy: np.ndarray, colour, thickness: float = 2.0) -> None:
         p = self.pixel(xy)
+        if len(p) == 0:
+            return
         if len(p) == 1:
             pts = p
         else:
@@ -264,11 +267,32 @@ class TopViewRenderer:
         keep = (cols >= 0) & (cols < self.width) & (rows >= 0) & (rows < self.height)
         img[rows[keep], cols[keep]] = colour
 
-    def frame(self, state: np.ndarray, trail: np.ndarray | None = None) -> np.ndarray:
-        """(height, width, 3) uint8: the background, ``trail`` (n, 2) xy m, and the car of ``state`` (6,)."""
+    def _disc(self, img: np.ndarray, xy, radius: float, colour) -> None:
+        """A filled disc of ``radius`` pixels at world ``xy`` (2,), m."""
+        col, row = self.pixel(xy)
+        c0, c1 = max(int(np.floor(col - radius)), 0), min(int(np.ceil(col + radius)) + 1, self.width)
+        r0, r1 = max(int(np.floor(row - radius)), 0), min(int(np.ceil(row + radius)) + 1, self.height)
+        if c0 < c1 and r0 < r1:
+            cc, rr = np.meshgrid(np.arange(c0, c1) + 0.5, np.arange(r0, r1) + 0.5)
+            img[r0:r1, c0:c1][(cc - col) ** 2 + (rr - row) ** 2 <= radius * radius] = colour
+
+    def frame(self, state: np.ndarray, trail: np.ndarray | None = None, *, trail_colour=None,
+              layers=()) -> np.ndarray:
+        """(height, width, 3) uint8: the background, ``layers``, ``trail`` (n, 2) xy m (in
+        ``trail_colour``, an (r, g, b) of 0-255; default ``TRAIL``), and the car of ``state`` (6,).
+
+        ``layers``: overlays under the trail, each ``("path", xy (n, 2) m, (r, g, b), width px)`` or
+        ``("dot", xy (2,) m, (r, g, b), radius px)``."""
         img = self.background.copy()
+        for kind, xy, colour, size in layers:
+            if kind == "path":
+                self._polyline(img, np.asarray(xy, dtype=np.float64), colour, thickness=float(size))
+            elif kind == "dot":
+                self._disc(img, xy, float(size), colour)
+            else:
+                raise ValueError(f"a layer is ('path', ...) or ('dot', ...), got {kind!r}")
         if trail is not None and len(trail):
-            self._polyline(img, trail, self.TRAIL)
+            self._polyline(img, trail, self.TRAIL if trail_colour is None else trail_colour)
         x, y, psi = (float(v) for v in state[:3])
         c, s = np.cos(psi), np.sin(psi)
         half_l, half_w = CAR_BOX_LENGTH / 2, CAR_BOX_WIDTH / 2

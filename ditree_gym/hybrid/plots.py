@@ -68,16 +68,17 @@ def _title(scenario: Scenario, result: HybridResult, name: str, n_bridges: int) 
 
 
 def plot_hybrid(scenario: Scenario, result: HybridResult, pool, path=None, ax=None, title: str | None = None,
-                name: str = "H-Graph"):
+                name: str = "H-Graph", *, success_radius: float | None = None):
     """The paper-style figure of ``result``, hybridized from ``pool`` (a PoolResult or the candidate sequence).
 
     Candidates are matched to the result by label, in order (the successful ones, as hybridization
-    kept them). ``name`` goes in the title (the agent's). With ``path`` the figure is saved (format
-    from the suffix, atomically). Returns the Figure.
+    kept them). ``name`` goes in the title (the agent's). ``scenario``: as the result's robot
+    planned it (the car's at 1 m cells); ``success_radius``: its goal region's (None: the Ant's).
+    With ``path`` the figure is saved (format from the suffix, atomically). Returns the Figure.
     """
     from ditree_gym.render import maze_figure, save_figure
 
-    fig, ax = maze_figure(scenario, ax, title_room=0.6)  # sets the Agg backend before pyplot loads
+    fig, ax = maze_figure(scenario, ax, title_room=0.6, success_radius=success_radius)  # Agg before pyplot loads
     import matplotlib.pyplot as plt
 
     colours = plt.get_cmap("tab10" if len(result.labels) <= 10 else "tab20")
@@ -102,13 +103,15 @@ def plot_hybrid(scenario: Scenario, result: HybridResult, pool, path=None, ax=No
 
 
 def write_hybrid_artifacts(scenario: Scenario, result: HybridResult, pool, out, name: str = "hgraph",
-                           video: bool = True, video_every: int = 1, progress: bool | None = None) -> list[Path]:
+                           video: bool = True, video_every: int = 1, progress: bool | None = None, *,
+                           success_radius: float | None = None) -> list[Path]:
     """Into ``out/<scenario>/``: ``<name>.npz`` + ``<name>.json`` (saved unless already there),
-    ``<name>.png`` (:func:`plot_hybrid`) and, unless ``video`` is False or there is no trajectory,
-    ``<name>.mp4`` (:func:`ditree_gym.render.write_hybrid_video`: the candidates faint, the fused
-    route bold, the ant walking its replayed states, every ``video_every``-th, bridges marked as
-    they are passed; not rendered again when newer than the json; ``progress``: its progress bar,
-    None for "when stderr is a terminal"). Returns the paths."""
+    ``<name>.png`` (:func:`plot_hybrid`, ``success_radius`` its goal region's) and, unless ``video``
+    is False or there is no trajectory, ``<name>.mp4`` (:func:`ditree_gym.render.write_hybrid_video`:
+    the candidates faint, the fused route bold, the ant (the result's robot) walking its replayed
+    states, every ``video_every``-th, bridges marked as they are passed; not rendered again when
+    newer than the json; ``progress``: its progress bar, None for "when stderr is a terminal").
+    Returns the paths."""
     import matplotlib.pyplot as plt
 
     from ditree_gym.render import write_hybrid_video
@@ -119,7 +122,7 @@ def write_hybrid_artifacts(scenario: Scenario, result: HybridResult, pool, out, 
     if not sidecar.is_file():
         result.save(stem)
     written = [stem.npz, sidecar]
-    fig = plot_hybrid(scenario, result, pool, path=stem.file(".png"), name=name)
+    fig = plot_hybrid(scenario, result, pool, path=stem.file(".png"), name=name, success_radius=success_radius)
     plt.close(fig)
     written.append(stem.file(".png"))
     if video and len(result.actions):

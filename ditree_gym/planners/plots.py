@@ -8,16 +8,19 @@ from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.planners.results import PlanResult, PoolResult
 
 
-def plot_tree(scenario: Scenario, result: PlanResult, path=None, ax=None, title: str | None = None):
+def plot_tree(scenario: Scenario, result: PlanResult, path=None, ax=None, title: str | None = None, *,
+              success_radius: float | None = None):
     """The maze, every tree edge (thin, along its simulated states) and the executed path (bold).
 
-    With ``path`` the figure is saved (format from the suffix, atomically). Returns the Figure.
+    ``scenario``: as the run's robot planned it (the car's at 1 m cells); ``success_radius``: its goal
+    region's (None: the Ant's). With ``path`` the figure is saved (format from the suffix,
+    atomically). Returns the Figure.
     """
     from matplotlib.collections import LineCollection
 
     from ditree_gym.render import maze_figure, save_figure
 
-    fig, ax = maze_figure(scenario, ax)
+    fig, ax = maze_figure(scenario, ax, success_radius=success_radius)
     # An edge is drawn from its parent node through its own states.
     segments = []
     for node in range(1, len(result.tree_parent)):
@@ -44,8 +47,8 @@ def plot_tree(scenario: Scenario, result: PlanResult, path=None, ax=None, title:
     return fig
 
 
-def plot_pool(scenario: Scenario, pool: PoolResult, path=None):
-    """Every successful candidate's path, the shortest highlighted."""
+def plot_pool(scenario: Scenario, pool: PoolResult, path=None, *, success_radius: float | None = None):
+    """Every successful candidate's path, the shortest highlighted (``success_radius``: as :func:`plot_tree`'s)."""
     from ditree_gym.render import plot_trajectories
 
     paths = {c.label: c.xy for c in pool.successes}
@@ -53,7 +56,8 @@ def plot_pool(scenario: Scenario, pool: PoolResult, path=None):
     stats = pool.statistics()
     title = (f"{scenario.name}: {pool.agent}, {stats['successes']}/{stats['candidates']} solved"
              + ("" if best is None else f", best {best.label} length {best.length:.1f}"))
-    return plot_trajectories(scenario, paths, highlight=None if best is None else best.label, title=title, path=path)
+    return plot_trajectories(scenario, paths, highlight=None if best is None else best.label, title=title, path=path,
+                             success_radius=success_radius)
 
 
 

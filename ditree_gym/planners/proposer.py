@@ -201,26 +201,50 @@ def _asset_hash(path: str) -> str:
     return sha256_file(path)[:16]
 
 
-def shipped_flow_identity(rs: float, steps: int, numerics: str = "torch") -> dict:
-    """Identity of the shipped sampler at ``rs``: hashes of its checkpoint (and, below RS 1, of the
-    warm start's ``steering.npz``, which then shapes every chunk), its Euler steps and RS, and for
-    portable numerics their revision (torch numerics add nothing: the identity results always had)."""
+def shipped_flow_identity(rs: float, steps: int, numerics: str = "torch", folder=None) -> dict:
+    """Identity of the sampler shipped in ``folder`` (default: the Ant's) at ``rs``: hashes of its
+    checkpoint (and, below RS 1, of the warm start's ``steering.npz`` where it has one: the Ant's,
+    which then shapes every chunk), its Euler steps and RS, and for portable numerics their revision
+    (torch numerics add nothing: the identity results always had)."""
+    from pathlib import Path
+
     from ditree_gym.sampler.sampler import ASSET_DIR, numerics_identity
 
-    ident = {"name": FLOW, "checkpoint": _asset_hash(str(ASSET_DIR / "flow.pt")), "rs": float(rs), "euler_steps": int(steps)}
-    if rs < 1.0:
-        ident["steering"] = _asset_hash(str(ASSET_DIR / "steering.npz"))
+    folder = ASSET_DIR if folder is None else Path(folder)
+    ident = {"name": FLOW, "checkpoint": _asset_hash(str(folder / "flow.pt")), "rs": float(rs), "euler_steps": int(steps)}
+    if rs < 1.0 and (folder / "steering.npz").is_file():
+        ident["steering"] = _asset_hash(str(folder / "steering.npz"))
     ident.update(numerics_identity(numerics))
     return ident
 
 
-def _flow_factory(rs: float, numerics: str = "portable") -> ActionProposer:
-    """The learned sampler, ``ditree_gym.sampler.FlowProposer(rs=rs, numerics=numerics)`` (the shipped checkpoint)."""
-    from ditree_gym.sampler import FlowProposer
+def sampler_folder(robot=None):
+    """The folder of ``robot``'s shipped flow sampler (a :class:`~ditree_gym.robots.base.RobotSpec`, a
+    name, or None: the Ant's, ``assets/sampler``); a ProposerUnavailable when the robot ships none."""
+    from ditree_gym.robots.base import robot_spec
+    from ditree_gym.sampler.sampler import ASSET_DIR
 
+    spec = robot_spec(robot)
+    if spec.sampler is None:
+        raise ProposerUnavailable(f"robot {spec.name!r} ships no flow sampler (RobotSpec.sampler is None); plan it "
+                                  f"with the classical proposer (proposer='uniform') or register one of its own")
+    return ASSET_DIR.parent / spec.sampler_folder
+
+
+def _flow_factory(rs: float, numerics: str = "portable", robot=None) -> ActionProposer:
+    """The learned sampler of ``robot`` (None: the Ant), ``ditree_gym.sampler.FlowProposer(rs=rs,
+    numerics=numerics)`` with the robot's shipped checkpoint (:func:`sampler_folder`)."""
+    from ditree_gym.sampler import FlowProposer
+    from ditree_gym.sampler.proposer import shipped_sampler
+    from ditree_gym.sampler.sampler import check_refinement
+
+    check_refinement(rs)  # a bad RS is the caller's error, named before any file is read
+    folder = sampler_folder(robot)
     try:
-        proposer = FlowProposer(rs=rs, numerics=numerics)
-        proposer.identity = shipped_flow_identity(proposer.rs, proposer.steps, proposer.numerics)
+        sampler = shipped_sampler(None if robot is None or folder.name == "sampler" else str(folder))
+        proposer = FlowProposer(rs=rs, sampler=sampler, numerics=numerics)
+        proposer.identity = shipped_flow_identity(proposer.rs, proposer.steps, proposer.numerics,
+                                                  None if folder.name == "sampler" else folder)
     except ValueError:
         raise  # a bad argument (e.g. RS outside [0, 1]) is the caller's error, not a missing sampler
     except Exception as err:
@@ -229,9 +253,22 @@ def _flow_factory(rs: float, numerics: str = "portable") -> ActionProposer:
     return proposer
 
 
-_FACTORIES: dict[str, ProposerFactory] = {UNIFORM: _uniform_factory, FLOW: _flow_factory,
-                                          FLOW_TORCH: functools.partial(_flow_factory, numerics="torch"),
-                                          FLOW_F32: functools.partial(_flow_factory, numerics="portable-f32")}
+def _robot_aware(factory):
+    factory.robot_aware = True  # build_proposer passes the run's robot
+    return factory
+
+
+_FACTORIES: dict[str, ProposerFactory] = {UNIFORM: _uniform_factory, FLOW: _robot_aware(functools.partial(_flow_factory)),
+                                          FLOW_TORCH: _robot_aware(functools.partial(_flow_factory, numerics="torch")),
+                                          FLOW_F32: _robot_aware(functools.partial(_flow_factory, numerics="portable-f32"))}
+
+
+def build_proposer(factory: ProposerFactory, rs: float, robot=None) -> ActionProposer:
+    """``factory(rs)``, or ``factory(rs, robot=robot)`` for a factory marked ``robot_aware`` (the
+    learned samplers', which load the robot's own checkpoint): the proposer of a run of ``robot``."""
+    if getattr(factory, "robot_aware", False):
+        return factory(rs, robot=robot)
+    return factory(rs)
 
 
 def register_proposer(name: str, factory: ProposerFactory) -> None:

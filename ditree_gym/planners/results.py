@@ -384,7 +384,8 @@ def _check_at_goal(js: Path, robot, xy: np.ndarray) -> None:
 
 
 def _saved_scenario(stem, meta: dict, scenario):
-    """The scenario a result was saved for (``scenario``, default its registered one), fingerprint checked."""
+    """The scenario a result was saved for (``scenario``, default its registered one, as the run's
+    robot plans it: the car's at 1 m cells), fingerprint checked."""
     from ditree_gym.envs.scenarios import get_scenario
 
     js = Stem.of(stem).json
@@ -395,6 +396,10 @@ def _saved_scenario(stem, meta: dict, scenario):
     except (KeyError, TypeError) as err:
         raise ResultLoadError(f"{js}: cannot check it against its scenario, which is unknown here ({err}); pass "
                               f"scenario=") from None
+    if problem.get("fingerprint") != scenario.fingerprint and params.get("robot") is not None:
+        # A robot that plans a maze at its own scale (the car: 1 m cells) saved its own problem of the
+        # scenario; the Ant (no "robot" entry) plans the scenario as it is and is checked as before.
+        scenario = _saved_spec(js, meta).build(scenario).scenario
     if problem.get("fingerprint") != scenario.fingerprint:
         raise ResultLoadError(f"{js}: saved for another problem than {scenario.name!r} (fingerprint differs)")
     return scenario

@@ -29,6 +29,7 @@ from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.envs.validity import VALID, StateValidity
 from ditree_gym.params import (CONTROL_DT, EDGE_STEPS, ENV_REVISION, LEAD_LOOKAHEAD, LEAD_RESOLUTION, STALL_DISTANCE,
                                STALL_NOISE, STALL_STEPS, TRACK_LOOKAHEAD, TRACK_WALL_MARGINS)
+from ditree_gym.planners.params import GUIDED_ACTION_HORIZON
 from ditree_gym.robots.base import EdgeBatch, Robot, RobotSpec, register_robot
 from ditree_gym.robots.tracking import PurePursuitTracker, carrot_off_walls
 from ditree_gym.sampler.query import ProposalQuery
@@ -45,6 +46,7 @@ class AntSpec(RobotSpec):
     name = "ant"
     edge_steps = EDGE_STEPS
     sampler = "flow"
+    guided_action_horizon = GUIDED_ACTION_HORIZON
     action_dim = ACTION_DIM
     lead_resolution = LEAD_RESOLUTION
     lead_lookahead = LEAD_LOOKAHEAD

@@ -46,15 +46,22 @@ class RobotSpec(ABC):
 
     ``name`` and ``revision`` (what a seed means for this robot: a revision changes trajectories)
     with the fields are its :meth:`identity`. ``edge_steps``: the planners' default steps per edge;
-    ``sampler``: the name of its shipped flow sampler (None: it has none); ``action_dim``: A, its
+    ``sampler``: the name of its shipped flow sampler (None: it has none), in the package's
+    ``assets/<sampler_folder>``; ``action_dim``: A, its
     controls per step; ``lead_resolution`` / ``lead_lookahead`` (units): the guided planner's lead
-    grid spacing and look-ahead in this robot's workspace; :attr:`layout`: its state layout.
+    grid spacing and look-ahead in this robot's workspace; ``guided_action_horizon``: the actions
+    of each chunk a guided agent executes per sampler call, where measured for this robot (the Ant:
+    ``planners.params.GUIDED_ACTION_HORIZON``), else None (the sampler's own: the car's 8, DiTree's);
+    :attr:`layout`: its state layout.
     """
 
     name: ClassVar[str]
     revision: int = 1
     edge_steps: ClassVar[int] = 64
     sampler: ClassVar[str | None] = None
+    sampler_folder: ClassVar[str] = "sampler"
+    #: Actions of each chunk the guided agents execute per sampler call (None: the sampler's own).
+    guided_action_horizon: ClassVar[int | None] = None
     action_dim: ClassVar[int]
     lead_resolution: ClassVar[float]
     lead_lookahead: ClassVar[float]

@@ -17,9 +17,11 @@ where they are made. Units: metres, seconds, radians; world frame of the maze (x
   its fingerprint differs from the Ant's scenario (a different planning problem);
 * **goal**: the centre within 0.5 m of the goal cell's centre.
 
-The car's flow sampler is not trained yet (``CarSpec.sampler`` is None): plan it with the uniform
-control proposer. Its route tracker (:class:`CarTracker`) is a pure-pursuit steering law with a
-speed loop, what will record its demonstrations and make H-Graph's bridges.
+The car's flow sampler ships in ``ditree_gym/assets/car_sampler`` (``proposer="flow"`` on the car
+loads it; trained here on the tracker's demonstrations, :mod:`ditree_gym.datasets.car` and
+:mod:`ditree_gym.sampler.car`). Its route tracker (:class:`CarTracker`) is a pure-pursuit steering
+law with a speed loop (:func:`pursuit_controls`): it records the demonstrations, makes H-Graph's
+bridges and the shortcut, and is the sampler's warm start.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from ditree_gym.envs.planning import Replay
 from ditree_gym.envs.scenarios import Scenario, load_scenarios
 from ditree_gym.envs.validity import COLLISION, VALID, StateValidity
 from ditree_gym.metrics import path_length
-from ditree_gym.params import LEAD_LOOKAHEAD, LEAD_RESOLUTION, LOCAL_MAP_RESOLUTION, LOCAL_MAP_SIZE, MAZE_SCALE
+from ditree_gym.params import LEAD_LOOKAHEAD, LEAD_RESOLUTION, MAZE_SCALE
 from ditree_gym.robots.base import EdgeBatch, Robot, RobotSpec, register_robot
 from ditree_gym.robots.tracking import PurePursuitTracker
 from ditree_gym.sampler.query import ProposalQuery
@@ -47,6 +49,10 @@ CAR_SCALE: float = 1.0
 #: Ant units per car metre: the Ant's lengths (``ditree_gym/params.py``, 4 units per cell) are
 #: converted to the car's maze by dividing by this.
 ANT_UNITS_PER_CAR_METRE: float = MAZE_SCALE / CAR_SCALE
+
+#: The car's local map (what its sampler sees around a state): DiTree's 20 x 20 cells of 0.2 m.
+CAR_MAP_SIZE: int = 20
+CAR_MAP_RESOLUTION: float = 0.2
 
 #: Start heading of each benchmark scenario, degrees (DiTree's car scenarios). A scenario not in
 #: this table (a custom maze), or one that carries a benchmark name but not its map and cells, starts
@@ -95,7 +101,8 @@ class CarSpec(RobotSpec):
 
     name = "car"
     edge_steps = 64
-    sampler = None
+    sampler = "flow"
+    sampler_folder = "car_sampler"
     action_dim = 2
     lead_resolution = LEAD_RESOLUTION / ANT_UNITS_PER_CAR_METRE  # 0.125 m
     lead_lookahead = LEAD_LOOKAHEAD / ANT_UNITS_PER_CAR_METRE  # 2.0 m
@@ -222,6 +229,15 @@ def car_rollout(state: np.ndarray, actions: np.ndarray, spec: CarSpec) -> np.nda
     return out
 
 
+def car_local_maps(maze: MazeMap, states: np.ndarray) -> np.ndarray:
+    """Occupancy around states (N, 6) in ``maze`` (1 m cells) -> (N, 20, 20) float32: DiTree's car
+    local map, :data:`CAR_MAP_SIZE` cells of :data:`CAR_MAP_RESOLUTION` m (4 m across), in the
+    heading frame (axis 0 along psi), headings from :func:`ditree_gym.numerics.sin_cos` (portable)."""
+    s = np.asarray(states, dtype=np.float64).reshape(-1, 6)
+    sin, cos = nx.sin_cos(s[:, 2])
+    return maze.local_map(s[:, :2], size=CAR_MAP_SIZE, resolution=CAR_MAP_RESOLUTION, heading=(cos, sin))
+
+
 class CarRobot(Robot):
     """The car in one scenario at car scale (see the module docstring and :class:`~ditree_gym.robots.base.Robot`).
 
@@ -299,21 +315,18 @@ class CarRobot(Robot):
 
     # ----- the proposer's conditioning ---------------------------------------------------------
     def features(self, states: np.ndarray) -> np.ndarray:
-        """(n, 6): the full state (x, y, psi, v, D, delta) for now; the car's sampler is not trained yet."""
+        """(n, 6): the full state (x, y, psi, v, D, delta): what a node keeps for the proposer's history."""
         return np.asarray(states, dtype=np.float64).reshape(-1, 6)
 
     def query(self, history: np.ndarray, prev_action: np.ndarray, target_xy: np.ndarray) -> ProposalQuery:
-        """``qpos`` (B, H, 3): x, y, psi; ``qvel`` (B, H, 3): v and the actuator states D, delta (the rest
-        of the state); the local map at the Ant's 20 x 20 cells with the resolution scaled to the car's
-        cells (0.125 m: 2.5 m across, the Ant's 2.5 cells), in the heading frame. No trained sampler
-        reads it yet; the uniform proposer uses only its length and ``action_dim``."""
+        """``qpos`` (B, H, 3): x, y (m), psi (rad); ``qvel`` (B, H, 3): v (m/s) and the actuator states D,
+        delta (rad: the rest of the state); the local map (:func:`car_local_maps`: DiTree's 20 x 20
+        cells of 0.2 m, heading frame) around the newest state; what the car's flow sampler reads
+        (:mod:`ditree_gym.sampler.car`)."""
         h = np.asarray(history, dtype=np.float64)
-        newest = h[:, -1]
-        sin, cos = nx.sin_cos(newest[:, 2])
-        local = self.maze.local_map(newest[:, :2], size=LOCAL_MAP_SIZE,
-                                    resolution=LOCAL_MAP_RESOLUTION / ANT_UNITS_PER_CAR_METRE, heading=(cos, sin))
         return ProposalQuery(qpos=np.ascontiguousarray(h[..., 0:3]), qvel=np.ascontiguousarray(h[..., 3:6]),
-                             prev_action=prev_action, target_xy=target_xy, local_map=local, action_dim=2)
+                             prev_action=prev_action, target_xy=target_xy,
+                             local_map=car_local_maps(self.maze, h[:, -1]), action_dim=2)
 
     # ----- tracking ----------------------------------------------------------------------------
     def tracker(self, wall_margins: tuple | None = None) -> "CarTracker":
@@ -398,29 +411,42 @@ class CarTracker(PurePursuitTracker):
         self.steer_gain, self.speed_gain, self.throttle_servo = float(steer_gain), float(speed_gain), float(throttle_servo)
 
     def control(self, state: np.ndarray, carrot: np.ndarray, robot: CarRobot, rng: np.random.Generator) -> np.ndarray:
-        spec = robot.spec
-        x, y, psi, v, d, delta = (float(c) for c in state)
-        sin, cos = nx.sin_cos(np.array([psi + spec.C1 * delta]))
-        dx, dy = float(carrot[0]) - x, float(carrot[1]) - y
-        ahead = cos[0] * dx + sin[0] * dy  # the carrot in the frame of the direction of travel
-        left = cos[0] * dy - sin[0] * dx
-        dist2 = ahead * ahead + left * left
-        if dist2 < 1e-12:
-            kappa = 0.0
-        elif ahead <= 0.0:  # behind: turn toward it at full lock
-            kappa = (1.0 if left >= 0.0 else -1.0) * spec.C2 * spec.delta_max
-        else:
-            kappa = 2.0 * left / dist2  # 2 sin(alpha) / L
-        want_delta = min(max(kappa / spec.C2, spec.delta_min), spec.delta_max)
-        u2 = min(max(self.steer_gain * (want_delta - delta), spec.u2_min), spec.u2_max)
-        k = abs(spec.C2 * want_delta)
-        v_target = self.cruise_speed if k < 1e-9 else min(self.cruise_speed, math.sqrt(self.lateral_accel / k))
-        v_target = max(v_target, self.min_speed)
-        hold = (spec.Cr2 * v_target * v_target + spec.Cr0 * float(nx.tanh(np.array([5.0 * v_target]))[0])) \
-            / (spec.Cm1 - spec.Cm2 * v_target)
-        want_d = min(max(hold + self.speed_gain * (v_target - v), spec.d_min), spec.d_max)
-        u1 = min(max(self.throttle_servo * (want_d - d), spec.u1_min), spec.u1_max)
-        return np.array([u1, u2], dtype=np.float64)
+        return pursuit_controls(np.asarray(state, dtype=np.float64)[None], np.asarray(carrot, dtype=np.float64)[None],
+                                robot.spec, cruise_speed=self.cruise_speed, min_speed=self.min_speed,
+                                lateral_accel=self.lateral_accel, steer_gain=self.steer_gain,
+                                speed_gain=self.speed_gain, throttle_servo=self.throttle_servo)[0]
+
+
+def pursuit_controls(states: np.ndarray, carrots: np.ndarray, spec: CarSpec, *, cruise_speed=CAR_CRUISE_SPEED,
+                     min_speed: float = CAR_MIN_SPEED, lateral_accel: float = CAR_LATERAL_ACCEL,
+                     steer_gain: float = CAR_STEER_GAIN, speed_gain: float = CAR_SPEED_GAIN,
+                     throttle_servo: float = CAR_THROTTLE_SERVO) -> np.ndarray:
+    """The pure-pursuit law of :class:`CarTracker` for a batch: controls (B, 2) that drive states
+    (B, 6) toward carrots (B, 2), m, world. ``cruise_speed`` (m/s): a scalar or (B,). Elementwise
+    IEEE operations (:mod:`ditree_gym.numerics` for sin, cos and tanh), so a row's controls are the
+    same bits in any batch and on any machine: the tracker (B = 1) and the car sampler's warm start
+    (:mod:`ditree_gym.sampler.car`) share it."""
+    s = np.asarray(states, dtype=np.float64)
+    c = np.asarray(carrots, dtype=np.float64)
+    psi, v, d, delta = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
+    sin, cos = nx.sin_cos(psi + spec.C1 * delta)  # the direction of travel
+    dx, dy = c[:, 0] - s[:, 0], c[:, 1] - s[:, 1]
+    ahead = cos * dx + sin * dy  # the carrot in the frame of the direction of travel
+    left = cos * dy - sin * dx
+    dist2 = ahead * ahead + left * left
+    full = np.where(left >= 0.0, 1.0, -1.0) * (spec.C2 * spec.delta_max)  # behind: full lock toward its side
+    kappa = np.where(dist2 < 1e-12, 0.0,
+                     np.where(ahead <= 0.0, full, 2.0 * left / np.where(dist2 < 1e-12, 1.0, dist2)))  # 2 sin(alpha) / L
+    want_delta = np.minimum(np.maximum(kappa / spec.C2, spec.delta_min), spec.delta_max)
+    u2 = np.minimum(np.maximum(steer_gain * (want_delta - delta), spec.u2_min), spec.u2_max)
+    k = np.abs(spec.C2 * want_delta)
+    cruise = np.broadcast_to(np.asarray(cruise_speed, dtype=np.float64), k.shape)
+    v_target = np.where(k < 1e-9, cruise, np.minimum(cruise, np.sqrt(lateral_accel / np.where(k < 1e-9, 1.0, k))))
+    v_target = np.maximum(v_target, min_speed)
+    hold = (spec.Cr2 * v_target * v_target + spec.Cr0 * nx.tanh(5.0 * v_target)) / (spec.Cm1 - spec.Cm2 * v_target)
+    want_d = np.minimum(np.maximum(hold + speed_gain * (v_target - v), spec.d_min), spec.d_max)
+    u1 = np.minimum(np.maximum(throttle_servo * (want_d - d), spec.u1_min), spec.u1_max)
+    return np.stack([u1, u2], axis=1)
 
 
 register_robot(CarSpec.name, CarSpec)

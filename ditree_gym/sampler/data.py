@@ -63,6 +63,16 @@ class Demonstrations:
         return {"cond": cond, "maps": self.maps[idx].astype(np.float32), "actions": chunk.astype(np.float32)}
 
 
+def valid_chunk_starts(invalid: np.ndarray, steps: int, chunk: int) -> np.ndarray:
+    """States of an episode of ``steps`` actions where ``chunk`` consecutive valid steps begin: ``invalid``
+    (steps + 1,) marks the step *into* each state (Minari's per-state infos), so step t is bad when
+    ``invalid[t + 1]`` is. Returns the indices (ascending)."""
+    bad = np.concatenate([np.asarray(invalid[1:steps + 1]).astype(np.int64), [0]])
+    states = steps + 1
+    bad_in_chunk = np.convolve(bad, np.ones(chunk, dtype=np.int64))[chunk - 1:chunk - 1 + states]  # bad[t:t+chunk].sum()
+    return np.flatnonzero((np.arange(states) + chunk <= steps) & (bad_in_chunk == 0))
+
+
 def load_demonstrations(dataset_id: str, max_episodes: int | None = None, progress: bool = True) -> Demonstrations:
     """Read the Minari dataset ``dataset_id`` (recorded by ``ditree_gym.datasets.record``) and cut
     every state's local map from the maze it was recorded in."""
@@ -98,10 +108,7 @@ def load_demonstrations(dataset_id: str, max_episodes: int | None = None, progre
         maze_id = int(info["maze_id"][0])
         actions = np.zeros((states, 8))
         actions[:steps] = ep.actions
-        # invalid[j] marks the step into state j, so step t is bad when invalid[t + 1] is.
-        bad = np.concatenate([info["invalid"][1:steps + 1].astype(np.int64), [0]])
-        bad_in_chunk = np.convolve(bad, np.ones(CHUNK, dtype=np.int64))[CHUNK - 1:CHUNK - 1 + states]  # bad[t:t+CHUNK].sum()
-        start_ok = np.flatnonzero((np.arange(states) + CHUNK <= steps) & (bad_in_chunk == 0))
+        start_ok = valid_chunk_starts(info["invalid"], steps, CHUNK)
         columns["qpos"].append(qpos)
         columns["qvel"].append(qvel)
         columns["actions"].append(actions)

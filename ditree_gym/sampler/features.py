@@ -26,7 +26,7 @@ import numpy as np
 from ditree_gym import numerics as nx
 from ditree_gym.envs.maze import MazeMap
 from ditree_gym.envs.validity import torso_yaw
-from ditree_gym.sampler.params import TARGET_SCALE
+from ditree_gym.sampler.params import ACTION_HORIZON, CHUNK, EULER_STEPS, HISTORY, TARGET_SCALE
 
 STATE_FEATURES = 29
 ACTION_DIM = 8
@@ -110,3 +110,32 @@ def local_maps(maze: MazeMap, qpos: np.ndarray) -> np.ndarray:
     """Heading-frame occupancy grids of states ``qpos`` (N, 15) in ``maze`` -> (N, 20, 20) float32."""
     qpos = np.asarray(qpos, dtype=np.float64).reshape(-1, 15)
     return maze.local_map(qpos[:, :2], torso_yaw(qpos[:, 3:7]))
+
+
+class AntConditioning:
+    """The Ant's side of :class:`~ditree_gym.sampler.sampler.FlowSampler` and
+    :class:`~ditree_gym.sampler.proposer.FlowProposer` (the car's is
+    :class:`~ditree_gym.sampler.car.CarConditioning`): its features (:func:`condition_features`), warm
+    start (the artifact's fitted :class:`~ditree_gym.sampler.steering.LinearSteering`) and output
+    bounds (torques in [-1, 1]). A checkpoint without a ``robot`` entry is the Ant's."""
+
+    robot = "ant"
+    history = HISTORY
+    action_dim = ACTION_DIM
+    chunk = CHUNK
+    action_horizon = ACTION_HORIZON
+    euler_steps = EULER_STEPS
+    cond_dim = condition_size(HISTORY)
+    action_low = -1.0
+    action_high = 1.0
+
+    def features(self, query, portable: bool = False) -> np.ndarray:
+        return condition_features(query.qpos, query.qvel, query.prev_action, query.target_xy, portable=portable)
+
+    def warm_start(self, sampler, query, rng, horizon: int, portable: bool = False) -> np.ndarray:
+        return sampler.steering.warm_start(query.qpos[:, -1], query.qvel[:, -1], query.target_xy, rng,
+                                           horizon=horizon, portable=portable)
+
+    def has_warm_start(self, sampler) -> bool:
+        return sampler.steering is not None
+

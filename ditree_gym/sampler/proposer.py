@@ -7,15 +7,13 @@ import functools
 import numpy as np
 
 from ditree_gym import numerics as nx
-from ditree_gym.sampler.features import condition_features
-from ditree_gym.sampler.params import ACTION_HORIZON, EULER_STEPS
 from ditree_gym.sampler.sampler import FlowSampler, check_refinement
 
 
-@functools.lru_cache(maxsize=1)
-def shipped_sampler() -> FlowSampler:
-    """The sampler shipped in the package, loaded once per process."""
-    return FlowSampler.load()
+@functools.lru_cache(maxsize=4)
+def shipped_sampler(folder: str | None = None) -> FlowSampler:
+    """The sampler shipped in ``folder`` (default: the Ant's, ``assets/sampler``), loaded once per process."""
+    return FlowSampler.load(folder)
 
 
 class FlowProposer:
@@ -24,16 +22,17 @@ class FlowProposer:
     ``rs``: refinement strength lambda in [0, 1]. At ``rs = 1`` every chunk is generated from noise
     (plain DiTree); below 1 each query first builds the warm start from the current state toward
     the target (``steering.py``) and the flow edits it (``sampler.py``); ``rs = 0`` executes the
-    warm start itself. ``sampler``: a :class:`FlowSampler` (default: the shipped one); ``steps``:
-    Euler steps of a full generation; ``numerics``: ``"portable"``, ``"portable-f32"`` or ``"torch"``
+    warm start itself. ``sampler``: a :class:`FlowSampler` (default: the Ant's shipped one; the
+    car's is ``shipped_sampler(<assets>/car_sampler)``); ``steps``: Euler steps of a full generation
+    (None: the sampler's own, 2 for the Ant, 1 for the car); the action horizon is the sampler's
+    (2 for the Ant, 8 for the car); ``numerics``: ``"portable"``, ``"portable-f32"`` or ``"torch"``
     (default: the sampler's own, see :data:`~ditree_gym.sampler.sampler.NUMERICS`). Below 1 a sampler without a warm start raises ValueError, one
     whose ``steering.npz`` is damaged :class:`~ditree_gym.sampler.sampler.SamplerLoadError`.
     """
 
     name = "flow"
-    action_horizon = ACTION_HORIZON
 
-    def __init__(self, rs: float = 1.0, sampler: FlowSampler | None = None, steps: int = EULER_STEPS,
+    def __init__(self, rs: float = 1.0, sampler: FlowSampler | None = None, steps: int | None = None,
                  numerics: str | None = None):
         self.rs = check_refinement(rs)
         sampler = sampler if sampler is not None else shipped_sampler()
@@ -43,9 +42,11 @@ class FlowProposer:
         self.portable = self.numerics != "torch"
         # Only RS < 1 reads steering.npz (lazily, here, so a damaged one raises SamplerLoadError
         # naming it before any planning); RS = 1 never touches it.
-        if self.rs < 1.0 and self.sampler.steering is None:
+        self.conditioning = self.sampler.conditioning
+        if self.rs < 1.0 and not self.conditioning.has_warm_start(self.sampler):
             raise ValueError(f"RS = {self.rs} needs the warm start's steering.npz, which this sampler artifact lacks")
-        self.steps = int(steps)
+        self.steps = int(self.sampler.euler_steps if steps is None else steps)
+        self.action_horizon = self.sampler.action_horizon
         self.history = self.sampler.history
         if self.numerics == "portable":
             # The compiled kernel's code loads now (about 0.7 CPU-s, once per process), as the checkpoint
@@ -54,12 +55,12 @@ class FlowProposer:
         self.chunk = self.sampler.chunk
 
     def propose(self, query, rng: np.random.Generator) -> np.ndarray:
-        """(B, chunk, 8) torques for a :class:`~ditree_gym.sampler.query.ProposalQuery`."""
-        cond = condition_features(query.qpos, query.qvel, query.prev_action, query.target_xy, portable=self.portable)
+        """(B, chunk, A) actions (the Ant's torques, the car's control rates) for a
+        :class:`~ditree_gym.sampler.query.ProposalQuery`."""
+        cond = self.conditioning.features(query, portable=self.portable)
         warm = None
         if self.rs < 1.0:
-            warm = self.sampler.steering.warm_start(query.qpos[:, -1], query.qvel[:, -1], query.target_xy, rng,
-                                                    horizon=self.chunk, portable=self.portable)
+            warm = self.conditioning.warm_start(self.sampler, query, rng, self.chunk, portable=self.portable)
         return self.sampler.sample(cond, query.local_map, rng, warm_start=warm, rs=self.rs, steps=self.steps)
 
     def __repr__(self) -> str:

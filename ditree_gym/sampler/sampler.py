@@ -23,9 +23,8 @@ import torch
 
 from ditree_gym import numerics as nx
 from ditree_gym._io import atomic_path, write_json
-from ditree_gym.sampler.features import condition_size
+from ditree_gym.sampler.features import AntConditioning
 from ditree_gym.sampler.model import FlowNet, Normalizer
-from ditree_gym.sampler.params import ACTION_HORIZON, EULER_STEPS, HISTORY
 
 FORMAT = "ditree-gym-flow-v1"
 
@@ -61,20 +60,39 @@ def numerics_identity(numerics: str) -> dict:
 ASSET_DIR = Path(__file__).resolve().parent.parent / "assets" / "sampler"
 
 
+def conditioning_for(robot: str):
+    """The conditioning of a sampler trained for ``robot`` (its ``flow.json``'s ``robot``, ``"ant"``
+    when absent), or a ValueError naming the robots that have one."""
+    if robot == "ant":
+        return AntConditioning()
+    if robot == "car":
+        from ditree_gym.sampler.car import CarConditioning  # the car's loads when a car sampler does
+
+        return CarConditioning()
+    raise ValueError(f"no flow-sampler conditioning for robot {robot!r}; known: ant, car")
+
+
+
 class SamplerLoadError(RuntimeError):
     """A sampler artifact that is missing, corrupted or does not match this code."""
 
 
-def export(folder, net: FlowNet, norm: Normalizer, training: dict) -> Path:
-    """Write ``net`` and ``norm`` as a sampler artifact into ``folder`` (atomically, file by file)."""
+def export(folder, net: FlowNet, norm: Normalizer, training: dict, robot: str = "ant") -> Path:
+    """Write ``net`` and ``norm`` as a sampler artifact into ``folder`` (atomically, file by file);
+    ``robot``: whose (recorded in ``flow.json`` for any robot but the Ant, whose artifacts never had it)."""
+    cond = conditioning_for(robot)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     tensors = {f"net.{k}": v.detach().clone().contiguous() for k, v in net.state_dict().items()}
     tensors.update({f"normalizer.{k}": v.detach().clone() for k, v in norm.state_dict().items()})
     with atomic_path(folder / "flow.pt") as tmp:
         torch.save({"format": FORMAT, "config": dict(net.config), "tensors": tensors}, tmp)
-    meta = {"format": FORMAT, "architecture": dict(net.config), "history": HISTORY,
+    meta = {"format": FORMAT, "architecture": dict(net.config), "history": cond.history,
             "parameters": int(sum(p.numel() for p in net.parameters())), "training": training}
+    if robot != "ant":
+        meta.update(robot=robot, action_horizon=cond.action_horizon, euler_steps=cond.euler_steps,
+                    action_low=np.broadcast_to(cond.action_low, cond.action_dim).tolist(),
+                    action_high=np.broadcast_to(cond.action_high, cond.action_dim).tolist())
     write_json(folder / "flow.json", meta)
     return folder
 
@@ -99,10 +117,15 @@ def _read_meta(path: Path) -> dict:
                                "re-export the artifact or restore the file") from None
     if not isinstance(meta, dict):
         raise SamplerLoadError(f"{path} is damaged: expected a JSON object, found {type(meta).__name__}")
-    # The checkpoint's conditioning size is checked against HISTORY; a record saying otherwise
-    # would make the planner feed the network histories of another length.
-    if meta.get("history", HISTORY) != HISTORY:
-        raise SamplerLoadError(f"{path}: history {meta.get('history')!r}, this code conditions on {HISTORY} states")
+    # The checkpoint's conditioning size is checked against the robot's history; a record saying
+    # otherwise would make the planner feed the network histories of another length.
+    try:
+        cond = conditioning_for(meta.get("robot", "ant"))
+    except ValueError as err:
+        raise SamplerLoadError(f"{path}: {err}") from None
+    if meta.get("history", cond.history) != cond.history:
+        raise SamplerLoadError(f"{path}: history {meta.get('history')!r}, this code conditions the {cond.robot}'s "
+                               f"sampler on {cond.history} states")
     return meta
 
 
@@ -129,11 +152,12 @@ class FlowSampler:
     """Batched sampler of action chunks. Load the shipped one with :meth:`load`.
 
     ``history`` states, ``chunk`` actions per sample; :meth:`sample` takes conditioning features
-    and local maps from ``features.py`` and returns (B, chunk, 8) torques in [-1, 1]. ``numerics``
+    and local maps (``conditioning.features``) and returns (B, chunk, A) actions in the robot's
+    bounds (the Ant's: 8 torques in [-1, 1]). ``conditioning``: the robot's side
+    (:func:`~ditree_gym.sampler.features.conditioning_for` of ``flow.json``'s ``robot``, the Ant when
+    absent): its features, warm start, bounds, action horizon and Euler steps. ``numerics``
     (:data:`NUMERICS`) says how the network is evaluated; :meth:`with_numerics` gives the other.
     """
-
-    action_horizon = ACTION_HORIZON
 
     def __init__(self, net: FlowNet, normalizer: Normalizer, meta: dict, steering=None, steering_file=None,
                  numerics: str = DEFAULT_NUMERICS):
@@ -147,8 +171,16 @@ class FlowSampler:
         # Read on first use (see `steering`): only RS < 1 needs the warm start, so a damaged
         # steering.npz must not stop the agents that never use it.
         self._steering_file = None if steering is not None or steering_file is None else Path(steering_file)
-        self.history = int(meta.get("history", HISTORY))
+        self.conditioning = conditioning_for(meta.get("robot", "ant"))
+        self.robot = self.conditioning.robot
+        self.history = int(meta.get("history", self.conditioning.history))
         self.chunk = int(net.config["chunk"])
+        self.action_horizon = int(meta.get("action_horizon", self.conditioning.action_horizon))
+        self.euler_steps = int(meta.get("euler_steps", self.conditioning.euler_steps))
+        self.action_low = np.broadcast_to(np.asarray(meta.get("action_low", self.conditioning.action_low), dtype=np.float64),
+                                          (int(net.config["action_dim"]),))
+        self.action_high = np.broadcast_to(np.asarray(meta.get("action_high", self.conditioning.action_high),
+                                                      dtype=np.float64), (int(net.config["action_dim"]),))
 
     @property
     def steering(self):
@@ -194,9 +226,11 @@ class FlowSampler:
         config, tensors = blob.get("config"), blob.get("tensors")
         if not isinstance(config, dict) or not isinstance(tensors, dict):
             raise SamplerLoadError(f"{weights} lacks its config or tensors")
-        if config.get("cond_dim") != condition_size(HISTORY):
+        meta = _read_meta(folder / "flow.json")
+        want = conditioning_for(meta.get("robot", "ant")).cond_dim
+        if config.get("cond_dim") != want:
             raise SamplerLoadError(f"{weights} expects {config.get('cond_dim')} conditioning features, this code makes "
-                                   f"{condition_size(HISTORY)}: the checkpoint belongs to another version of the features")
+                                   f"{want}: the checkpoint belongs to another version of the features")
         try:
             net = FlowNet(**config)
             net.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("net.")})
@@ -204,7 +238,6 @@ class FlowSampler:
             norm.load_state_dict({k[11:]: v for k, v in tensors.items() if k.startswith("normalizer.")})
         except (TypeError, RuntimeError, KeyError) as err:
             raise SamplerLoadError(f"{weights} does not match the network it declares: {err}") from None
-        meta = _read_meta(folder / "flow.json")
         steering_file = folder / "steering.npz"
         return cls(net, norm, meta, steering_file=steering_file if steering_file.is_file() else None,
                    numerics=check_numerics(numerics))
@@ -235,16 +268,17 @@ class FlowSampler:
         return self._portable
 
     # ----- sampling ----------------------------------------------------------------------------
-    def sample(self, cond, maps, generator, warm_start=None, rs: float = 1.0, steps: int = EULER_STEPS) -> np.ndarray:
+    def sample(self, cond, maps, generator, warm_start=None, rs: float = 1.0, steps: int | None = None) -> np.ndarray:
         """Action chunks for a batch of queries.
 
         ``cond``: (B, C) from :func:`~ditree_gym.sampler.features.condition_features`; ``maps``:
         (B, 20, 20) local occupancy; ``generator``: numpy or torch generator for the noise;
         ``warm_start``: None or (B, chunk, 8) torques; ``rs``: refinement strength in [0, 1] (must
-        be 1 without a warm start); ``steps``: Euler steps for the full interval [0, 1].
-        Returns (B, chunk, 8) float64 torques clipped to [-1, 1].
+        be 1 without a warm start); ``steps``: Euler steps for the full interval [0, 1] (None: the
+        artifact's, :attr:`euler_steps`). Returns (B, chunk, A) float64 actions clipped to the bounds.
         """
         lam = check_refinement(rs)
+        steps = self.euler_steps if steps is None else steps
         if int(steps) != steps or steps < 1:
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
         # Checked as numpy arrays: the portable path (the planner's, once per round) never builds a tensor.
@@ -282,7 +316,10 @@ class FlowSampler:
         context = self.net.context(self.normalizer.cond(c), m)
         for t, dt in _euler_schedule(lam, steps):
             u = u + dt * self.net.velocity(u, torch.full((b,), t), context)
-        return self.normalizer.unactions(u).clamp(-1.0, 1.0).double().numpy()
+        u = self.normalizer.unactions(u)
+        if self.robot == "ant":  # the clamp every committed torch result was made with
+            return u.clamp(-1.0, 1.0).double().numpy()
+        return np.clip(u.double().numpy(), self.action_low, self.action_high)
 
     def _sample_portable(self, cond, maps, generator, warm, lam, steps, shape) -> np.ndarray:
         """:meth:`sample`'s loop in portable arithmetic: the same steps as the torch loop, in float64
@@ -298,7 +335,8 @@ class FlowSampler:
             u = u + dt * net.velocity(u, np.full(len(u), t), context)
         # Rounded to float32, as the torch loop's output is: a correctly rounded (portable) step, and
         # compact result files keep float32 actions when that is exact (half the bytes).
-        return np.clip(u * norm["action_std"] + norm["action_mean"], -1.0, 1.0).astype(np.float32).astype(np.float64)
+        low, high = (-1.0, 1.0) if self.robot == "ant" else (self.action_low, self.action_high)
+        return np.clip(u * norm["action_std"] + norm["action_mean"], low, high).astype(np.float32).astype(np.float64)
 
     def _normalizer_arrays(self) -> dict:
         if self._norm_arrays is None:

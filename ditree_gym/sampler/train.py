@@ -1,6 +1,11 @@
 """Train the flow-matching sampler on the demonstration dataset, checkpointing as it goes.
 
     python -m ditree_gym.sampler.train --out runs/sampler --steps 24000 --export ditree_gym/assets/sampler
+    python -m ditree_gym.sampler.train --robot car --out runs/car_sampler --export ditree_gym/assets/car_sampler
+
+``--robot`` says whose sampler: the Ant's (demonstrations of ``datasets/record.py``, features of
+``features.py``) or the car's (``datasets/car.py``, ``sampler/car.py``); the network, the loss and
+the loop are shared, and the artifact's ``flow.json`` records the robot.
 
 Conditional flow matching (Lipman et al. 2022) with the straight path: for a data chunk ``u1``
 and noise ``eps``, ``u_t = (1 - t) eps + t u1`` at a uniformly drawn ``t``; the network
@@ -27,9 +32,28 @@ import torch
 
 from ditree_gym._io import atomic_path
 from ditree_gym.datasets.record import DEFAULT_DATASET_ID
-from ditree_gym.sampler.features import condition_size
 from ditree_gym.sampler.model import FlowNet, Normalizer
-from ditree_gym.sampler.params import CHUNK, HISTORY
+from ditree_gym.sampler.sampler import conditioning_for
+
+#: Per robot: its dataset id and the network's defaults. The car's network is smaller (2 actions
+#: per step instead of 8, 8 conditioning numbers instead of 98) so that it trains within the hour on
+#: two cores and samples fast (the car plans many more, shorter proposals: action horizon 8).
+ROBOT_DEFAULTS = {
+    "ant": {"dataset_id": DEFAULT_DATASET_ID, "width": 384, "blocks": 4, "embed": 256, "map_features": 128, "steps": 24000},
+    "car": {"dataset_id": "ditree/carmaze-procedural-v0", "width": 256, "blocks": 3, "embed": 128, "map_features": 64,
+            "steps": 20000},
+}
+
+
+def load_examples(robot: str, dataset_id: str, max_episodes: int | None):
+    """The robot's demonstrations as training examples (an object with ``split()`` and ``batch(idx, rng)``)."""
+    if robot == "car":
+        from ditree_gym.sampler.car import load_car_demonstrations
+
+        return load_car_demonstrations(dataset_id, max_episodes=max_episodes)
+    from ditree_gym.sampler.data import load_demonstrations
+
+    return load_demonstrations(dataset_id, max_episodes=max_episodes)
 
 
 def flow_matching_loss(net: FlowNet, norm: Normalizer, batch: dict[str, torch.Tensor], generator: torch.Generator) -> torch.Tensor:
@@ -48,15 +72,16 @@ def _tensors(batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--dataset-id", default=DEFAULT_DATASET_ID)
+    parser.add_argument("--robot", default="ant", choices=sorted(ROBOT_DEFAULTS), help="whose sampler (default: ant)")
+    parser.add_argument("--dataset-id", default=None, help="Minari id (default: the robot's)")
     parser.add_argument("--out", default="runs/sampler")
-    parser.add_argument("--steps", type=int, default=24000)
+    parser.add_argument("--steps", type=int, default=None, help="training steps (default: the robot's)")
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--lr", type=float, default=5e-4)
     parser.add_argument("--warmup", type=int, default=500)
     parser.add_argument("--ema", type=float, default=0.999)
-    parser.add_argument("--width", type=int, default=384)
-    parser.add_argument("--blocks", type=int, default=4)
+    parser.add_argument("--width", type=int, default=None, help="residual MLP width (default: the robot's)")
+    parser.add_argument("--blocks", type=int, default=None, help="residual blocks (default: the robot's)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--minutes", type=float, default=60.0, help="stop (and export) after this much wall time")
@@ -64,12 +89,15 @@ def main(argv=None) -> int:
     parser.add_argument("--max-episodes", type=int, default=None, help="use only the first N episodes (smoke tests)")
     parser.add_argument("--export", default=None, help="write the shipped artifact (EMA weights + normaliser) here")
     args = parser.parse_args(argv)
+    defaults = ROBOT_DEFAULTS[args.robot]
+    for name in ("dataset_id", "steps", "width", "blocks"):
+        if getattr(args, name) is None:
+            setattr(args, name, defaults[name])
     for name in ("steps", "batch", "threads", "checkpoint_every"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be at least 1")
     if not 0 < args.ema < 1:
         parser.error("--ema must lie in (0, 1)")
-    from ditree_gym.sampler.data import load_demonstrations
     from ditree_gym.sampler.sampler import export
 
     torch.set_num_threads(args.threads)
@@ -79,14 +107,16 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    demos = load_demonstrations(args.dataset_id, max_episodes=args.max_episodes)
+    demos = load_examples(args.robot, args.dataset_id, args.max_episodes)
     train_idx, val_idx = demos.split()
     print(f"{len(train_idx):,} training chunks, {len(val_idx):,} validation chunks "
           f"(loaded in {time.perf_counter() - started:.0f} s)", flush=True)
 
-    cond_dim = condition_size(HISTORY)
-    net = FlowNet(cond_dim, chunk=CHUNK, width=args.width, blocks=args.blocks)
-    norm = Normalizer(cond_dim, 8)
+    cond = conditioning_for(args.robot)
+    cond_dim = cond.cond_dim
+    extra = {} if args.robot == "ant" else {"embed": defaults["embed"], "map_features": defaults["map_features"]}
+    net = FlowNet(cond_dim, chunk=cond.chunk, action_dim=cond.action_dim, width=args.width, blocks=args.blocks, **extra)
+    norm = Normalizer(cond_dim, cond.action_dim)
     stats_rng = np.random.default_rng([args.seed, 1])
     sample = _tensors(demos.batch(stats_rng.choice(train_idx, min(len(train_idx), 50_000), replace=False), stats_rng))
     norm.fit(sample["cond"], sample["actions"])
@@ -163,7 +193,7 @@ def main(argv=None) -> int:
               "train_chunks": int(len(train_idx)), "val_chunks": int(len(val_idx)), "wall_seconds": round(seconds, 1),
               "log": log, "command": "python -m ditree_gym.sampler.train " + " ".join(argv if argv is not None else sys.argv[1:])}
     if args.export:
-        export(args.export, ema, norm, record)
+        export(args.export, ema, norm, record, robot=args.robot)
         print(f"exported to {args.export}", flush=True)
     return 0
 

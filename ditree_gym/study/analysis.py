@@ -17,6 +17,11 @@ and plans nothing; which pools there are, and where, is :mod:`ditree_gym.study.c
   (successes, H-Graph / bound, bridges found / verified / rejected, hybridization time, the raw
   fused length before the never-worse fallback).
 
+A study folder holds one robot's runs (its ``study.json`` names it; none: the Ant, as the committed
+study's): each pool is read in the scenario as that robot planned it (the car's at 1 m cells), its
+geodesic bound at the robot's collision radius and its fusion with the robot at the maze's scale
+(the Ant's numbers exactly as before), and a folder read as another robot's is refused.
+
 Definitions that the paper leaves open are stated where they are computed (and in
 ``docs/reproduction.md``): straightness = executed length / straight-line start-to-goal-centre
 distance; h-signatures over 4-connected free-standing wall components, rays in +x from one
@@ -41,6 +46,7 @@ from ditree_gym.hybrid.result import gain_pct
 from ditree_gym.metrics import frechet_spread, h_signature, homotopy_classes, obstacle_anchors
 from ditree_gym.agents import RunSpec, make_agent
 from ditree_gym.planners.results import PlanResult, ResultLoadError
+from ditree_gym.robots.base import Robot, robot_spec
 from ditree_gym.store import Stem
 from ditree_gym.study.catalogue import MANIFEST, PLANNED_STUDIES, POOLS, STUDIES
 
@@ -49,12 +55,14 @@ PAPER_DIR = Path(__file__).resolve().parent / "paper"
 
 @dataclass
 class PoolData:
-    """One scenario's pool: every candidate's summary (loaded without states), in preset order."""
+    """One scenario's pool: every candidate's summary (loaded without states), in preset order.
+    ``scenario``: as the study's robot planned it; ``robot``: that live robot (its radii, its spec)."""
 
     scenario: Scenario
     labels: list[str]
     reference: str | None
     folder: Path
+    robot: Robot | None = None
     results: dict = field(default_factory=dict)  # label -> PlanResult (replayed) of the verified files present
     sha256: dict = field(default_factory=dict)  # label -> SHA-256 of that result's npz, as read and verified
 
@@ -96,9 +104,37 @@ class StudyFolderError(ValueError):
 
 
 
-def read_manifest(root, study: str) -> dict:
+def check_robot(manifest: dict, path, robot) -> None:
+    """A :class:`StudyFolderError` when the study ``manifest`` (read from ``path``) was planned for another
+    robot than ``robot`` (a name or spec; None: any): its ``robot`` entry, none for the Ant."""
+    if robot is None:
+        return
+    asked = robot_spec(robot)
+    try:
+        planned = robot_spec(manifest.get("robot"))
+    except (KeyError, TypeError, ValueError) as err:
+        raise StudyFolderError(f"{path}: planned for a robot unknown here ({err})") from None
+    if planned != asked:
+        raise StudyFolderError(f"{path} is a study planned for the {planned.name}, read here as the {asked.name}'s: "
+                               f"a study folder holds one robot's runs (give --robot {planned.name}, or the "
+                               f"{asked.name}'s own study folder)")
+
+
+def study_robot(manifests: dict):
+    """The :class:`~ditree_gym.robots.base.RobotSpec` the ``manifests`` (study name -> its ``study.json``,
+    read from one study root) were planned for; a :class:`StudyFolderError` when they name different robots."""
+    specs = {study: robot_spec(m.get("robot")) for study, m in manifests.items()}
+    if len(set(specs.values())) > 1:
+        raise StudyFolderError("the studies of one folder were planned for different robots ("
+                               + ", ".join(f"{st}: the {spec.name}" for st, spec in specs.items())
+                               + "): their tables cannot be read together")
+    return next(iter(specs.values()), robot_spec())
+
+
+def read_manifest(root, study: str, robot=None) -> dict:
     """The ``study.json`` of ``<root>/<study>`` (what :mod:`~ditree_gym.study.planning` planned: candidates,
-    budget, proposer identity, edges), checked; a :class:`StudyFolderError` naming it otherwise."""
+    budget, proposer identity, edges, robot), checked, and with ``robot`` (a name or spec) checked to be
+    the robot it was planned for (:func:`check_robot`); a :class:`StudyFolderError` naming it otherwise."""
     folder = Path(root) / study
     path = folder / MANIFEST
     if not path.is_file():
@@ -118,6 +154,7 @@ def read_manifest(root, study: str) -> dict:
     if not ok:
         raise StudyFolderError(f"{path}: damaged study manifest, or not the {study!r} study's (study "
                                f"{m.get('study')!r}); restore it from the study's copy")
+    check_robot(m, path, robot)
     return m
 
 
@@ -160,7 +197,9 @@ def load_study_pool(root, pool: str, scenario: Scenario, *, replay: bool = False
     study = POOLS[pool].study
     labels, reference = pool_labels(POOLS[pool].preset)
     manifest = read_manifest(root, study)
-    data = PoolData(scenario, labels, reference, Path(root) / study / scenario.name)
+    robot = robot_spec(manifest.get("robot")).build(scenario)  # the study's robot: its problem of the scenario
+    scenario = robot.scenario
+    data = PoolData(scenario, labels, reference, Path(root) / study / scenario.name, robot)
     for label in labels:
         stem = Stem(data.folder / label)
         npz, js = stem.npz, stem.json
@@ -203,8 +242,10 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
     data = data or load_study_pool(root, pool, scenario)
     if not data.complete or not data.successes:
         return None
+    scenario = data.scenario  # as the study's robot planned it
     stem = fused_path(root if into is None else into, pool, scenario)
-    inputs, config = data.inputs(), HybridConfig()
+    # The defaults at the maze's scale: HybridConfig() itself at the Ant's (the same made_with, so saved results are reused).
+    inputs, config = data.inputs(), HybridConfig.for_scale(scenario.maze.scale)
     key = made_with(config)
     # Made from these candidates by the same code, config and MuJoCo: reused (verified; its candidates'
     # labels and lengths must be the replayed pool's, so a saved result of more candidates is not).
@@ -228,7 +269,7 @@ def fuse(root, pool: str, scenario: Scenario, *, data: PoolData | None = None, f
     # The candidates with their states, rebuilt by replay (and so verified) from the compact files.
     ref = data.results.get(data.reference)
     baseline = ref.length if ref is not None and ref.success else None
-    result = hybridize(data.successes, scenario, config, baseline_length=baseline)
+    result = hybridize(data.successes, scenario, config, baseline_length=baseline, robot=data.robot.spec)
     result.save(stem, compact=True, extra={"inputs": inputs, "pool": pool, "made_with": key})
     if previous is not None and not store.mismatch(identity, previous) and previous.get("length") != result.length:
         # The same candidates, code, config and MuJoCo gave another result before: an edited sidecar,
@@ -251,9 +292,10 @@ def pool_row(root, pool: str, scenario: Scenario, *, fuse_now: bool = True, figu
     here is saved under ``fused_into`` (default ``root``, :func:`fuse`)."""
     min_successes = POOLS[pool].min_successes
     data = load_study_pool(root, pool, scenario)
+    scenario, robot = data.scenario, data.robot  # as the study's robot planned it
     ok = data.successes
     lengths = np.array([c.length for c in ok], dtype=float)
-    bound = scenario.geodesic_lower_bound()
+    bound = scenario.geodesic_lower_bound(robot.collision_radius)  # the Ant's: the default, to the bit
     ref = data.results.get(data.reference)
     row = {"env_name": scenario.name, "complete": data.complete, "candidates": len(data.labels),
            "planned": len(data.results), "successes": len(ok), "pool_formed": data.complete and len(ok) >= min_successes,
@@ -277,7 +319,8 @@ def pool_row(root, pool: str, scenario: Scenario, *, fuse_now: bool = True, figu
             if figure_dir is not None:
                 from ditree_gym.study.figures import pool_figure
 
-                pool_figure(scenario, res, ok, f"H-Graph ({pool})", Path(figure_dir) / f"{pool}-{scenario.name}.png")
+                pool_figure(scenario, res, ok, f"H-Graph ({pool})", Path(figure_dir) / f"{pool}-{scenario.name}.png",
+                            success_radius=robot.success_radius)
     row["reference"] = data.reference
     row["reference_success"] = None if ref is None else bool(ref.success)
     return row
@@ -335,7 +378,7 @@ def straightness_rows(root, scenarios: list[Scenario]) -> list[dict]:
     rows = []
     for sc in scenarios:
         data = load_study_pool(root, "rs", sc)
-        by_rs = {c.params["rs"]: c.length / sc.straight_line_distance for c in data.successes}
+        by_rs = {c.params["rs"]: c.length / data.scenario.straight_line_distance for c in data.successes}
         row = {"env_name": sc.name, "complete": data.complete}
         for label in data.labels:
             rs = float(label.rsplit("-rs", 1)[1])
@@ -351,6 +394,7 @@ def straightness_rows(root, scenarios: list[Scenario]) -> list[dict]:
 def homotopy_row(root, pool: str, scenario: Scenario, gain: float | None) -> dict | None:
     """Classes and within-class Fréchet spread of one pool (None without 2 successes)."""
     data = load_study_pool(root, pool, scenario, replay=True)
+    scenario = data.scenario  # as the study's robot planned it
     ok = data.successes
     if not data.complete or len(ok) < 2:
         return None
@@ -529,9 +573,12 @@ def study_timing(root, study: str, scenarios: list[Scenario]) -> dict:
     return {"planned": n, "of": len(labels) * len(scenarios), "sum_wall_s": _r(wall, 1), "sum_cpu_s": _r(cpu, 1)}
 
 
-def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES), fused=None) -> dict:
+def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES), fused=None, robot=None) -> dict:
     """Every table and figure of ``studies`` (names in :data:`~ditree_gym.study.catalogue.STUDIES`) from the
     files under ``root`` into ``out`` (default ``root/tables``).
+
+    ``robot`` (a name or spec; None: whichever the folder's): the robot the studies read must have been
+    planned for (:func:`check_robot`); the studies read must name one robot (:func:`study_robot`).
 
     A pool whose fused result is missing or stale is fused again and saved under ``fused`` as
     ``<study>/<Scenario>/hgraph*.{npz,json}``: by default beside its candidates in ``root`` when ``out``
@@ -549,8 +596,8 @@ def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES), fused=N
     if fused is None:
         fused = root if out is None else Path(out) / "fused"
     planned = [st for st in PLANNED_STUDIES if any(st in STUDIES[t].reads for t in studies)]
+    study_robot({st: read_manifest(root, st, robot) for st in planned})  # one robot's studies only
     for st in planned:
-        read_manifest(root, st)
         check_out_folder(Path(fused) / st, f"{st} fused results folder")
     out = check_out_folder(Path(out) if out is not None else Path(root) / "tables", "tables folder")
     # Which fused results this call writes: those whose sidecar is new or rewritten when it is done.

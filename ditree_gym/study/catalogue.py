@@ -14,6 +14,10 @@ from dataclasses import dataclass
 
 #: The study root ``ditree-gym study`` plans into and reads (``--out``), as committed in ``results/``.
 DEFAULT_ROOT = "results/study"
+#: Each robot's default study root (``ditree-gym study --robot``), both committed: the Ant's is the
+#: paper's study, the car's its Table I at 60 CPU-s per candidate. A study folder holds one robot's
+#: runs (its manifests name it), so the two never mix.
+STUDY_ROOTS: dict[str, str] = {"ant": DEFAULT_ROOT, "car": "results/study-car"}
 #: What a planned study's folder is (``<root>/<study>/study.json``: its candidates, budget, sampler).
 MANIFEST = "study.json"
 
@@ -83,6 +87,8 @@ VERIFY = "verify"
 VERIFY_SAMPLE, VERIFY_POOLS = 4, 1
 #: Where ``study verify`` writes its replans, fused pools and report unless told (a rerun reuses them).
 VERIFY_OUT = "runs/verify"
+#: ... for each robot's study (the Ant's is ``VERIFY_OUT``).
+VERIFY_OUTS: dict[str, str] = {"ant": VERIFY_OUT, "car": "runs/verify-car"}
 
 #: The studies that plan, each from the agent preset that defines its candidates (planners/*.toml).
 PLANNED_STUDIES: dict[str, str] = {s.name: s.preset for s in STUDIES.values() if s.preset is not None}

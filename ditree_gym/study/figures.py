@@ -78,14 +78,15 @@ def spread_vs_gain(rows: list[dict], corr: dict, paper_r: float, path) -> Path:
     return Path(path)
 
 
-def pool_figure(scenario, result, candidates, title: str, path) -> Path:
-    """The paper's pool figure: candidates in colour, the fused path bold, start, goal and bridges used."""
+def pool_figure(scenario, result, candidates, title: str, path, *, success_radius: float | None = None) -> Path:
+    """The paper's pool figure: candidates in colour, the fused path bold, start, goal (``success_radius``:
+    its region's, None the Ant's) and bridges used."""
     import matplotlib.pyplot as plt
 
     from ditree_gym.hybrid.plots import plot_hybrid
     from ditree_gym.render import save_figure
 
-    fig = plot_hybrid(scenario, result, candidates, name=title)
+    fig = plot_hybrid(scenario, result, candidates, name=title, success_radius=success_radius)
     save_figure(fig, path, dpi=FIGURE_DPI, tight=True)
     plt.close(fig)
     return Path(path)

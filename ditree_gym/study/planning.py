@@ -16,6 +16,10 @@ backend (``local`` processes or ``ray``; see :mod:`ditree_gym.runner`) writes th
 study killed at any moment (Ctrl-C, SIGTERM, SIGKILL, a machine change) loses at most the
 candidates in flight. The learned sampler's checkpoint is the installed package's (its hash is part
 of every run's identity), so every node needs the same package installed.
+
+A study plans one robot (``robot=``, ``ditree-gym study --robot``: the Ant by default, whose
+manifest records none, as the committed study's; the car's records its identity): a folder of one
+robot is refused to a study of another, so one folder never mixes the two.
 """
 
 from __future__ import annotations
@@ -38,15 +42,16 @@ class StudyError(runner.RunnerError):
     """A study that cannot run as asked (bad settings, a folder of another study, an unreachable cluster)."""
 
 
-def study_agent(study: str) -> Agent:
+def study_agent(study: str, robot=None) -> Agent:
     """The agent whose preset defines ``study``'s candidates (a planned study of the catalogue,
-    :data:`~ditree_gym.study.catalogue.PLANNED_STUDIES`; its budget: the preset's)."""
+    :data:`~ditree_gym.study.catalogue.PLANNED_STUDIES`; its budget: the preset's), planning ``robot``
+    (a :class:`~ditree_gym.robots.base.RobotSpec`, a name or a manifest's ``robot``; None: the Ant)."""
     if study not in PLANNED_STUDIES:
         raise StudyError(f"unknown planned study {study!r}; known: {', '.join(PLANNED_STUDIES)}")
     try:
-        return make_agent(PLANNED_STUDIES[study], progress=False)
-    except ValueError as err:
-        raise StudyError(f"study {study!r}: {err}") from None
+        return make_agent(PLANNED_STUDIES[study], progress=False, robot=robot)
+    except (KeyError, TypeError, ValueError) as err:
+        raise StudyError(f"study {study!r}: {err.args[0] if err.args else err}") from None
 
 
 def resolve_scenarios(names: Iterable[str] | None) -> list[Scenario]:
@@ -66,24 +71,43 @@ def resolve_scenarios(names: Iterable[str] | None) -> list[Scenario]:
 
 
 def manifest(study: str, agent: Agent, budget: Budget) -> dict:
-    """What makes a study folder this study: the preset's candidates, budget, proposer identity, edges."""
-    probe = agent.run_params(next(iter(load_scenarios().values())), agent.candidates()[0], budget)
+    """What makes a study folder this study: the preset's candidates, budget, proposer identity, edges,
+    and the robot (its identity; the Ant's records none: the committed manifests are its own)."""
+    from ditree_gym.planners.proposer import ProposerUnavailable
+
+    from ditree_gym.robots.base import robot_spec
+
+    try:
+        probe = agent.run_params(next(iter(load_scenarios().values())), agent.candidates()[0], budget)
+    except ProposerUnavailable as err:  # another robot's learned sampler not installed: named as the study's
+        if agent.robot == robot_spec():
+            raise  # the Ant's, as it always was
+        raise StudyError(f"study {study!r} plans the {agent.robot.name} with its preset's proposer "
+                         f"{agent.proposer_name!r}, which cannot be built here: {err.args[0] if err.args else err}") from None
     return json_safe({"study": study, "agent": agent.name, "candidates": [c.label for c in agent.candidates()],
                       "budget": budget.as_dict(), "proposer": agent.proposer_name,
                       "proposer_identity": {k: v for k, v in probe["proposer_identity"].items() if k != "rs"},
-                      "edge_steps": agent.edge_steps, "batch": agent.batch, "env_revision": probe["env_revision"]})
+                      "edge_steps": agent.edge_steps, "batch": agent.batch,
+                      "env_revision": probe.get("env_revision"),  # the Ant's environment's (a car run records none)
+                      **({"robot": probe["robot"]} if "robot" in probe else {})})
 
 
 def open_study_folder(out, study: str, agent: Agent, budget: Budget) -> Path:
-    """``<out>/<study>`` checked and claimed: a folder of another study, budget or sampler is refused."""
+    """``<out>/<study>`` checked and claimed: a folder of another study, robot, budget or sampler is refused."""
+    from ditree_gym.study.analysis import check_robot
+
+    wanted = manifest(study, agent, budget)  # before the folder is made: a study that cannot plan leaves none
     folder = check_out_folder(check_out_folder(out) / study)
-    wanted = manifest(study, agent, budget)
     path = folder / MANIFEST
     if path.is_file():
         try:
             saved = store.sealed(read_json_object(path, "study manifest"), path, "study manifest")
         except ValueError as err:
             raise StudyError(f"{err}; restore it or remove it to adopt the folder") from None
+        try:
+            check_robot(saved, path, agent.robot)
+        except ValueError as err:
+            raise StudyError(str(err)) from None
         differ = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
         if differ:
             detail = "; ".join(f"{k}: folder has {a!r}, asked {b!r}" for k, (a, b) in differ.items())
@@ -114,8 +138,9 @@ def progress_line(job: Job, sidecar: dict) -> dict:
 
 def plan_study(study: str, out, *, scenarios: Iterable[str] | None = None, budget: float | None = None,
                iterations: int | None = None, clock: str = DEFAULT_CLOCK, workers: int = 1, backend: str = "local",
-               address: str | None = None, progress: bool | None = None, log=None) -> dict:
-    """Plan every missing candidate of ``study`` (``"factorial"`` or ``"rs"``) into ``<out>/<study>``.
+               address: str | None = None, progress: bool | None = None, log=None, robot=None) -> dict:
+    """Plan every missing candidate of ``study`` (``"factorial"`` or ``"rs"``) for ``robot`` (a name or
+    a :class:`~ditree_gym.robots.base.RobotSpec`; None: the Ant) into ``<out>/<study>``.
 
     ``budget`` (seconds) / ``iterations`` per candidate (default: the preset's, 120 s factorial,
     500 s RS, as the paper), the seconds counted on ``clock`` (``"cpu"``, default: the planning
@@ -132,7 +157,7 @@ def plan_study(study: str, out, *, scenarios: Iterable[str] | None = None, budge
     except runner.RunnerError as err:
         raise StudyError(str(err)) from None
     sc = resolve_scenarios(scenarios)
-    agent = study_agent(study)
+    agent = study_agent(study, robot)
     try:  # the one budget of its candidates, by the rule of `plan` (budget.resolve_budget)
         plan_budget = resolve_budget(budget, iterations, clock, preset=agent.budget, who=f"study {study!r}")
     except ValueError as err:

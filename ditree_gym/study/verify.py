@@ -72,15 +72,16 @@ class Candidate:
         return f"{self.study}/{self.scenario}/{self.label}"
 
 
-def saved_candidates(root, studies: Iterable[str], scenarios: Iterable[str]) -> list[Candidate]:
+def saved_candidates(root, studies: Iterable[str], scenarios: Iterable[str], robot=None) -> list[Candidate]:
     """The candidates of ``studies`` on ``scenarios`` saved under ``root``, in the manifests' order
-    (scenario-major); a :class:`VerifyError` naming a study without its folder."""
+    (scenario-major); a :class:`VerifyError` naming a study without its folder, or one planned for
+    another robot than ``robot`` (a name or spec; None: any)."""
     from ditree_gym.study.analysis import StudyFolderError, read_manifest
 
     out = []
     for study in studies:
         try:
-            labels = read_manifest(root, study)["candidates"]
+            labels = read_manifest(root, study, robot)["candidates"]
         except StudyFolderError as err:
             raise VerifyError(str(err)) from None
         out += [Candidate(study, sc, lab) for sc in scenarios for lab in labels
@@ -124,12 +125,13 @@ def budget_here(sidecar: dict, budget_seconds: float | None) -> str | None:
     return None
 
 
-def reproduction_job(root, cand: Candidate) -> runner.Job:
+def reproduction_job(root, cand: Candidate, robot=None) -> runner.Job:
     """The plan job that plans ``cand`` again to its recorded cut (key: its own ``study/scenario/label``).
 
-    The run is rebuilt from the study's preset, never from the saved file; its identity under the
-    study's budget must be the saved one (else this code plans another run, and a comparison would
-    say nothing): a :class:`VerifyError` naming what differs."""
+    The run is rebuilt from the study's preset and robot (``robot``: the study's, as its manifest
+    names it; None: the Ant), never from the saved file; its identity under the study's budget must
+    be the saved one (else this code plans another run, and a comparison would say nothing): a
+    :class:`VerifyError` naming what differs."""
     from ditree_gym.agents.registry import plan_job_of
     from ditree_gym.envs.scenarios import get_scenario
     from ditree_gym.study.planning import study_agent
@@ -139,7 +141,7 @@ def reproduction_job(root, cand: Candidate) -> runner.Job:
         saved = read_sidecar(stem)
     except ResultLoadError as err:
         raise VerifyError(str(err)) from None
-    agent = study_agent(cand.study)
+    agent = study_agent(cand.study, robot)
     spec = next((c for c in agent.candidates() if c.label == cand.label), None)
     if spec is None:
         raise VerifyError(f"{stem}: the preset of study {cand.study!r} has no candidate {cand.label!r}")
@@ -181,10 +183,13 @@ def compare_fused(mine, ref) -> list[str]:
 def verify_study(root, out=VERIFY_OUT, *, studies: Iterable[str] | None = None,
                  scenarios: Iterable[str] | None = None, sample: int | None = VERIFY_SAMPLE,
                  pools: int | None = VERIFY_POOLS,
-                 seed: int = 0, max_cpu: float | None = None, workers: int = 1, progress: bool | None = None) -> dict:
+                 seed: int = 0, max_cpu: float | None = None, workers: int = 1, progress: bool | None = None,
+                 robot=None) -> dict:
     """Plan a sample of ``root``'s candidates again from scratch and fuse a sample of its pools again; compare.
 
-    ``studies``: planned studies to draw from (default: every one the folder holds);
+    ``studies``: planned studies to draw from (default: every one the folder holds); ``robot`` (a
+    name or spec; None: the folder's own): the robot they must have been planned for, a
+    :class:`VerifyError` otherwise (the replans plan the robot the manifests name);
     ``scenarios``: names (default all 15); ``sample``: candidates drawn by ``seed`` (None: every one),
     among those that took at most ``max_cpu`` CPU seconds when planned (None: any); ``pools``: fused
     results drawn by ``seed`` (None: every one; 0: none); ``workers``: processes planning side by side.
@@ -195,7 +200,7 @@ def verify_study(root, out=VERIFY_OUT, *, studies: Iterable[str] | None = None,
     """
     from ditree_gym.agents.registry import reuse_plan
     from ditree_gym.envs.scenarios import get_scenario
-    from ditree_gym.study.analysis import fuse
+    from ditree_gym.study.analysis import StudyFolderError, fuse, read_manifest, study_robot
     from ditree_gym.study.planning import resolve_scenarios
 
     if not Path(root).is_dir():
@@ -219,11 +224,15 @@ def verify_study(root, out=VERIFY_OUT, *, studies: Iterable[str] | None = None,
     if out.resolve() == Path(root).resolve():
         raise VerifyError(f"--out {out} is the study folder verified: the replans would replace its candidates")
 
-    pool = saved_candidates(root, studies, names)
+    pool = saved_candidates(root, studies, names, robot)
+    try:  # the one robot of the studies verified (a manifest each, read and checked by saved_candidates)
+        spec = study_robot({st: read_manifest(root, st) for st in studies})
+    except StudyFolderError as err:
+        raise VerifyError(str(err)) from None
     if max_cpu is not None:
         pool = [c for c in pool if read_sidecar(Path(root) / c.key)["stats"]["cpu_time"] <= max_cpu]
     chosen = choose(pool, sample, seed)
-    jobs = [reproduction_job(root, c) for c in chosen]  # every one checked before the first is planned
+    jobs = [reproduction_job(root, c, spec) for c in chosen]  # every one checked before the first is planned
     fused_pools = choose(saved_pools(root, studies, names), pools, seed)
 
     rows = []
