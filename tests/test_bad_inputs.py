@@ -497,7 +497,9 @@ def no_digest_made(monkeypatch):
     (["--plans", "Shapes2", "--fusions", "--table", "{tmp}/damaged.json"], "damaged digest table"),
     (["--plans", "Nowhere", "--fusions"], "--plans: unknown scenario"),
     (["--plans", "--fusions", "Nowhere"], "--fusions: unknown scenario"),
-    (["--plans", "--fusions"], "nothing to check"),
+    (["--plans", "--car-plans", "--fusions"], "nothing to check"),
+    (["--plans", "--car-plans", "Nowhere", "--fusions"], "--car-plans: unknown scenario"),
+    (["--plans", "--car-plans", "Narrow", "Narrow", "--fusions"], "--car-plans names Narrow more than once"),
     (["--plans", "--fusions", "Shapes"], "holds no digest of fusion:Shapes"),
     (["--write", "--plans", "Shapes2", "--fusions"], "would replace"),
 ])

@@ -115,19 +115,19 @@ def test_a_sampler_of_an_unknown_robot_or_another_feature_size_is_refused(tmp_pa
         FlowSampler.load(folder)
 
 
-@pytest.mark.parametrize("agent", ["baseline", "guided"])
-def test_the_agents_plan_the_car_with_its_sampler_and_replay(agent):
+@pytest.mark.parametrize("agent, edges", [("baseline", 1000), ("guided", 300)])  # measured: solved at 1,000 and 300
+def test_the_agents_plan_the_car_with_its_sampler_and_replay(agent, edges):
     from ditree_gym.agents import make_agent
 
     a = make_agent(agent, robot="car", progress=False)
-    res = a.plan("Narrow", iterations=300)
+    res = a.plan("Narrow", iterations=edges)
     assert res.success and res.replay_identical
     robot = SPEC.build(get_scenario("Narrow"))
     rep = robot.replay(res.actions)
     assert rep.status == "goal" and np.array_equal(rep.snapshots, res.snapshots)
     assert res.params["robot"]["name"] == "car" and res.params["proposer_identity"]["numerics"].startswith("portable")
     # a seed and an edge budget fix the run
-    again = make_agent(agent, robot="car", progress=False).plan("Narrow", iterations=300)
+    again = make_agent(agent, robot="car", progress=False).plan("Narrow", iterations=edges)
     assert np.array_equal(again.actions, res.actions)
 
 

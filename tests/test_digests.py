@@ -26,8 +26,9 @@ def table():
     return digests.read_table()
 
 
-def test_the_table_covers_every_scenario_and_three_fusions(table):
+def test_the_table_covers_every_scenario_for_both_robots_and_three_fusions(table):
     assert {k for k in table if k.startswith("plan:")} == {f"plan:{s}" for s in digests.scenarios()}
+    assert {k for k in table if k.startswith("car-plan:")} == {f"car-plan:{s}" for s in digests.scenarios()}
     assert {k for k in table if k.startswith("fusion:")} == {f"fusion:{s}" for s in digests.FUSIONS}
     # every plan grew a tree; every fusion reached the goal with a trajectory of its own
     assert all(e.steps > 0 for k, e in table.items() if k.startswith("fusion:"))
@@ -48,10 +49,11 @@ def test_other_kernel_paths_give_the_same_digests(table):
     env = dict(os.environ, ATEN_CPU_CAPABILITY="default", NPY_DISABLE_CPU_FEATURES="AVX2 FMA3 AVX F16C X86_V3",
                OPENBLAS_CORETYPE="Sandybridge", OPENBLAS_NUM_THREADS="2")
     out = subprocess.run([sys.executable, "-m", "ditree_gym.digests", "--plans", "Narrow", "Boxes3", "RandHugeEasy",
-                          "--fusions", "Narrow"], env=env, cwd=ROOT, capture_output=True, text=True, timeout=900)
+                          "--car-plans", "Narrow", "RaceTrack", "--fusions", "Narrow"], env=env, cwd=ROOT,
+                         capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     report = json.loads(out.stdout)
-    assert report["checked"] == 4 and report["differ"] == []
+    assert report["checked"] == 6 and report["differ"] == []
 
 
 def test_the_committed_fused_results_are_the_fusions_of_the_table(table):
@@ -73,4 +75,7 @@ def test_a_changed_digest_is_named(table):
     e = table["plan:Narrow"]
     other = digests.Entry(e.kind, e.scenario, "0" * 64, e.steps, e.length)
     bad = digests.compare([other, digests.Entry("plan", "Nowhere", "1" * 64, 1, 1.0)], table)
+    car = table["car-plan:Narrow"]
+    assert digests.compare([digests.Entry(car.kind, car.scenario, "2" * 64, car.steps, car.length)], table)[0].startswith(
+        "car-plan:Narrow: actions 2222")
     assert len(bad) == 2 and bad[0].startswith("plan:Narrow: actions 0000") and "not in the table" in bad[1]

@@ -318,6 +318,7 @@ class Agent(ABC):
         self.progress = progress
         self.result: PlanResult | PoolResult | None = None
         self._cursor: np.ndarray | None = None
+        self._goal_scenario = None  # (name, the robot's scenario) that predict checks goals against
         check_distinct(self.candidates())  # validates the parameters now, before any planning
 
     # ----- what a subclass says ------------------------------------------------------------------
@@ -547,6 +548,10 @@ class Agent(ABC):
             scenario = get_scenario(name)
         except (KeyError, TypeError):
             return
+        if self._goal_scenario is None or self._goal_scenario[0] != name:
+            # The scenario as this agent's robot plans it (the car's at 1 m cells), built once per plan.
+            self._goal_scenario = (name, self.robot.build(scenario).scenario)
+        scenario = self._goal_scenario[1]
         goals = np.asarray(observation["desired_goal"], dtype=float).reshape(-1, 2)
         wrong = np.any(scenario.maze.xy_to_cell(goals) != np.asarray(scenario.goal_cell), axis=-1)
         if wrong.any():
