@@ -207,3 +207,26 @@ def test_car_training_examples_and_a_resumed_training_export_a_car_sampler(car_d
     assert train.main(args + ["--steps", "4", "--export", str(tmp_path / "art")]) == 0
     sampler = FlowSampler.load(tmp_path / "art")
     assert sampler.robot == "car" and sampler.meta["training"]["steps"] == 4 and sampler.action_horizon == 8
+
+
+def test_an_agent_made_without_a_robot_plans_the_robot_of_the_env_it_is_given():
+    """The issue's done-when: both envs plan with ``make_agent("guided")``."""
+    import gymnasium as gym
+
+    from ditree_gym.agents import make_agent
+
+    for env_id, robot in (("DiTreeAntMaze-Shapes2", "ant"), ("DiTreeCarMaze-Shapes2", "car")):
+        env = gym.make(env_id)
+        agent = make_agent("guided", progress=False)
+        res = agent.plan(env, iterations=24 if robot == "ant" else 300)
+        assert agent.robot.name == robot and res.params.get("robot", {"name": "ant"})["name"] == robot
+        if robot == "car":  # the car solves Shapes2 in 300 guided edges (measured: 14 nodes); its plan drives the env
+            assert res.success
+            obs, _ = env.reset()
+            for t in range(len(res.actions)):
+                action, _ = agent.predict(obs)
+                obs, reward, terminated, truncated, info = env.step(action)
+            assert terminated and info["success"]
+    # an agent made for the Ant refuses the car's env, naming both
+    with pytest.raises(ValueError, match="made for the ant.*environment of the car"):
+        make_agent("guided", robot="ant", progress=False).plan(gym.make("DiTreeCarMaze-Narrow"), iterations=5)

@@ -54,9 +54,9 @@ def test_robot_spec_is_a_value_found_by_name_and_identity():
 
 
 def test_the_ants_learned_sampler_is_refused_for_another_robot():
-    with pytest.raises(ValueError, match="proposer 'flow' is the Ant's learned sampler, and robot 'point' has no"):
+    with pytest.raises(ValueError, match="proposer 'flow' is a learned sampler, and robot 'point' ships none"):
         make_agent("baseline", robot=SPEC)
-    with pytest.raises(ValueError, match="proposer 'flow-torch' is the Ant's"):
+    with pytest.raises(ValueError, match="proposer 'flow-torch' is a learned sampler"):
         make_agent("guided", robot=SPEC, proposer="flow-torch")
 
 

@@ -83,24 +83,40 @@ class RunSpec:
 
 
 def resolve_problem(problem) -> Scenario:
-    """A :class:`Scenario` from a scenario, a scenario name or a ``DiTreeAntMaze`` gym environment."""
+    """A :class:`Scenario` from a scenario, a scenario name or a ``DiTreeAntMaze`` / ``DiTreeCarMaze``
+    gym environment (the car's: its scenario at 1 m cells)."""
     if isinstance(problem, Scenario):
         return problem
     if isinstance(problem, str):
         return get_scenario(problem)
     if isinstance(problem, gym.Env):
         from ditree_gym.envs.ant_maze import DiTreeAntMazeEnv
+        from ditree_gym.envs.car_maze import DiTreeCarMazeEnv
 
         base = problem.unwrapped
+        if isinstance(base, DiTreeCarMazeEnv):
+            return base.scenario  # the planners' car is the env's own (problem_robot)
         if not isinstance(base, DiTreeAntMazeEnv):
-            raise TypeError(f"can only plan in a DiTreeAntMaze environment, got {type(base).__name__}")
+            raise TypeError(f"can only plan in a DiTreeAntMaze or DiTreeCarMaze environment, got {type(base).__name__}")
         v = base.validity
         if (v.collision_radius, v.success_radius, v.flip_up_z, base.position_noise) != (COLLISION_RADIUS, SUCCESS_RADIUS, FLIP_UP_Z, 0.0):
             raise ValueError("planners use the benchmark's collision radius, success radius and flip test with exact "
                              "start and goal; this environment was made with other values (collision_radius, "
                              "success_radius, flip_up_z or position_noise)")
         return base.scenario
-    raise TypeError(f"expected a scenario, a scenario name or a DiTreeAntMaze environment, got {type(problem).__name__}")
+    raise TypeError(f"expected a scenario, a scenario name or a DiTreeAntMaze / DiTreeCarMaze environment, "
+                    f"got {type(problem).__name__}")
+
+
+def problem_robot(problem) -> "RobotSpec | None":
+    """The robot an environment is of (the Ant's env: the Ant; the car's: its :class:`~ditree_gym.robots.car.CarSpec`),
+    None for a scenario or a name (which any robot plans)."""
+    if not isinstance(problem, gym.Env):
+        return None
+    from ditree_gym.envs.car_maze import DiTreeCarMazeEnv
+
+    base = problem.unwrapped
+    return base.car if isinstance(base, DiTreeCarMazeEnv) else robot_spec()
 
 
 def check_distinct(cands: list[RunSpec]) -> list[RunSpec]:
@@ -304,15 +320,11 @@ class Agent(ABC):
         self._proposer_arg = self.default_proposer if proposer is None else proposer
         self.proposer_name, self.make_proposer = proposer_factory(self._proposer_arg)
         self.budget = None if budget is None and iterations is None else Budget.of(budget, iterations)
-        self.robot = robot_spec(robot)
-        if self.proposer_name in (FLOW, FLOW_F32, FLOW_TORCH) and self.robot.sampler != FLOW:
-            # The shipped flow sampler was trained on the Ant's states and actions: another robot's
-            # queries would not fit it (a shape error deep in the first plan, or worse, none).
-            raise ValueError(f"agent {self.name!r}: proposer {self.proposer_name!r} is the Ant's learned sampler, and "
-                             f"robot {self.robot.name!r} has no shipped sampler (RobotSpec.sampler); give proposer= "
-                             f"one of its own (a registered name or a factory rs -> ActionProposer)")
+        # Given, the robot is the agent's; left out, it is the Ant until an environment of another robot
+        # is planned in (:meth:`plan`), and the edge length, unless given, follows the robot.
+        self._robot_given, self._edge_steps_arg = robot is not None, edge_steps
+        self._set_robot(robot_spec(robot))
         self.revision = check_revision(revision)
-        self.edge_steps = check_positive_int("edge_steps", self.robot.edge_steps if edge_steps is None else edge_steps)
         self.batch = check_batch(self.revision, batch)
         self.physics_threads = check_positive_int("physics_threads", physics_threads)
         self.progress = progress
@@ -320,6 +332,30 @@ class Agent(ABC):
         self._cursor: np.ndarray | None = None
         self._goal_scenario = None  # (name, the robot's scenario) that predict checks goals against
         check_distinct(self.candidates())  # validates the parameters now, before any planning
+
+    def _set_robot(self, spec: RobotSpec) -> None:
+        """Plan ``spec`` from now on: the robot, and the edge length when it was not given."""
+        if self.proposer_name in (FLOW, FLOW_F32, FLOW_TORCH) and spec.sampler != FLOW:
+            # A learned sampler is trained on one robot's states and actions: another robot's queries
+            # would not fit it (a shape error deep in the first plan, or worse, none).
+            raise ValueError(f"agent {self.name!r}: proposer {self.proposer_name!r} is a learned sampler, and robot "
+                             f"{spec.name!r} ships none (RobotSpec.sampler); give proposer= one of its own (a "
+                             f"registered name or a factory rs -> ActionProposer)")
+        self.robot = spec
+        self.edge_steps = check_positive_int("edge_steps", spec.edge_steps if self._edge_steps_arg is None
+                                             else self._edge_steps_arg)
+
+    def _take_robot(self, problem) -> None:
+        """Before planning ``problem``: an environment of another robot than this agent's is planned with its
+        robot when the agent was made without one (``make_agent("guided").plan(car_env)`` plans the
+        car), and refused when it was made for another (a ValueError naming both)."""
+        spec = problem_robot(problem)
+        if spec is None or spec == self.robot:
+            return
+        if self._robot_given:
+            raise ValueError(f"agent {self.name!r} was made for the {self.robot.name} (robot=...), and this is an "
+                             f"environment of the {spec.name}: make the agent with robot={spec.name!r}, or none")
+        self._set_robot(spec)
 
     # ----- what a subclass says ------------------------------------------------------------------
     @abstractmethod
@@ -345,7 +381,8 @@ class Agent(ABC):
     # ----- planning --------------------------------------------------------------------------------
     def plan(self, problem, budget: "Budget | float | None" = None, *, iterations: int | None = None,
              out=None, progress: bool | None = None) -> "PlanResult | PoolResult":
-        """Plan every candidate on ``problem`` (scenario, name or DiTreeAntMaze env).
+        """Plan every candidate on ``problem`` (scenario, name, or a DiTreeAntMaze / DiTreeCarMaze env: an
+        agent made without ``robot=`` plans the env's robot, one made for another refuses it).
 
         ``budget``/``iterations`` per candidate (default: the agent's). With ``out``, each candidate is
         saved as it finishes to ``out/<scenario>/<label>.{npz,json}`` and one already there that is
@@ -359,6 +396,7 @@ class Agent(ABC):
         locked to this process meanwhile (:class:`~ditree_gym._io.FolderLock`): a second writer there
         (another process planning, a study) is refused before anything is planned, naming the holder.
         """
+        self._take_robot(problem)
         scenario = resolve_problem(problem)
         budget = self._budget(budget, iterations)
         if out is None:

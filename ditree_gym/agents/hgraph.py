@@ -85,6 +85,7 @@ class HGraphAgent(Agent):
                          revision=inner.revision, physics_threads=inner.physics_threads, robot=inner.robot,
                          progress=inner.progress)
         self.proposer_name = inner.proposer_name
+        self._robot_given, self._edge_steps_arg = inner._robot_given, inner._edge_steps_arg  # the pool agent's, given or not
         self.pool_result = None
         self.pool_results: dict = {}
 
@@ -101,6 +102,8 @@ class HGraphAgent(Agent):
              progress: bool | None = None) -> HybridResult:
         """Plan the pool (as the pool agent would: ``out/<scenario>/<label>.{npz,json}``, resumable),
         then hybridize it; with ``out`` the result is saved as ``out/<scenario>/<agent name>.{npz,json}``."""
+        self.inner._take_robot(problem)  # an environment of another robot: both plan it (or refuse it)
+        self._take_robot(problem)
         scenario = resolve_problem(problem)
         cfg = self.config_for(scenario)
         pool = self.inner.plan(scenario, budget, iterations=iterations, out=out, progress=progress)

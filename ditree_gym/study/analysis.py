@@ -442,29 +442,33 @@ def markdown_table(headers: list[str], rows: list[list]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def pool_markdown(rows: list[dict], paper: dict, summary: dict, paper_avg: dict) -> str:
-    """Our columns beside the paper's, one line per scenario, then the averages."""
-    head = ["scenario", "solved", "Best ind.", "Pool mean", "Baseline", "H-Graph", "vs Best", "vs Pool", "vs Base",
-            "paper: Best", "Pool", "Base", "H-Graph", "vs Best", "vs Pool", "vs Base",
-            "bound", "H-Graph / bound", "bridges found / verified / rejected", "time s", "raw fused", "fallback"]
+def pool_markdown(rows: list[dict], paper: dict | None, summary: dict, paper_avg: dict) -> str:
+    """Our columns beside the paper's, one line per scenario, then the averages. ``paper`` None: no
+    paper columns at all (a robot the paper did not study: its numbers are the Ant's)."""
+    ours = ["scenario", "solved", "Best ind.", "Pool mean", "Baseline", "H-Graph", "vs Best", "vs Pool", "vs Base"]
+    theirs = ["paper: Best", "Pool", "Base", "H-Graph", "vs Best", "vs Pool", "vs Base"] if paper is not None else []
+    head = ours + theirs + ["bound", "H-Graph / bound", "bridges found / verified / rejected", "time s", "raw fused",
+                            "fallback"]
     out = []
     for r in rows:
-        p = paper.get(r["env_name"], {})
+        p = (paper or {}).get(r["env_name"], {})
         solved = f"{r['successes']}/{r['candidates']}" + ("" if r["complete"] else f" ({r['planned']} planned)")
         bridges = ("--" if r.get("bridges_found") is None
                    else f"{r['bridges_found']:,} / {r['bridges_verified']} / {r['bridges_rejected']}")
+        theirs_row = [_fmt(p.get("best_ind")), _fmt(p.get("pool_mean")), _fmt(p.get("baseline_len")), _fmt(p.get("hgraph")),
+                      _fmt(p.get("vs_best_pct"), True), _fmt(p.get("vs_pool_mean_pct"), True),
+                      _fmt(p.get("vs_baseline_pct"), True)] if paper is not None else []
         out.append([r["env_name"], solved, _fmt(r["best_ind"]), _fmt(r["pool_mean"]), _fmt(r["baseline_len"]),
                     _fmt(r["hgraph"]), _fmt(r["vs_best_pct"], True), _fmt(r["vs_pool_mean_pct"], True),
-                    _fmt(r["vs_baseline_pct"], True), _fmt(p.get("best_ind")), _fmt(p.get("pool_mean")),
-                    _fmt(p.get("baseline_len")), _fmt(p.get("hgraph")), _fmt(p.get("vs_best_pct"), True),
-                    _fmt(p.get("vs_pool_mean_pct"), True), _fmt(p.get("vs_baseline_pct"), True),
-                    _fmt(r["geodesic_bound"]), _fmt(r.get("hgraph_over_bound"), nd=3), bridges,
-                    _fmt(r.get("hybrid_time_s")), _fmt(r.get("fused_length")),
-                    "--" if r.get("fallback") is None else ("yes" if r["fallback"] else "no")])
+                    _fmt(r["vs_baseline_pct"], True)] + theirs_row
+                   + [_fmt(r["geodesic_bound"]), _fmt(r.get("hgraph_over_bound"), nd=3), bridges,
+                      _fmt(r.get("hybrid_time_s")), _fmt(r.get("fused_length")),
+                      "--" if r.get("fallback") is None else ("yes" if r["fallback"] else "no")])
+    theirs_avg = ["", "", "", "", _fmt(paper_avg.get("vs_best"), True), _fmt(paper_avg.get("vs_pool"), True),
+                  _fmt(paper_avg.get("vs_base"), True)] if paper is not None else []
     out.append(["**Average**", f"{summary['pools_formed']} pools", "", "", "", "", _fmt(summary["vs_best_pct"], True),
-                _fmt(summary["vs_pool_mean_pct"], True), _fmt(summary["vs_baseline_pct"], True), "", "", "", "",
-                _fmt(paper_avg.get("vs_best"), True), _fmt(paper_avg.get("vs_pool"), True),
-                _fmt(paper_avg.get("vs_base"), True), "", _fmt(summary["hgraph_over_bound"], nd=3), "", "", "", ""])
+                _fmt(summary["vs_pool_mean_pct"], True), _fmt(summary["vs_baseline_pct"], True)] + theirs_avg
+               + ["", _fmt(summary["hgraph_over_bound"], nd=3), "", "", "", ""])
     return markdown_table(head, out)
 
 
@@ -484,21 +488,22 @@ def scenario_list(names=None) -> list[Scenario]:
     return list(load_scenarios().values()) if names is None else [get_scenario(n) for n in names]
 
 
-def pool_table(root, pool: str, scenarios: list[Scenario], out: Path, fused_into=None) -> dict:
+def pool_table(root, pool: str, scenarios: list[Scenario], out: Path, fused_into=None, with_paper: bool = True) -> dict:
     """Rows, average, CSV and markdown of one pool kind (Table I, II or one ablation arm) into ``out``;
-    pools fused here are saved under ``fused_into`` (default ``root``, :func:`fuse`)."""
+    pools fused here are saved under ``fused_into`` (default ``root``, :func:`fuse`). ``with_paper``:
+    the paper's numbers beside ours (False for a robot the paper did not study)."""
     # One figure per pool of Tables I and II (the ablation's subsets are drawn in the factorial's).
     kind = POOLS[pool]
     figures = out / "figures" if kind.headline is not None else None
     rows = [pool_row(root, pool, sc, figure_dir=figures, fused_into=fused_into) for sc in scenarios]
     summary = summarise(rows)
-    paper = paper_table(kind.paper)
+    paper = paper_table(kind.paper) if with_paper else {}
     stem = kind.table
     columns = list(dict.fromkeys([k for r in rows for k in r]))
     merged = [dict(r, **{f"paper_{k}": v for k, v in paper.get(r["env_name"], {}).items()}) for r in rows]
-    write_csv(out / f"{stem}.csv", merged, columns + [f"paper_{k}" for k in next(iter(paper.values()))])
-    md = pool_markdown(rows, paper if kind.headline is not None else {}, summary,
-                       _paper_avg(kind.headline) if kind.headline is not None else {})
+    write_csv(out / f"{stem}.csv", merged, columns + [f"paper_{k}" for k in next(iter(paper.values()), {})])
+    md = pool_markdown(rows, (paper if kind.headline is not None else {}) if with_paper else None, summary,
+                       _paper_avg(kind.headline) if kind.headline is not None and with_paper else {})
     with atomic_path(out / f"{stem}.md") as tmp:
         tmp.write_text(md)
     write_json(out / f"{stem}.json", {"pool": pool, "summary": summary, "rows": rows})
@@ -519,41 +524,42 @@ def baseline_success(root, scenarios: list[Scenario]) -> dict:
     return {"attempts": tried, "successes": solved, "rate": _r(solved / tried, 3) if tried else None}
 
 
-def ablation_markdown(arms: dict, factorial: dict | None) -> str:
+def ablation_markdown(arms: dict, factorial: dict | None, with_paper: bool = True) -> str:
     h = paper_headline()
     paper = {"seed-only": h["seed_only_pools_formed"], "dgb-only": h["dgb_only_pools_formed"]}
     gains = {"seed-only": "9.3% (1.8 to 19.0)", "dgb-only": "8.6% (2.6 to 22.7)", "factorial": "9.7% (-2.0 to 21.7)"}
     rows = []
     for arm, s in list(arms.items()) + ([("factorial", factorial)] if factorial else []):
         rng = "--" if s["vs_best_min"] is None else f"{s['vs_best_min']:+.1f} to {s['vs_best_max']:+.1f}"
-        rows.append([arm, f"{s['pools_formed']}/{s['rows']}", _fmt(s["vs_best_pct"], True), rng,
-                     paper.get(arm, h["factorial_pools_formed"]), gains[arm]])
-    return markdown_table(["pool", "pools formed (ours)", "mean gain vs best", "range", "paper: pools formed",
-                           "paper: mean gain (range)"], rows)
+        rows.append([arm, f"{s['pools_formed']}/{s['rows']}", _fmt(s["vs_best_pct"], True), rng]
+                    + ([paper.get(arm, h["factorial_pools_formed"]), gains[arm]] if with_paper else []))
+    return markdown_table(["pool", "pools formed (ours)", "mean gain vs best", "range"]
+                          + (["paper: pools formed", "paper: mean gain (range)"] if with_paper else []), rows)
 
 
-def straightness_markdown(rows: list[dict], summary: dict) -> str:
-    paper = paper_table("table3_straightness")
+def straightness_markdown(rows: list[dict], summary: dict, with_paper: bool = True) -> str:
+    paper = paper_table("table3_straightness") if with_paper else {}
     cols = [k for k in rows[0] if k.startswith("rs_")] if rows else []
     out = []
     for r in rows:
         p = paper.get(r["env_name"], {})
-        out.append([r["env_name"]] + [_fmt(r[c], nd=2) for c in cols] + [_fmt(p.get(c), nd=2) for c in cols]
-                   + [_fmt(r["highest_rs_straightest"])])
-    text = markdown_table(["scenario"] + [f"RS {c[3:]}" for c in cols] + [f"paper RS {c[3:]}" for c in cols]
-                          + ["highest RS straightest"], out)
+        out.append([r["env_name"]] + [_fmt(r[c], nd=2) for c in cols]
+                   + ([_fmt(p.get(c), nd=2) for c in cols] if with_paper else []) + [_fmt(r["highest_rs_straightest"])])
+    text = markdown_table(["scenario"] + [f"RS {c[3:]}" for c in cols]
+                          + ([f"paper RS {c[3:]}" for c in cols] if with_paper else []) + ["highest RS straightest"], out)
     return text + (f"\nHighest successful RS is the straightest in {summary['highest_rs_straightest']} of "
-                   f"{summary['comparable']} scenarios with two or more successful RS values (paper: 6 of 8).\n")
+                   f"{summary['comparable']} scenarios with two or more successful RS values"
+                   + (" (paper: 6 of 8)" if with_paper else "") + ".\n")
 
 
-def homotopy_markdown(rows: list[dict], corr: dict, paper_r: float) -> str:
+def homotopy_markdown(rows: list[dict], corr: dict, paper_r: float | None) -> str:
     out = [[r["pool"], r["env_name"], r["successes"], r["obstacles"], r["classes"], r["largest_class"],
             _fmt(r["spread"], nd=4), _fmt(r["gain_vs_best_pct"], True)] for r in rows]
     text = markdown_table(["pool", "scenario", "successes", "free obstacles", "classes", "largest class",
                            "within-class spread", "gain vs best"], out)
     r = "n/a" if corr["r"] is None else f"{corr['r']:.2f}"
-    return text + (f"\nPearson r (spread vs gain) = {r} over {corr['pools']} pools with a class of size >= 2 "
-                   f"(paper: {paper_r:.2f} over 17 pools).\n")
+    return text + (f"\nPearson r (spread vs gain) = {r} over {corr['pools']} pools with a class of size >= 2"
+                   + ("" if paper_r is None else f" (paper: {paper_r:.2f} over 17 pools)") + ".\n")
 
 
 def study_timing(root, study: str, scenarios: list[Scenario]) -> dict:
@@ -596,7 +602,9 @@ def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES), fused=N
     if fused is None:
         fused = root if out is None else Path(out) / "fused"
     planned = [st for st in PLANNED_STUDIES if any(st in STUDIES[t].reads for t in studies)]
-    study_robot({st: read_manifest(root, st, robot) for st in planned})  # one robot's studies only
+    spec = study_robot({st: read_manifest(root, st, robot) for st in planned})  # one robot's studies only
+    # The paper studied the Ant: its numbers stand beside the Ant's tables only.
+    with_paper = spec == robot_spec()
     for st in planned:
         check_out_folder(Path(fused) / st, f"{st} fused results folder")
     out = check_out_folder(Path(out) if out is not None else Path(root) / "tables", "tables folder")
@@ -605,19 +613,19 @@ def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES), fused=N
     before = {js: js.stat().st_mtime_ns if js.is_file() else None for js in sidecars}
     report: dict = {}
     if "factorial" in studies:
-        report["factorial"] = pool_table(root, "factorial", scs, out, fused)
+        report["factorial"] = pool_table(root, "factorial", scs, out, fused, with_paper)
         report["factorial_timing"] = study_timing(root, "factorial", scs)
         report["baseline_success"] = baseline_success(root, scs)
-        figures.gain_overview(report["factorial"]["rows"], paper_table(POOLS["factorial"].paper), "Table I: factorial pools",
-                              out / "overview_factorial.png")
+        figures.gain_overview(report["factorial"]["rows"], paper_table(POOLS["factorial"].paper) if with_paper else {},
+                              "Table I: factorial pools", out / "overview_factorial.png")
     if "ablation" in studies:
-        report["ablation"] = {arm.name: pool_table(root, arm.name, scs, out, fused)["summary"]
+        report["ablation"] = {arm.name: pool_table(root, arm.name, scs, out, fused, with_paper)["summary"]
                               for arm in STUDIES["ablation"].pools}
         write_json(out / "ablation.json", report["ablation"])
         fact = report["factorial"]["summary"] if "factorial" in report else None
-        write_text(out / "ablation.md", ablation_markdown(report["ablation"], fact))
+        write_text(out / "ablation.md", ablation_markdown(report["ablation"], fact, with_paper))
     if "rs" in studies:
-        report["rs"] = pool_table(root, "rs", scs, out, fused)
+        report["rs"] = pool_table(root, "rs", scs, out, fused, with_paper)
         report["rs_timing"] = study_timing(root, "rs", scs)
         t3 = straightness_rows(root, scs)
         write_csv(out / "table3_straightness.csv", t3)
@@ -625,9 +633,9 @@ def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES), fused=N
         report["table3"] = {"rows": t3, "comparable": len(comparable),
                             "highest_rs_straightest": sum(r["highest_rs_straightest"] for r in comparable)}
         write_json(out / "table3_straightness.json", report["table3"])
-        write_text(out / "table3_straightness.md", straightness_markdown(t3, report["table3"]))
-        figures.gain_overview(report["rs"]["rows"], paper_table(POOLS["rs"].paper), "Table II: RS pools",
-                              out / "overview_rs.png")
+        write_text(out / "table3_straightness.md", straightness_markdown(t3, report["table3"], with_paper))
+        figures.gain_overview(report["rs"]["rows"], paper_table(POOLS["rs"].paper) if with_paper else {},
+                              "Table II: RS pools", out / "overview_rs.png")
     if "homotopy" in studies:
         hrows = []
         for pool in (p.name for p in STUDIES["homotopy"].pools):
@@ -639,7 +647,8 @@ def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES), fused=N
                 if h is not None:
                     hrows.append(h)
         corr = correlation(hrows)
-        report["homotopy"] = {"rows": hrows, "correlation": corr, "paper_r": float(paper_headline()["frechet_spread_vs_gain_pearson_r"])}
+        report["homotopy"] = {"rows": hrows, "correlation": corr,
+                              "paper_r": float(paper_headline()["frechet_spread_vs_gain_pearson_r"]) if with_paper else None}
         write_csv(out / "homotopy.csv", hrows)
         write_text(out / "homotopy.md", homotopy_markdown(hrows, corr, report["homotopy"]["paper_r"]))
         write_json(out / "homotopy.json", report["homotopy"])
@@ -654,8 +663,10 @@ def write_tables(root, scenarios=None, out=None, studies=tuple(STUDIES), fused=N
                 ("Table II: RS pools", "table2_rs.md"), ("Table III: straightness", "table3_straightness.md"),
                 ("Homotopy classes and within-class Fréchet spread", "homotopy.md")]
     parts = [f"## {title}\n\n{(out / name).read_text()}" for title, name in sections if (out / name).is_file()]
-    write_text(out / "tables.md", "# Study tables (generated by `ditree-gym study`; ours beside the paper's)\n\n"
-                + "\n".join(parts))
+    title = ("# Study tables (generated by `ditree-gym study`; ours beside the paper's)" if with_paper else
+             f"# Study tables of the {spec.name} (generated by `ditree-gym study --robot {spec.name}`; the paper's "
+             f"numbers are the Ant's, so none stand beside these)")
+    write_text(out / "tables.md", title + "\n\n" + "\n".join(parts))
     report["digest"] = json_safe(digest)
     made = [js for js in dict.fromkeys(sidecars) if js.is_file() and js.stat().st_mtime_ns != before[js]]
     report["fused"] = {"folder": str(fused), "written": [str(js.with_suffix("")) for js in made]}

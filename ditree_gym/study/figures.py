@@ -33,7 +33,8 @@ def gain_overview(rows: list[dict], paper: dict, title: str, path) -> Path:
     x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(9, 3.6))
     ax.bar(x - 0.2, ours, 0.4, label="ours (H-Graph vs best individual)", color="tab:blue")
-    ax.bar(x + 0.2, theirs, 0.4, label="paper", color="tab:gray")
+    if paper:  # none for a robot the paper did not study
+        ax.bar(x + 0.2, theirs, 0.4, label="paper", color="tab:gray")
     for i, r in enumerate(rows):
         if not r["pool_formed"]:
             ax.text(i - 0.2, 0.2, "no pool" if r["complete"] else "open", rotation=90, fontsize=6, ha="center", va="bottom")
@@ -48,7 +49,7 @@ def gain_overview(rows: list[dict], paper: dict, title: str, path) -> Path:
     return Path(path)
 
 
-def spread_vs_gain(rows: list[dict], corr: dict, paper_r: float, path) -> Path:
+def spread_vs_gain(rows: list[dict], corr: dict, paper_r: float | None, path) -> Path:
     """One point per pool with a homotopy class of size >= 2 (both studies), the linear fit, r beside the paper's."""
     from ditree_gym.render import save_figure
 
@@ -67,7 +68,8 @@ def spread_vs_gain(rows: list[dict], corr: dict, paper_r: float, path) -> Path:
         line = np.linspace(xs.min(), xs.max(), 10)
         ax.plot(line, corr["slope"] * line + corr["intercept"], "--", color="black", linewidth=1)
     r = "n/a" if corr.get("r") is None else f"{corr['r']:.2f}"
-    ax.set_title(f"within-class Fréchet spread vs gain: r = {r} over {corr['pools']} pools (paper: {paper_r:.2f})",
+    ax.set_title(f"within-class Fréchet spread vs gain: r = {r} over {corr['pools']} pools"
+                 + ("" if paper_r is None else f" (paper: {paper_r:.2f})"),
                  fontsize=8)
     ax.set_xlabel("within-class Fréchet spread / best individual length")
     ax.set_ylabel("H-Graph gain vs best individual (%)")
