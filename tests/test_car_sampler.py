@@ -230,3 +230,33 @@ def test_an_agent_made_without_a_robot_plans_the_robot_of_the_env_it_is_given():
     # an agent made for the Ant refuses the car's env, naming both
     with pytest.raises(ValueError, match="made for the ant.*environment of the car"):
         make_agent("guided", robot="ant", progress=False).plan(gym.make("DiTreeCarMaze-Narrow"), iterations=5)
+
+
+@pytest.mark.parametrize("name", ["baseline", "seed-only", "dgb-only", "factorial", "rs-sweep", "rrt", "guided",
+                                  "guided-seeds", "ompl-rrt", "ompl-kpiece", "ompl-est", "policy-mpc",
+                                  "hgraph-factorial", "hgraph-guided", "hgraph-rs"])
+def test_every_agent_plans_the_car_unchanged(name):
+    """Each registered agent (the Syclop ones need their side environment: tests/test_car_cli.py) on the
+    car, a short budget each: every run is the car's, and every success replays to the goal."""
+    from ditree_gym.agents import make_agent
+    from ditree_gym.hybrid.result import HybridResult
+    from ditree_gym.planners.results import PoolResult
+
+    if name.startswith("ompl-"):
+        pytest.importorskip("ompl")
+    agent = make_agent(name, robot="car", progress=False)
+    res = agent.plan("Narrow", budget=0.8 if name.startswith(("ompl-", "policy")) else None,
+                     iterations=None if name.startswith(("ompl-", "policy")) else 40)
+    robot = SPEC.build(get_scenario("Narrow"))
+    if isinstance(res, HybridResult):
+        runs = agent.pool_result.candidates
+        assert res.length <= min([c.length for c in runs if c.success], default=np.inf) + 1e-9 or not res.success
+    else:
+        runs = res.candidates if isinstance(res, PoolResult) else [res]
+    assert runs and all(r.params["robot"]["name"] == "car" for r in runs)
+    for r in runs:
+        if r.success:
+            rep = robot.replay(r.actions)
+            assert rep.status == "goal" and np.array_equal(rep.snapshots, r.snapshots)
+    if isinstance(res, HybridResult) and res.success:
+        assert robot.replay(res.actions).status == "goal"

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ditree_gym._io import atomic_path, write_text
+from ditree_gym.envs.validity import VALID
 from ditree_gym.robots.car import CAR_SCALE, CarSpec, CarTracker
 
 DEFAULT_DATASET_ID = "ditree/carmaze-procedural-v0"
@@ -75,19 +76,21 @@ def _random_start(robot, maze, rng) -> np.ndarray:
         r, c = random_free_cell(maze, rng)
         xy = np.asarray(maze.cell_to_xy(np.array([r, c])), dtype=np.float64).reshape(2) + rng.uniform(-START_JITTER, START_JITTER, 2)
         state = np.array([xy[0], xy[1], rng.uniform(-np.pi, np.pi), 0.0, 0.0, 0.0])
-        if robot.codes(state) == 0:
+        if robot.codes(state) == VALID:
             return state
     raise RuntimeError("no valid start state found in 100 draws")
 
 
 def record_episode(walls: np.ndarray, rng: np.random.Generator, steps: int = EPISODE_STEPS) -> dict:
     """One episode in the maze ``walls`` (see the module docstring) -> a dict of arrays: ``states``
-    (T+1, 6), ``actions`` (T, 2), ``waypoints`` (T, 2) the carrot's route goal at each step,
-    ``goals`` (T, 2) the segment's goal xy, ``invalid`` (T,) whether the step collided; ``status``
-    (``"collision"`` or ``"time"``), ``goals_reached``, ``segments``."""
+    (T+1, 6), ``actions`` (T, 2), ``goals`` (T, 2) the segment's goal xy (m, world), ``invalid``
+    (T,) whether the step collided; ``status`` (``"collision"``, else ``"time"``: the step limit, or
+    a route the tracker stopped short of), ``goals_reached``, ``segments``."""
     from ditree_gym.datasets.episodes import random_free_cell
     from ditree_gym.envs.geodesic import geodesic_path
+    from ditree_gym.envs.maze import MazeError
     from ditree_gym.envs.scenarios import make_scenario
+
     spec = CarSpec()
     tracker = noisy_tracker(rng)
     states, actions, goals, invalid = [], [], [], []
@@ -101,7 +104,7 @@ def record_episode(walls: np.ndarray, rng: np.random.Generator, steps: int = EPI
             continue
         try:
             robot = spec.build(make_scenario(walls, start_cell, goal_cell, scale=CAR_SCALE, name="dataset"))
-        except Exception:  # noqa: BLE001 - an unreachable pair (cannot happen in a connected maze): draw again
+        except MazeError:  # an unreachable pair (not in a connected maze, but cheap to guard): draw again
             continue
         if state is None:
             state = _random_start(robot, robot.maze, rng)

@@ -72,7 +72,6 @@ def conditioning_for(robot: str):
     raise ValueError(f"no flow-sampler conditioning for robot {robot!r}; known: ant, car")
 
 
-
 class SamplerLoadError(RuntimeError):
     """A sampler artifact that is missing, corrupted or does not match this code."""
 
@@ -154,7 +153,7 @@ class FlowSampler:
     ``history`` states, ``chunk`` actions per sample; :meth:`sample` takes conditioning features
     and local maps (``conditioning.features``) and returns (B, chunk, A) actions in the robot's
     bounds (the Ant's: 8 torques in [-1, 1]). ``conditioning``: the robot's side
-    (:func:`~ditree_gym.sampler.features.conditioning_for` of ``flow.json``'s ``robot``, the Ant when
+    (:func:`conditioning_for` of ``flow.json``'s ``robot``, the Ant when
     absent): its features, warm start, bounds, action horizon and Euler steps. ``numerics``
     (:data:`NUMERICS`) says how the network is evaluated; :meth:`with_numerics` gives the other.
     """
@@ -271,9 +270,10 @@ class FlowSampler:
     def sample(self, cond, maps, generator, warm_start=None, rs: float = 1.0, steps: int | None = None) -> np.ndarray:
         """Action chunks for a batch of queries.
 
-        ``cond``: (B, C) from :func:`~ditree_gym.sampler.features.condition_features`; ``maps``:
-        (B, 20, 20) local occupancy; ``generator``: numpy or torch generator for the noise;
-        ``warm_start``: None or (B, chunk, 8) torques; ``rs``: refinement strength in [0, 1] (must
+        ``cond``: (B, C) from the robot's ``conditioning.features`` (the Ant's
+        :func:`~ditree_gym.sampler.features.condition_features`); ``maps``: (B, 20, 20) local
+        occupancy; ``generator``: numpy or torch generator for the noise; ``warm_start``: None or
+        (B, chunk, A) actions; ``rs``: refinement strength in [0, 1] (must
         be 1 without a warm start); ``steps``: Euler steps for the full interval [0, 1] (None: the
         artifact's, :attr:`euler_steps`). Returns (B, chunk, A) float64 actions clipped to the bounds.
         """
