@@ -251,12 +251,27 @@ def _execute(job: Job, sources: dict | None = None) -> tuple[Encoded, dict]:
         product = resolve(job.fn)(**job.kwargs)
         enc = _encode(product, PurePosixPath(job.key).name)
     except BaseException as err:
+        if not isinstance(err, KeyboardInterrupt) and _caused_by_interrupt(err):
+            # Ctrl-C (or SIGTERM, made one) that arrived inside compiled code: numba hands it back as
+            # a SystemError ("returned a result with an exception set"); it is the interrupt all the same.
+            raise KeyboardInterrupt from err
         if hasattr(err, "add_note"):
             err.add_note(f"in job {job.key!r} ({job.fn})")
         raise
     info = {"pid": os.getpid(), "host": socket.gethostname(), "node": _ray_node(), "cwd": os.getcwd(),
             "wall_s": round(time.perf_counter() - t0, 3), "fetched": list(_FETCHED)}
     return enc, info
+
+
+def _caused_by_interrupt(err: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is among the causes or contexts ``err`` was raised from."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
 
 
 def _ray_node() -> str | None:

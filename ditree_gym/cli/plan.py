@@ -134,7 +134,8 @@ def _post_shortcut(robot, result, out: Path, agent_name: str, rounds: int | None
     """``--post shortcut``: shorten the agent's trajectory (a pool's best, an H-Graph's fused one) by
     kinodynamic shortcutting; saved as ``out/<scenario>/<agent>+shortcut.{npz,json,png,mp4}``.
     ``robot``: the live robot that planned it, in its scenario (the shortcut's dynamics, its
-    defaults at the maze's scale, the figure's goal region and the video are its own).
+    defaults at the maze's scale, the figure's goal region and the video are its own), or a scenario
+    (the Ant's).
 
     A saved shortcut of the same input (same actions) made by the same code and settings
     (:func:`~ditree_gym.hybrid.core.made_with`) is reused, as planning resumes."""
@@ -145,8 +146,10 @@ def _post_shortcut(robot, result, out: Path, agent_name: str, rounds: int | None
     from ditree_gym.hybrid.result import gain_pct, saved_hybrid
     from ditree_gym.planners.results import PoolResult
     from ditree_gym.render import plot_trajectories, write_rollout_video
+    from ditree_gym.robots.base import as_robot
     from ditree_gym.store import Stem
 
+    robot = as_robot(robot)
     source = result.best if isinstance(result, PoolResult) else result
     if source is None or not source.success:
         return {"shortcut_length": None, "shortcut_note": "no successful trajectory to shorten"}

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from ditree_gym._io import atomic_path
+from ditree_gym.datasets.car import DEFAULT_DATASET_ID as CAR_DATASET_ID
 from ditree_gym.datasets.record import DEFAULT_DATASET_ID
 from ditree_gym.sampler.model import FlowNet, Normalizer
 from ditree_gym.sampler.sampler import conditioning_for
@@ -40,8 +41,7 @@ from ditree_gym.sampler.sampler import conditioning_for
 #: two cores and samples fast (the car plans many more, shorter proposals: action horizon 8).
 ROBOT_DEFAULTS = {
     "ant": {"dataset_id": DEFAULT_DATASET_ID, "width": 384, "blocks": 4, "embed": 256, "map_features": 128, "steps": 24000},
-    "car": {"dataset_id": "ditree/carmaze-procedural-v0", "width": 256, "blocks": 3, "embed": 128, "map_features": 64,
-            "steps": 20000},
+    "car": {"dataset_id": CAR_DATASET_ID, "width": 256, "blocks": 3, "embed": 128, "map_features": 64, "steps": 24000},
 }
 
 
@@ -114,8 +114,8 @@ def main(argv=None) -> int:
 
     cond = conditioning_for(args.robot)
     cond_dim = cond.cond_dim
-    extra = {} if args.robot == "ant" else {"embed": defaults["embed"], "map_features": defaults["map_features"]}
-    net = FlowNet(cond_dim, chunk=cond.chunk, action_dim=cond.action_dim, width=args.width, blocks=args.blocks, **extra)
+    net = FlowNet(cond_dim, chunk=cond.chunk, action_dim=cond.action_dim, width=args.width, blocks=args.blocks,
+                  embed=defaults["embed"], map_features=defaults["map_features"])
     norm = Normalizer(cond_dim, cond.action_dim)
     stats_rng = np.random.default_rng([args.seed, 1])
     sample = _tensors(demos.batch(stats_rng.choice(train_idx, min(len(train_idx), 50_000), replace=False), stats_rng))
