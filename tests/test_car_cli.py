@@ -70,7 +70,8 @@ def test_robot_choices_are_the_registered_robots_and_a_bad_name_is_a_usage_error
     from ditree_gym.robots import DEFAULT_ROBOT, robot_names
     from ditree_gym.study.catalogue import STUDY_ROOTS, VERIFY_OUTS
 
-    assert sorted(ROBOT_CHOICES) == robot_names() and ROBOT_CHOICES[0] == DEFAULT_ROBOT
+    # the package's robots (a test may register more, e.g. tests/point_robot.py, which the CLI does not offer)
+    assert set(ROBOT_CHOICES) == {"ant", "car"} <= set(robot_names()) and ROBOT_CHOICES[0] == DEFAULT_ROBOT
     assert set(STUDY_ROOTS) == set(VERIFY_OUTS) == set(ROBOT_CHOICES)
     assert STUDY_ROOTS["ant"] == "results/study" and STUDY_ROOTS["car"] != STUDY_ROOTS["ant"]  # the Ant's unchanged
     for argv in (["plan", "--robot", "boat", "--agent", "rrt"], ["study", "factorial", "--robot", "boat"]):
