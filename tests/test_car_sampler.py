@@ -205,6 +205,9 @@ def test_car_training_examples_and_a_resumed_training_export_a_car_sampler(car_d
     assert train.main(args + ["--steps", "2"]) == 0
     assert torch.load(tmp_path / "run" / "train_state.pt", weights_only=False)["step"] == 2
     assert train.main(args + ["--steps", "4", "--export", str(tmp_path / "art")]) == 0
+    # training flushes denormals to zero (process-wide CPU flags) and must undo it: the rest of the
+    # process (numpy, MuJoCo, every later test) computes with subnormals again
+    assert (np.array([5e-324]) * np.array([1.0]))[0] > 0
     sampler = FlowSampler.load(tmp_path / "art")
     assert sampler.robot == "car" and sampler.meta["training"]["steps"] == 4 and sampler.action_horizon == 8
 

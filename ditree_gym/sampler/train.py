@@ -100,10 +100,23 @@ def main(argv=None) -> int:
         parser.error("--ema must lie in (0, 1)")
     from ditree_gym.sampler.sampler import export
 
+    threads = torch.get_num_threads()
     torch.set_num_threads(args.threads)
     # Tiny gradients and Adam moments underflow into subnormal floats, which the CPU handles
-    # microcode-slow: measured 2.5x per step without the flush.
+    # microcode-slow: measured 2.5x per step without the flush. The flush is process-wide (the
+    # CPU's denormals-are-zero flags): everything else in this process, numpy and MuJoCo included,
+    # would compute with it too, so it is undone on the way out, as the thread count is.
     torch.set_flush_denormal(True)
+    try:
+        return _train(args, argv, export)
+    finally:
+        torch.set_flush_denormal(False)
+        torch.set_num_threads(threads)
+
+
+def _train(args, argv, export) -> int:
+    """:func:`main`'s training loop (flush-denormal set by the caller)."""
+    defaults = ROBOT_DEFAULTS[args.robot]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
