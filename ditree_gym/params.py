@@ -122,3 +122,8 @@ LEAD_RESOLUTION: float = 0.5
 #: RaceTrack 13.6 / 52 at 4 units, 12.7 / 42 at 8, 12.9 / 45 at 12; Boxes2 8.5 / 32, 6.2 / 23,
 #: 6.6 / 25. One seed each: a first sweep, not a tuning.
 LEAD_LOOKAHEAD: float = 8.0
+
+#: Actions of each predicted chunk the guided agents execute per sampler call on the Ant (2, the
+#: sampler's own): the measurement behind it is in ``ditree_gym/planners/params.py``, which
+#: re-exports it; here so that the Ant's robot spec reads it without importing the planners.
+GUIDED_ACTION_HORIZON: int = 2

@@ -122,7 +122,7 @@ GUIDED_EULER_STEPS: int = 1
 #: 1.34x the length, and 8 solved neither in 120 CPU-s (Narrow: 1,532 of 2,443 edges
 #: collided), nor did 16 on Narrow (its edges survive, but the ant hardly advances: a path of 10
 #: units after 2,634 edges).
-GUIDED_ACTION_HORIZON: int = 2
+from ditree_gym.params import GUIDED_ACTION_HORIZON  # noqa: E402,F401  (the Ant's, kept there: robots/ant.py reads it)
 
 #: Policy MPC (``ditree_gym/planners/mpc.py``, agent ``policy-mpc``): env steps after which an attempt that has
 #: neither reached the goal nor collided or flipped is restarted from the start (250 s of motion).

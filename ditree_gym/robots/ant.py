@@ -27,9 +27,8 @@ from ditree_gym.envs.dynamics import (ACTION_DIM, SNAPSHOT_SPEC, AntDynamics, Pr
 from ditree_gym.envs.planning import Replay, replay
 from ditree_gym.envs.scenarios import Scenario
 from ditree_gym.envs.validity import VALID, StateValidity
-from ditree_gym.params import (CONTROL_DT, EDGE_STEPS, ENV_REVISION, LEAD_LOOKAHEAD, LEAD_RESOLUTION, STALL_DISTANCE,
+from ditree_gym.params import (CONTROL_DT, EDGE_STEPS, ENV_REVISION, GUIDED_ACTION_HORIZON, LEAD_LOOKAHEAD, LEAD_RESOLUTION, STALL_DISTANCE,
                                STALL_NOISE, STALL_STEPS, TRACK_LOOKAHEAD, TRACK_WALL_MARGINS)
-from ditree_gym.planners.params import GUIDED_ACTION_HORIZON
 from ditree_gym.robots.base import EdgeBatch, Robot, RobotSpec, register_robot
 from ditree_gym.robots.tracking import PurePursuitTracker, carrot_off_walls
 from ditree_gym.sampler.query import ProposalQuery
